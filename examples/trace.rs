@@ -1,0 +1,54 @@
+//! Prints the trajectory of one aircraft of a scenario, one line per step:
+//! `cargo run --release --example trace -- scenarios/default.ron GROUP INDEX`.
+use deadstick::aircraft::AircraftId;
+use deadstick::app::{RunOptions, build_app};
+use deadstick::prelude::*;
+use deadstick::sim::SimStatus;
+
+fn main() {
+    let args: Vec<String> = std::env::args().collect();
+    let s = Scenario::load(&args[1]).expect("scenario");
+    let group: u16 = args.get(2).and_then(|a| a.parse().ok()).unwrap_or(0);
+    let index: u32 = args.get(3).and_then(|a| a.parse().ok()).unwrap_or(0);
+    let mut app = build_app(
+        &s,
+        &RunOptions {
+            threads: 1,
+            steps_per_update: 1,
+        },
+    )
+    .expect("app");
+    {
+        let w = app.world_mut();
+        let mut q = w.query::<(&AircraftId, &deadstick::plugins::scripted::ScriptedGlide)>();
+        for (id, c) in q.iter(w) {
+            if id.group == group && id.index == index {
+                println!("plan {:?}", c.plan);
+            }
+        }
+    }
+    loop {
+        app.update();
+        let w = app.world_mut();
+        let mut q = w.query::<(&AircraftId, &GliderState, Option<&OutcomeRecord>)>();
+        let step = w.resource::<SimClock>().step;
+        for (id, st, rec) in q.iter(w) {
+            if id.group == group && id.index == index {
+                println!(
+                    "{} {:.0} {:.0} {:.0} {:.0} {:.1} {:?} {:?}",
+                    step,
+                    st.pos.x,
+                    st.pos.y,
+                    st.pos.z,
+                    st.heading().to_degrees(),
+                    st.bank.to_degrees(),
+                    st.phase,
+                    rec.map(|r| r.outcome)
+                );
+            }
+        }
+        if w.resource::<SimStatus>().active == 0 {
+            break;
+        }
+    }
+}

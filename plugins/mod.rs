@@ -1,0 +1,23 @@
+//! Swappable controllers and other feature plugins.
+//!
+//! Each plugin uses only the engine's core (`crate::prelude` and core modules), never another
+//! plugin, so any of them could move to its own crate. A controller plugin watches for
+//! aircraft whose [`ControllerSpec`](crate::scenario::ControllerSpec) it serves, sets them up,
+//! and adds one system in `SimSystems::Control` that writes their `ControlInput`. All
+//! controller plugins are registered together, so many policies fly in one world.
+
+pub mod constant;
+pub mod scripted;
+
+use bevy_app::{PluginGroup, PluginGroupBuilder};
+
+/// Every built-in controller plugin.
+pub struct ControllerPlugins;
+
+impl PluginGroup for ControllerPlugins {
+    fn build(self) -> PluginGroupBuilder {
+        PluginGroupBuilder::start::<Self>()
+            .add(constant::ConstantPlugin)
+            .add(scripted::ScriptedPlugin)
+    }
+}

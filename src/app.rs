@@ -1,0 +1,102 @@
+//! Assembling and running a headless engine [`App`].
+//!
+//! [`DeadstickPlugins`] is the whole engine as a plugin group (so a test can disable one
+//! part); [`build_app`] adds it with the scenario's settings and spawns the scenario;
+//! [`run_scenario`] steps the app until every aircraft has ended and gathers the
+//! [`RunReport`].
+
+use crate::aircraft::AircraftPlugin;
+use crate::collision::CollisionPlugin;
+use crate::episode::EpisodePlugin;
+use crate::health::HealthPlugin;
+use crate::plugins::ControllerPlugins;
+use crate::results::{RunReport, collect_report};
+use crate::scenario::{Scenario, ScenarioError, spawn_scenario};
+use crate::sim::{SimConfig, SimPlugin, SimStatus};
+use bevy_app::{App, AppExit, PluginGroup, PluginGroupBuilder, TaskPoolOptions, TaskPoolPlugin};
+
+/// The whole engine as a plugin group.
+pub struct DeadstickPlugins {
+    /// Simulation settings.
+    pub sim: SimConfig,
+}
+
+impl PluginGroup for DeadstickPlugins {
+    fn build(self) -> PluginGroupBuilder {
+        PluginGroupBuilder::start::<Self>()
+            .add(TaskPoolPlugin {
+                task_pool_options: TaskPoolOptions::with_num_threads(self.sim.threads.max(1)),
+            })
+            .add(SimPlugin::with_config(self.sim))
+            .add(AircraftPlugin)
+            .add(CollisionPlugin)
+            .add(HealthPlugin)
+            .add(EpisodePlugin)
+            .add_group(ControllerPlugins)
+    }
+}
+
+/// How to run a scenario.
+#[derive(Clone, Debug)]
+pub struct RunOptions {
+    /// Worker threads (default: all cores).
+    pub threads: usize,
+    /// Called after every `App::update` with (ended, total).
+    pub steps_per_update: u32,
+}
+
+impl Default for RunOptions {
+    fn default() -> Self {
+        RunOptions {
+            threads: std::thread::available_parallelism().map_or(1, |n| n.get()),
+            steps_per_update: 16,
+        }
+    }
+}
+
+/// The simulation settings a scenario asks for.
+pub fn sim_config(s: &Scenario, opts: &RunOptions) -> SimConfig {
+    SimConfig {
+        dt: s.limits.dt_s,
+        max_steps: s.limits.max_steps,
+        z_max: s.limits.z_max_m,
+        steps_per_update: opts.steps_per_update,
+        threads: opts.threads.max(1),
+        exit_when_done: true,
+    }
+}
+
+/// Builds a ready-to-run app with the scenario spawned.
+pub fn build_app(s: &Scenario, opts: &RunOptions) -> Result<App, ScenarioError> {
+    let mut app = App::new();
+    app.add_plugins(DeadstickPlugins {
+        sim: sim_config(s, opts),
+    });
+    app.finish();
+    app.cleanup();
+    spawn_scenario(app.world_mut(), s)?;
+    Ok(app)
+}
+
+/// Runs a scenario to completion; `progress(ended, total)` is called after each update.
+pub fn run_scenario_with(
+    s: &Scenario,
+    opts: &RunOptions,
+    mut progress: impl FnMut(usize, usize),
+) -> Result<RunReport, ScenarioError> {
+    let mut app = build_app(s, opts)?;
+    loop {
+        app.update();
+        let st = *app.world().resource::<SimStatus>();
+        progress(st.ended, st.ended + st.active);
+        if st.active == 0 || app.should_exit().is_some_and(|e| e != AppExit::Success) {
+            break;
+        }
+    }
+    Ok(collect_report(app.world_mut(), s))
+}
+
+/// Runs a scenario to completion.
+pub fn run_scenario(s: &Scenario, opts: &RunOptions) -> Result<RunReport, ScenarioError> {
+    run_scenario_with(s, opts, |_, _| {})
+}

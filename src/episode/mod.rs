@@ -1,0 +1,153 @@
+//! Outcomes and termination.
+//!
+//! [`EpisodePlugin`] puts [`terminate_trials`] in [`SimSystems::Termination`]. An active
+//! aircraft ends, in this order of precedence, as crashed (health 0, with the cause of the last
+//! damage), out of bounds (left the map horizontally or climbed above f_constr's ceiling),
+//! landed (stopped on the ground) or timed out (the step limit). Its [`OutcomeRecord`] holds
+//! the stopping point, the distance to the goal, whether it stopped inside the target field
+//! and the paper's binary reward (1 for a safe landing, 0 otherwise); the [`Active`] marker is
+//! removed so no system touches it again.
+
+use crate::aircraft::dynamics::{GliderState, Phase};
+use crate::aircraft::{Active, Goal};
+use crate::health::Health;
+use crate::sim::{SimClock, SimConfig, SimStatus, SimSystems};
+use crate::terrain::{MapGrid, MapId, TerrainKind};
+use bevy_app::{App, Plugin};
+use bevy_ecs::prelude::*;
+use glam::Vec3;
+use serde::{Deserialize, Serialize};
+
+/// Why an aircraft crashed.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize, PartialOrd, Ord)]
+pub enum CrashCause {
+    /// Hit a tree.
+    Tree,
+    /// Touched down or rolled into water.
+    Water,
+    /// Health exhausted by rocks, stumps or crops.
+    Damage,
+}
+
+/// How an aircraft's trial ended.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
+pub enum Outcome {
+    /// Stopped on the ground with health left.
+    Landed,
+    /// Health reached 0.
+    Crashed(CrashCause),
+    /// Left the map or climbed above the ceiling.
+    OutOfBounds,
+    /// Still active at the step limit.
+    TimedOut,
+}
+
+impl Outcome {
+    /// Short label used in tables.
+    pub fn label(&self) -> &'static str {
+        match self {
+            Outcome::Landed => "landed",
+            Outcome::Crashed(CrashCause::Tree) => "crash:tree",
+            Outcome::Crashed(CrashCause::Water) => "crash:water",
+            Outcome::Crashed(CrashCause::Damage) => "crash:damage",
+            Outcome::OutOfBounds => "out_of_bounds",
+            Outcome::TimedOut => "timed_out",
+        }
+    }
+}
+
+/// The end of one aircraft's trial.
+#[derive(Component, Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct OutcomeRecord {
+    /// How it ended.
+    pub outcome: Outcome,
+    /// Steps flown.
+    pub steps: u64,
+    /// Where it stopped (or ended), m.
+    pub stop: Vec3,
+    /// Horizontal distance from the stopping point to the goal, m.
+    pub distance_to_goal: f32,
+    /// Landed and stopped inside the target field.
+    pub in_target_field: bool,
+    /// The paper's sparse reward: 1 for a safe landing, 0 otherwise.
+    pub reward: f32,
+}
+
+impl OutcomeRecord {
+    /// Task success as evaluated by the paper: a safe landing inside the target field.
+    pub fn success(&self) -> bool {
+        self.outcome == Outcome::Landed && self.in_target_field
+    }
+}
+
+/// Registers [`terminate_trials`].
+#[derive(Default)]
+pub struct EpisodePlugin;
+
+impl Plugin for EpisodePlugin {
+    fn build(&self, app: &mut App) {
+        app.add_systems(
+            crate::sim::SimSchedule,
+            terminate_trials.in_set(SimSystems::Termination),
+        );
+    }
+}
+
+/// Decides which aircraft ended this step and records their outcomes.
+#[allow(clippy::type_complexity)]
+pub fn terminate_trials(
+    mut commands: Commands,
+    clock: Res<SimClock>,
+    cfg: Res<SimConfig>,
+    mut status: ResMut<SimStatus>,
+    maps: Query<(&MapId, &MapGrid)>,
+    q: Query<(Entity, &GliderState, &Health, &MapId, &Goal), With<Active>>,
+) {
+    let steps = clock.step + 1;
+    let timed_out = steps >= cfg.max_steps;
+    let z_max = cfg.z_max;
+    let mut extent = [f32::INFINITY; 8];
+    for (id, g) in &maps {
+        if (id.0 as usize) < extent.len() {
+            extent[id.0 as usize] = g.extent;
+        }
+    }
+    let mut ended = 0usize;
+    for (e, s, h, map, goal) in &q {
+        let ext = extent.get(map.0 as usize).copied().unwrap_or_else(|| {
+            maps.iter()
+                .find(|(id, _)| **id == *map)
+                .map_or(f32::INFINITY, |(_, g)| g.extent)
+        });
+        let p = s.pos;
+        let outcome = if h.hp <= 0 {
+            Some(Outcome::Crashed(h.last_cause.unwrap_or(CrashCause::Damage)))
+        } else if !(p.x >= 0.0 && p.x < ext && p.y >= 0.0 && p.y < ext && p.z <= z_max) {
+            Some(Outcome::OutOfBounds)
+        } else if s.phase == Phase::Stopped {
+            Some(Outcome::Landed)
+        } else if timed_out {
+            Some(Outcome::TimedOut)
+        } else {
+            None
+        };
+        let Some(outcome) = outcome else { continue };
+        let in_field = outcome == Outcome::Landed
+            && maps.iter().any(|(id, g)| {
+                *id == *map
+                    && g.field_at(p.x, p.y) == goal.field
+                    && g.kind_at(p.x, p.y) == TerrainKind::Grass
+            });
+        commands.entity(e).remove::<Active>().insert(OutcomeRecord {
+            outcome,
+            steps,
+            stop: p,
+            distance_to_goal: p.truncate().distance(goal.pos),
+            in_target_field: in_field,
+            reward: if outcome == Outcome::Landed { 1.0 } else { 0.0 },
+        });
+        ended += 1;
+    }
+    status.active -= ended.min(status.active);
+    status.ended += ended;
+}

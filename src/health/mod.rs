@@ -1,0 +1,106 @@
+//! Health and damage.
+//!
+//! [`HealthPlugin`] puts [`apply_damage`] in [`SimSystems::Damage`]. It consumes the step's
+//! [`Collided`] messages (draining them, so nothing accumulates between steps) and applies the
+//! damage rules of PAPER §1: a tree or water is a crash (health to 0); a rock or a stump costs
+//! 1 health; a crop costs 1 health and is destroyed — for that aircraft only (its own
+//! [`DestroyedCrops`]) unless the scenario opted into [`SharedDestruction`].
+
+use crate::collision::{Collided, HitKind};
+use crate::episode::CrashCause;
+use crate::sim::SimSystems;
+use crate::terrain::ObstacleKind;
+use bevy_app::{App, Plugin};
+use bevy_ecs::message::Messages;
+use bevy_ecs::prelude::*;
+use std::collections::HashSet;
+
+/// Health points; the trial ends as a crash when they reach 0.
+#[derive(Component, Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Health {
+    /// Current points.
+    pub hp: i32,
+    /// Points at spawn.
+    pub max: i32,
+    /// Cause of the last damage taken.
+    pub last_cause: Option<CrashCause>,
+}
+
+impl Health {
+    /// Full health of `hp` points.
+    pub fn new(hp: i32) -> Self {
+        Health {
+            hp,
+            max: hp,
+            last_cause: None,
+        }
+    }
+}
+
+/// Crops this aircraft destroyed (obstacle indices on its map).
+#[derive(Component, Clone, Debug, Default, PartialEq, Eq)]
+pub struct DestroyedCrops(pub Vec<u32>);
+
+/// When present, crops destroyed by any aircraft are gone for all (per map: `(map, index)`).
+#[derive(Resource, Clone, Debug, Default)]
+pub struct SharedDestruction(pub HashSet<(u16, u32)>);
+
+/// Registers [`apply_damage`].
+#[derive(Default)]
+pub struct HealthPlugin;
+
+impl Plugin for HealthPlugin {
+    fn build(&self, app: &mut App) {
+        app.add_systems(
+            crate::sim::SimSchedule,
+            apply_damage.in_set(SimSystems::Damage),
+        );
+    }
+}
+
+/// Applies the damage rules to this step's contacts.
+pub fn apply_damage(
+    mut msgs: ResMut<Messages<Collided>>,
+    mut q: Query<(&mut Health, &mut DestroyedCrops)>,
+    mut shared: Option<ResMut<SharedDestruction>>,
+) {
+    for c in msgs.drain() {
+        let Ok((mut h, mut crops)) = q.get_mut(c.aircraft) else {
+            continue;
+        };
+        match c.hit {
+            HitKind::Water => {
+                h.hp = 0;
+                h.last_cause = Some(CrashCause::Water);
+            }
+            HitKind::Obstacle { kind, .. } if kind.is_tree() => {
+                h.hp = 0;
+                h.last_cause = Some(CrashCause::Tree);
+            }
+            HitKind::Obstacle {
+                index,
+                kind: ObstacleKind::Crop,
+            } => {
+                let gone = match shared.as_deref_mut() {
+                    Some(s) => !s.0.insert((c.map.0, index)),
+                    None => {
+                        if crops.0.contains(&index) {
+                            true
+                        } else {
+                            crops.0.push(index);
+                            false
+                        }
+                    }
+                };
+                if !gone {
+                    h.hp -= 1;
+                    h.last_cause = Some(CrashCause::Damage);
+                }
+            }
+            HitKind::Obstacle { .. } => {
+                h.hp -= 1;
+                h.last_cause = Some(CrashCause::Damage);
+            }
+        }
+    }
+}

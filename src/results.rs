@@ -1,0 +1,227 @@
+//! Results of a run: one record per aircraft, a summary per group, `results.json`, and the
+//! printed table.
+//!
+//! `results.json` holds only simulation results and the resolved scenario (no wall times, no
+//! thread counts), so the same scenario and seed give byte-identical files whatever the
+//! thread count.
+
+use crate::aircraft::dynamics::GliderState;
+use crate::aircraft::{AircraftId, Goal};
+use crate::episode::{CrashCause, Outcome, OutcomeRecord};
+use crate::scenario::Scenario;
+use bevy_ecs::prelude::*;
+use serde::{Deserialize, Serialize};
+
+/// One aircraft's result.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct AircraftResult {
+    /// Group name.
+    pub group: String,
+    /// Index within the group.
+    pub index: u32,
+    /// Controller label.
+    pub controller: String,
+    /// Start position, m.
+    pub start: [f32; 3],
+    /// Start heading, degrees.
+    pub start_heading_deg: f32,
+    /// Goal, m.
+    pub goal: [f32; 2],
+    /// Outcome label (`landed`, `crash:tree`, …).
+    pub outcome: String,
+    /// The outcome as data.
+    pub outcome_kind: Outcome,
+    /// Steps flown.
+    pub steps: u64,
+    /// Stopping point, m.
+    pub stop: [f32; 3],
+    /// Distance from the stopping point to the goal, m.
+    pub distance_to_goal: f32,
+    /// Stopped inside the target field.
+    pub in_target_field: bool,
+    /// Safe landing inside the target field (task success).
+    pub success: bool,
+    /// The paper's binary reward.
+    pub reward: f32,
+}
+
+/// Counts for one group.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, Default)]
+pub struct GroupSummary {
+    /// Group name.
+    pub group: String,
+    /// Controller label.
+    pub controller: String,
+    /// Aircraft.
+    pub n: usize,
+    /// Safe landings anywhere.
+    pub landed: usize,
+    /// Safe landings inside the target field.
+    pub success: usize,
+    /// Success rate.
+    pub success_rate: f64,
+    /// Crashes into trees.
+    pub crash_tree: usize,
+    /// Crashes into water.
+    pub crash_water: usize,
+    /// Crashes from accumulated damage.
+    pub crash_damage: usize,
+    /// Left the bounds.
+    pub out_of_bounds: usize,
+    /// Hit the step limit.
+    pub timed_out: usize,
+    /// Mean distance from the stopping point to the goal over all aircraft, m.
+    pub mean_distance_m: f64,
+}
+
+/// Everything a run produced.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct RunReport {
+    /// The resolved scenario.
+    pub scenario: Scenario,
+    /// Per group.
+    pub summary: Vec<GroupSummary>,
+    /// Per aircraft, by group then index.
+    pub aircraft: Vec<AircraftResult>,
+}
+
+/// Gathers the outcome of every aircraft in the world.
+pub fn collect_report(world: &mut World, s: &Scenario) -> RunReport {
+    let mut q = world.query::<(&AircraftId, &Goal, Option<&OutcomeRecord>, &GliderState)>();
+    let mut rows: Vec<(AircraftId, AircraftResult)> = q
+        .iter(world)
+        .map(|(id, goal, rec, st)| {
+            let g = &s.groups[id.group as usize];
+            let mi = s.map_index(g).unwrap_or(0);
+            let start = crate::scenario::spawn_start(
+                s,
+                id.group as usize,
+                id.index,
+                s.maps[mi].terrain.tile_m,
+            );
+            let rec = rec.copied().unwrap_or(OutcomeRecord {
+                outcome: Outcome::TimedOut,
+                steps: 0,
+                stop: st.pos,
+                distance_to_goal: st.pos.truncate().distance(goal.pos),
+                in_target_field: false,
+                reward: 0.0,
+            });
+            (
+                *id,
+                AircraftResult {
+                    group: g.name.clone(),
+                    index: id.index,
+                    controller: g.controller.label(),
+                    start: start.pos.to_array(),
+                    start_heading_deg: start.heading().to_degrees(),
+                    goal: goal.pos.to_array(),
+                    outcome: rec.outcome.label().into(),
+                    outcome_kind: rec.outcome,
+                    steps: rec.steps,
+                    stop: rec.stop.to_array(),
+                    distance_to_goal: rec.distance_to_goal,
+                    in_target_field: rec.in_target_field,
+                    success: rec.success(),
+                    reward: rec.reward,
+                },
+            )
+        })
+        .collect();
+    rows.sort_by_key(|(id, _)| *id);
+    let aircraft: Vec<AircraftResult> = rows.into_iter().map(|(_, r)| r).collect();
+    let summary = s
+        .groups
+        .iter()
+        .map(|g| {
+            summarise(
+                &g.name,
+                &g.controller.label(),
+                aircraft.iter().filter(|a| a.group == g.name),
+            )
+        })
+        .collect();
+    RunReport {
+        scenario: s.clone(),
+        summary,
+        aircraft,
+    }
+}
+
+/// Summarises a set of aircraft results.
+pub fn summarise<'a>(
+    group: &str,
+    controller: &str,
+    rows: impl Iterator<Item = &'a AircraftResult>,
+) -> GroupSummary {
+    let mut s = GroupSummary {
+        group: group.into(),
+        controller: controller.into(),
+        ..Default::default()
+    };
+    let mut dist = 0.0f64;
+    for a in rows {
+        s.n += 1;
+        dist += a.distance_to_goal as f64;
+        match a.outcome_kind {
+            Outcome::Landed => s.landed += 1,
+            Outcome::Crashed(CrashCause::Tree) => s.crash_tree += 1,
+            Outcome::Crashed(CrashCause::Water) => s.crash_water += 1,
+            Outcome::Crashed(CrashCause::Damage) => s.crash_damage += 1,
+            Outcome::OutOfBounds => s.out_of_bounds += 1,
+            Outcome::TimedOut => s.timed_out += 1,
+        }
+        if a.success {
+            s.success += 1;
+        }
+    }
+    if s.n > 0 {
+        s.success_rate = s.success as f64 / s.n as f64;
+        s.mean_distance_m = dist / s.n as f64;
+    }
+    s
+}
+
+impl RunReport {
+    /// The summary as a fixed-width table.
+    pub fn table(&self) -> String {
+        let mut out = format!(
+            "{:<16} {:<16} {:>6} {:>7} {:>8} {:>8} {:>6} {:>6} {:>7} {:>5} {:>8} {:>10}\n",
+            "group",
+            "controller",
+            "n",
+            "landed",
+            "success",
+            "rate",
+            "tree",
+            "water",
+            "damage",
+            "oob",
+            "timeout",
+            "mean_d_m"
+        );
+        for s in &self.summary {
+            out += &format!(
+                "{:<16} {:<16} {:>6} {:>7} {:>8} {:>7.1}% {:>6} {:>6} {:>7} {:>5} {:>8} {:>10.1}\n",
+                s.group,
+                s.controller,
+                s.n,
+                s.landed,
+                s.success,
+                100.0 * s.success_rate,
+                s.crash_tree,
+                s.crash_water,
+                s.crash_damage,
+                s.out_of_bounds,
+                s.timed_out,
+                s.mean_distance_m
+            );
+        }
+        out
+    }
+
+    /// `results.json` text.
+    pub fn to_json(&self) -> String {
+        serde_json::to_string_pretty(self).unwrap_or_else(|e| format!("{{\"error\": \"{e}\"}}"))
+    }
+}

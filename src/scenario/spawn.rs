@@ -1,0 +1,193 @@
+//! Spawning a validated scenario into a world: maps first (generated in parallel), then goals
+//! (resolved per map, PoI or given), then every aircraft group.
+//!
+//! Starts are drawn from a random stream keyed by (scenario seed, index within the group), not
+//! by the group, so two groups with the same start distribution fly the very same starts: the
+//! controllers of a comparison see identical trials.
+
+use super::{GoalSpec, HeadingSpec, Scenario, ScenarioError};
+use crate::aircraft::dynamics::GliderState;
+use crate::aircraft::{
+    Active, AircraftId, AircraftRng, AircraftTable, AircraftType, ControlInput, Goal, Surface,
+};
+use crate::collision::Contact;
+use crate::health::{DestroyedCrops, Health, SharedDestruction};
+use crate::sim::SimStatus;
+use crate::terrain::{MapGrid, MapId, TerrainKind, generate, poi, spawn_map};
+use bevy_ecs::prelude::*;
+use glam::{Vec2, Vec3};
+use rand::{RngExt, SeedableRng};
+use rand_pcg::Pcg64Mcg;
+use rayon::prelude::*;
+
+/// A goal resolved on a map.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ResolvedGoal {
+    /// Goal point, m.
+    pub pos: Vec2,
+    /// Target field id.
+    pub field: u32,
+}
+
+/// Resolves a goal on a map; the error says why it cannot be used.
+pub fn resolve_goal(grid: &MapGrid, spec: &GoalSpec) -> Result<ResolvedGoal, String> {
+    let pos = match spec {
+        GoalSpec::Poi | GoalSpec::PoiAnyGrass => {
+            let mask = grid.grass_mask();
+            let n = grid.size as usize;
+            let labels = (*spec == GoalSpec::Poi).then_some(&grid.data.fields[..]);
+            let p = poi::pole_of_inaccessibility(&mask, labels, n, n)
+                .ok_or_else(|| format!("map `{}` has no grass for a PoI goal", grid.name))?;
+            let (cx, cy) = p.centre_tiles();
+            Vec2::new(cx * grid.tile_m, cy * grid.tile_m)
+        }
+        GoalSpec::Tile(x, y) => grid.tile_centre(*x, *y),
+        GoalSpec::Metres(x, y) => Vec2::new(*x, *y),
+    };
+    if !grid.contains(pos.x, pos.y) {
+        return Err(format!(
+            "goal ({}, {}) m is outside map `{}`",
+            pos.x, pos.y, grid.name
+        ));
+    }
+    let kind = grid.kind_at(pos.x, pos.y);
+    if kind == TerrainKind::Water {
+        return Err(format!(
+            "goal ({:.0}, {:.0}) m is in water on map `{}`: nowhere to land",
+            pos.x, pos.y, grid.name
+        ));
+    }
+    Ok(ResolvedGoal {
+        pos,
+        field: grid.field_at(pos.x, pos.y),
+    })
+}
+
+/// Mixes seeds (splitmix64 finaliser).
+pub fn mix(a: u64, b: u64) -> u64 {
+    let mut z = a ^ b.wrapping_mul(0x9E37_79B9_7F4A_7C15).rotate_left(17);
+    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+    z ^ (z >> 31)
+}
+
+const SALT_START: u64 = 0x5354_4152_5400_0001;
+const SALT_AIRCRAFT: u64 = 0x4149_5243_5246_0002;
+
+/// The start state of aircraft `index` of a group with this start distribution.
+pub fn sample_start(s: &Scenario, group: usize, index: u32, tile_m: f32) -> GliderState {
+    let g = &s.groups[group];
+    let st = &g.start;
+    let mut r = Pcg64Mcg::seed_from_u64(mix(s.seed ^ SALT_START, index as u64));
+    let (cx, cy, cz) = st.centre_tiles;
+    let (hx, hy) = st.half_xy_tiles;
+    let x = (cx + hx * (2.0 * r.random::<f32>() - 1.0)) * tile_m;
+    let y = (cy + hy * (2.0 * r.random::<f32>() - 1.0)) * tile_m;
+    let z = (cz - st.depth_tiles * r.random::<f32>()) * tile_m;
+    let u = r.random::<f32>();
+    let heading = match st.heading_deg {
+        HeadingSpec::Fixed(h) => h,
+        HeadingSpec::Uniform(a, b) => a + (b - a) * u,
+    };
+    GliderState::new(Vec3::new(x, y, z), heading.to_radians())
+}
+
+/// What spawning produced.
+#[derive(Clone, Debug)]
+pub struct Spawned {
+    /// Map entities in scenario order.
+    pub maps: Vec<Entity>,
+    /// Resolved goal per group.
+    pub goals: Vec<ResolvedGoal>,
+    /// Aircraft spawned.
+    pub aircraft: usize,
+}
+
+/// Spawns the scenario's maps and aircraft into `world`.
+pub fn spawn_scenario(world: &mut World, s: &Scenario) -> Result<Spawned, ScenarioError> {
+    let grids: Vec<MapGrid> = s
+        .maps
+        .par_iter()
+        .map(|m| MapGrid::new(&m.name, m.seed, &m.terrain, generate(&m.terrain, m.seed)))
+        .collect();
+    let mut goals = Vec::with_capacity(s.groups.len());
+    for (gi, g) in s.groups.iter().enumerate() {
+        let mi = s
+            .map_index(g)
+            .ok_or_else(|| s.invalid(&format!("groups[{gi}].map"), "no such map"))?;
+        let (spec, field) = match &g.goal {
+            Some(goal) => (goal, format!("groups[{gi}].goal")),
+            None => (&s.goal, "goal".to_string()),
+        };
+        goals.push(resolve_goal(&grids[mi], spec).map_err(|m| s.invalid(&field, m))?);
+    }
+    if s.shared_crop_destruction {
+        world.init_resource::<SharedDestruction>();
+    }
+    let tile_entities: Vec<bool> = s.maps.iter().map(|m| m.terrain.tile_entities).collect();
+    let tiles_m: Vec<f32> = grids.iter().map(|g| g.tile_m).collect();
+    let kinds: Vec<Vec<u8>> = grids.iter().map(|g| g.data.kinds.clone()).collect();
+    let maps: Vec<Entity> = grids
+        .into_iter()
+        .enumerate()
+        .map(|(i, grid)| spawn_map(world, MapId(i as u16), grid, tile_entities[i]))
+        .collect();
+    let mut total = 0usize;
+    for (gi, g) in s.groups.iter().enumerate() {
+        let mi = s.map_index(g).unwrap_or(0);
+        let ty = {
+            let mut table = world.get_resource_or_init::<AircraftTable>();
+            table.0.push(g.aircraft.params());
+            AircraftType((table.0.len() - 1) as u16)
+        };
+        let goal = goals[gi];
+        let tile_m = tiles_m[mi];
+        let size = s.maps[mi].terrain.size as i32;
+        let inv = 1.0 / tile_m;
+        let kinds = &kinds[mi];
+        let batch: Vec<_> = (0..g.count)
+            .map(|i| {
+                let st = sample_start(s, gi, i, tile_m);
+                let ix = ((st.pos.x * inv) as i32).clamp(0, size - 1);
+                let iy = ((st.pos.y * inv) as i32).clamp(0, size - 1);
+                let surface = kinds[(iy * size + ix) as usize];
+                (
+                    (
+                        st,
+                        ControlInput::default(),
+                        ty,
+                        Surface(surface),
+                        Contact::default(),
+                        Health::new(g.health),
+                        DestroyedCrops::default(),
+                        MapId(mi as u16),
+                    ),
+                    (
+                        Goal {
+                            pos: goal.pos,
+                            field: goal.field,
+                        },
+                        AircraftId {
+                            group: gi as u16,
+                            index: i,
+                        },
+                        AircraftRng(Pcg64Mcg::seed_from_u64(mix(
+                            s.seed ^ SALT_AIRCRAFT,
+                            ((gi as u64) << 32) | i as u64,
+                        ))),
+                        Active,
+                        g.controller.clone(),
+                    ),
+                )
+            })
+            .collect();
+        world.spawn_batch(batch);
+        total += g.count as usize;
+    }
+    world.get_resource_or_init::<SimStatus>().active += total;
+    Ok(Spawned {
+        maps,
+        goals,
+        aircraft: total,
+    })
+}

@@ -1,0 +1,167 @@
+//! The simulation clock, the step schedule and its driver.
+//!
+//! [`SimPlugin`] creates the [`SimSchedule`] with the chained [`SimSystems`] sets (Spawn,
+//! Observe, Control, Dynamics, Collision, Damage, Termination, Log) and a driver in bevy's
+//! `Update` that runs it [`SimConfig::steps_per_update`] times per `App::update` while any
+//! aircraft is still active. Feature plugins only put their systems `.in_set(..)`. The
+//! simulation never reads wall time: every system reads the one [`SimClock`].
+//!
+//! The executor is chosen by [`SimConfig::threads`]: one thread runs the single-threaded
+//! executor (lowest fixed cost per step, which dominates small worlds); more threads run the
+//! multi-threaded one. Per-aircraft work inside systems is parallel either way when the
+//! compute task pool has threads.
+
+use bevy_app::{App, AppExit, Plugin, Update};
+use bevy_ecs::prelude::*;
+use bevy_ecs::schedule::ScheduleLabel;
+use bevy_ecs::schedule::{MultiThreadedExecutor, SingleThreadedExecutor};
+
+/// The schedule that advances the simulation by one step.
+#[derive(ScheduleLabel, Clone, Debug, PartialEq, Eq, Hash)]
+pub struct SimSchedule;
+
+/// The ordered phases of one simulation step.
+#[derive(SystemSet, Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub enum SimSystems {
+    /// Late spawning and controller set-up.
+    Spawn,
+    /// Observation building (cameras, features).
+    Observe,
+    /// Controllers write `ControlInput`.
+    Control,
+    /// The glide kernel moves aircraft.
+    Dynamics,
+    /// Obstacle and water contacts are detected.
+    Collision,
+    /// Contacts become damage.
+    Damage,
+    /// Outcomes are decided.
+    Termination,
+    /// Recording and logging.
+    Log,
+}
+
+/// The one simulation clock.
+#[derive(Resource, Clone, Copy, Debug, PartialEq)]
+pub struct SimClock {
+    /// Step length, s.
+    pub dt: f32,
+    /// Steps completed.
+    pub step: u64,
+    /// Simulated time, s.
+    pub t: f64,
+}
+
+/// Simulation settings.
+#[derive(Resource, Clone, Debug, PartialEq)]
+pub struct SimConfig {
+    /// Step length, s.
+    pub dt: f32,
+    /// Step limit: an aircraft still active after this many steps has timed out.
+    pub max_steps: u64,
+    /// Upper bound of f_constr, m: climbing above it is out of bounds.
+    pub z_max: f32,
+    /// Sim steps per `App::update`.
+    pub steps_per_update: u32,
+    /// Threads (1 selects the single-threaded executor).
+    pub threads: usize,
+    /// Write `AppExit` when no aircraft is active.
+    pub exit_when_done: bool,
+}
+
+impl Default for SimConfig {
+    fn default() -> Self {
+        SimConfig {
+            dt: 1.0,
+            max_steps: 1000,
+            z_max: 1024.0,
+            steps_per_update: 16,
+            threads: 1,
+            exit_when_done: true,
+        }
+    }
+}
+
+/// Live counts kept by spawning and termination (no per-step scan of the world).
+#[derive(Resource, Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct SimStatus {
+    /// Aircraft still flying or rolling.
+    pub active: usize,
+    /// Aircraft whose trial has ended.
+    pub ended: usize,
+}
+
+/// Creates the step schedule, the clock and the driver.
+#[derive(Default)]
+pub struct SimPlugin {
+    /// Settings inserted as a resource.
+    pub config: SimConfig,
+}
+
+impl SimPlugin {
+    /// With these settings.
+    pub fn with_config(config: SimConfig) -> Self {
+        SimPlugin { config }
+    }
+}
+
+impl Plugin for SimPlugin {
+    fn build(&self, app: &mut App) {
+        let cfg = self.config.clone();
+        let mut schedule = Schedule::new(SimSchedule);
+        if cfg.threads <= 1 {
+            schedule.set_executor(SingleThreadedExecutor::new());
+        } else {
+            schedule.set_executor(MultiThreadedExecutor::new());
+        }
+        schedule.configure_sets(
+            (
+                SimSystems::Spawn,
+                SimSystems::Observe,
+                SimSystems::Control,
+                SimSystems::Dynamics,
+                SimSystems::Collision,
+                SimSystems::Damage,
+                SimSystems::Termination,
+                SimSystems::Log,
+            )
+                .chain(),
+        );
+        schedule.add_systems(advance_clock.after(SimSystems::Log));
+        app.add_schedule(schedule);
+        app.insert_resource(SimClock {
+            dt: cfg.dt,
+            step: 0,
+            t: 0.0,
+        });
+        app.init_resource::<SimStatus>();
+        app.insert_resource(cfg);
+        app.add_systems(Update, drive_sim);
+    }
+}
+
+/// Advances the clock at the end of every step.
+pub fn advance_clock(mut clock: ResMut<SimClock>) {
+    clock.step += 1;
+    clock.t += clock.dt as f64;
+}
+
+/// Runs the step schedule `steps_per_update` times while aircraft are active.
+pub fn drive_sim(world: &mut World) {
+    let n = world.resource::<SimConfig>().steps_per_update.max(1);
+    for _ in 0..n {
+        if world.resource::<SimStatus>().active == 0 {
+            break;
+        }
+        world.run_schedule(SimSchedule);
+    }
+    let done = world.resource::<SimStatus>().active == 0;
+    if done && world.resource::<SimConfig>().exit_when_done {
+        world.write_message(AppExit::Success);
+    }
+}
+
+/// Runs the step schedule once on a world (benches and tests).
+pub fn step_world(world: &mut World) {
+    world.run_schedule(SimSchedule);
+}
