@@ -124,3 +124,74 @@ pub fn integrate_glide(
         }),
     }
 }
+
+/// The components of one aircraft.
+pub type AircraftBundle = (
+    (
+        GliderState,
+        ControlInput,
+        AircraftType,
+        Surface,
+        crate::collision::Contact,
+        crate::health::Health,
+        crate::health::DestroyedCrops,
+        MapId,
+    ),
+    (Goal, AircraftId, AircraftRng, Active, crate::scenario::ControllerSpec),
+);
+
+/// Everything needed to spawn one aircraft.
+#[derive(Clone, Debug)]
+pub struct AircraftSpawn {
+    /// Initial kinematic state.
+    pub state: GliderState,
+    /// Index into [`AircraftTable`].
+    pub ty: AircraftType,
+    /// Its map.
+    pub map: MapId,
+    /// Its goal.
+    pub goal: Goal,
+    /// Health points.
+    pub health: i32,
+    /// Its controller.
+    pub controller: crate::scenario::ControllerSpec,
+    /// Identity.
+    pub id: AircraftId,
+    /// Seed of its random stream.
+    pub rng_seed: u64,
+    /// Terrain kind under the start (`TerrainKind as u8`).
+    pub surface: u8,
+}
+
+impl AircraftSpawn {
+    /// The aircraft's components.
+    pub fn bundle(self) -> AircraftBundle {
+        use rand::SeedableRng;
+        (
+            (
+                self.state,
+                ControlInput::default(),
+                self.ty,
+                Surface(self.surface),
+                crate::collision::Contact::default(),
+                crate::health::Health::new(self.health),
+                crate::health::DestroyedCrops::default(),
+                self.map,
+            ),
+            (
+                self.goal,
+                self.id,
+                AircraftRng(rand_pcg::Pcg64Mcg::seed_from_u64(self.rng_seed)),
+                Active,
+                self.controller,
+            ),
+        )
+    }
+}
+
+/// Spawns one aircraft (and counts it as active).
+pub fn spawn_aircraft(world: &mut World, a: AircraftSpawn) -> Entity {
+    let e = world.spawn(a.bundle()).id();
+    world.get_resource_or_init::<crate::sim::SimStatus>().active += 1;
+    e
+}

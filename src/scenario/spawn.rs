@@ -7,11 +7,8 @@
 
 use super::{GoalSpec, HeadingSpec, Scenario, ScenarioError};
 use crate::aircraft::dynamics::GliderState;
-use crate::aircraft::{
-    Active, AircraftId, AircraftRng, AircraftTable, AircraftType, ControlInput, Goal, Surface,
-};
-use crate::collision::Contact;
-use crate::health::{DestroyedCrops, Health, SharedDestruction};
+use crate::aircraft::{AircraftId, AircraftSpawn, AircraftTable, AircraftType, Goal};
+use crate::health::SharedDestruction;
 use crate::sim::SimStatus;
 use crate::terrain::{MapGrid, MapId, TerrainKind, generate, poi, spawn_map};
 use bevy_ecs::prelude::*;
@@ -151,34 +148,24 @@ pub fn spawn_scenario(world: &mut World, s: &Scenario) -> Result<Spawned, Scenar
                 let ix = ((st.pos.x * inv) as i32).clamp(0, size - 1);
                 let iy = ((st.pos.y * inv) as i32).clamp(0, size - 1);
                 let surface = kinds[(iy * size + ix) as usize];
-                (
-                    (
-                        st,
-                        ControlInput::default(),
-                        ty,
-                        Surface(surface),
-                        Contact::default(),
-                        Health::new(g.health),
-                        DestroyedCrops::default(),
-                        MapId(mi as u16),
-                    ),
-                    (
-                        Goal {
-                            pos: goal.pos,
-                            field: goal.field,
-                        },
-                        AircraftId {
-                            group: gi as u16,
-                            index: i,
-                        },
-                        AircraftRng(Pcg64Mcg::seed_from_u64(mix(
-                            s.seed ^ SALT_AIRCRAFT,
-                            ((gi as u64) << 32) | i as u64,
-                        ))),
-                        Active,
-                        g.controller.clone(),
-                    ),
-                )
+                AircraftSpawn {
+                    state: st,
+                    ty,
+                    map: MapId(mi as u16),
+                    goal: Goal {
+                        pos: goal.pos,
+                        field: goal.field,
+                    },
+                    health: g.health,
+                    controller: g.controller.clone(),
+                    id: AircraftId {
+                        group: gi as u16,
+                        index: i,
+                    },
+                    rng_seed: mix(s.seed ^ SALT_AIRCRAFT, ((gi as u64) << 32) | i as u64),
+                    surface,
+                }
+                .bundle()
             })
             .collect();
         world.spawn_batch(batch);

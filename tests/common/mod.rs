@@ -1,0 +1,105 @@
+//! Shared helpers for the integration tests: a real headless App and hand-made maps.
+#![allow(dead_code)]
+
+use deadstick::aircraft::{spawn_aircraft, AircraftId, AircraftSpawn, AircraftTable};
+use deadstick::app::DeadstickPlugins;
+use deadstick::prelude::*;
+use deadstick::terrain::{spawn_map, MapData, ObstacleData, TerrainParams};
+
+/// A headless engine app (single thread) with a step limit.
+pub fn test_app(max_steps: u64) -> App {
+    let mut app = App::new();
+    app.add_plugins(DeadstickPlugins {
+        sim: SimConfig {
+            max_steps,
+            steps_per_update: 1,
+            threads: 1,
+            ..Default::default()
+        },
+    });
+    app.finish();
+    app.cleanup();
+    app
+}
+
+/// Runs `n` updates (one sim step each).
+pub fn step(app: &mut App, n: usize) {
+    for _ in 0..n {
+        app.update();
+    }
+}
+
+/// A `size`² map of 16 m tiles, all `fill`, one field, with the given obstacles.
+pub fn flat_map(size: u32, fill: TerrainKind, obstacles: &[(u32, u32, ObstacleKind, f32)]) -> MapGrid {
+    let n = (size * size) as usize;
+    let mut data = MapData {
+        size,
+        kinds: vec![fill as u8; n],
+        fields: vec![0; n],
+        cell_obstacle: vec![u32::MAX; n],
+        obstacles: Vec::new(),
+        max_obstacle_height: 0.0,
+    };
+    for &(x, y, kind, h) in obstacles {
+        let cell = y * size + x;
+        data.cell_obstacle[cell as usize] = data.obstacles.len() as u32;
+        data.obstacles.push(ObstacleData { cell, kind, height: h });
+        data.max_obstacle_height = data.max_obstacle_height.max(h);
+    }
+    let params = TerrainParams {
+        size,
+        ..Default::default()
+    };
+    MapGrid::new("test", 0, &params, data)
+}
+
+/// Spawns `grid` as map 0 and returns its entity.
+pub fn add_map(app: &mut App, grid: MapGrid) -> Entity {
+    spawn_map(app.world_mut(), MapId(0), grid, false)
+}
+
+/// Spawns one aircraft with default glide parameters on map 0.
+pub fn add_aircraft(app: &mut App, state: GliderState, controller: ControllerSpec, health: i32, index: u32) -> Entity {
+    add_aircraft_with(app, state, controller, health, index, GlideParams::default())
+}
+
+/// Spawns one aircraft with the given glide parameters on map 0.
+pub fn add_aircraft_with(
+    app: &mut App,
+    state: GliderState,
+    controller: ControllerSpec,
+    health: i32,
+    index: u32,
+    params: GlideParams,
+) -> Entity {
+    let w = app.world_mut();
+    let ty = {
+        let mut t = w.resource_mut::<AircraftTable>();
+        t.0.push(params);
+        AircraftType((t.0.len() - 1) as u16)
+    };
+    spawn_aircraft(
+        w,
+        AircraftSpawn {
+            state,
+            ty,
+            map: MapId(0),
+            goal: Goal {
+                pos: Vec2::new(0.0, 0.0),
+                field: 0,
+            },
+            health,
+            controller,
+            id: AircraftId { group: 0, index },
+            rng_seed: index as u64,
+            surface: 0,
+        },
+    )
+}
+
+/// The outcome of an aircraft, panicking with a clear message if it has none yet.
+pub fn outcome(app: &App, e: Entity) -> OutcomeRecord {
+    *app.world()
+        .get::<OutcomeRecord>(e)
+        .expect("aircraft should have ended")
+}
