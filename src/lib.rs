@@ -27,6 +27,7 @@
 
 pub mod aircraft;
 pub mod app;
+pub mod bench_support;
 pub mod collision;
 pub mod episode;
 pub mod fsutil;

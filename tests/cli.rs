@@ -18,7 +18,14 @@ fn same_scenario_and_seed_give_the_same_results_with_1_and_2_threads() {
     for threads in ["1", "2"] {
         let dir = tmp(&format!("det{threads}"));
         let st = engine()
-            .args(["run", "scenarios/forest_oob.ron", "--quiet", "--threads", threads, "--out"])
+            .args([
+                "run",
+                "scenarios/forest_oob.ron",
+                "--quiet",
+                "--threads",
+                threads,
+                "--out",
+            ])
             .arg(&dir)
             .status()
             .expect("engine runs");
@@ -26,21 +33,36 @@ fn same_scenario_and_seed_give_the_same_results_with_1_and_2_threads() {
         outs.push(std::fs::read(dir.join("results.json")).expect("results.json"));
     }
     assert!(outs[0].len() > 1000);
-    assert!(outs[0] == outs[1], "results.json differs between 1 and 2 threads");
+    assert!(
+        outs[0] == outs[1],
+        "results.json differs between 1 and 2 threads"
+    );
 }
 
 #[test]
 fn run_writes_results_and_prints_a_table() {
     let dir = tmp("run");
     let out = engine()
-        .args(["run", "scenarios/default.ron", "--quiet", "--seed", "3", "--out"])
+        .args([
+            "run",
+            "scenarios/default.ron",
+            "--quiet",
+            "--seed",
+            "3",
+            "--out",
+        ])
         .arg(&dir)
         .output()
         .expect("engine runs");
     assert!(out.status.success());
     let stdout = String::from_utf8_lossy(&out.stdout);
-    assert!(stdout.contains("success") && stdout.contains("scripted"), "{stdout}");
-    let v: serde_json::Value = serde_json::from_slice(&std::fs::read(dir.join("results.json")).expect("json")).expect("valid json");
+    assert!(
+        stdout.contains("success") && stdout.contains("scripted"),
+        "{stdout}"
+    );
+    let v: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(dir.join("results.json")).expect("json"))
+            .expect("valid json");
     assert_eq!(v["scenario"]["seed"], 3);
     assert_eq!(v["aircraft"].as_array().expect("aircraft").len(), 400);
     assert!(v["summary"][0]["success_rate"].as_f64().is_some());
@@ -68,12 +90,23 @@ fn bad_scenarios_exit_non_zero_with_file_line_and_field() {
     let bad = dir.join("bad.ron");
     let text = std::fs::read_to_string("scenarios/default.ron")
         .expect("default")
-        .replacen("count: 200,", "count: 200,\n            aircraft: AircraftSpec(bank_limit_deg: 95.0),", 1);
+        .replacen(
+            "count: 200,",
+            "count: 200,\n            aircraft: AircraftSpec(bank_limit_deg: 95.0),",
+            1,
+        );
     std::fs::write(&bad, text).expect("write");
-    let out = engine().args(["run"]).arg(&bad).output().expect("engine runs");
+    let out = engine()
+        .args(["run"])
+        .arg(&bad)
+        .output()
+        .expect("engine runs");
     assert!(!out.status.success());
     let err = String::from_utf8_lossy(&out.stderr);
-    assert!(err.contains("bad.ron:") && err.contains("groups[0].aircraft.bank_limit_deg"), "{err}");
+    assert!(
+        err.contains("bad.ron:") && err.contains("groups[0].aircraft.bank_limit_deg"),
+        "{err}"
+    );
     assert!(!err.contains("panicked"), "{err}");
     assert!(!dir.join("runs").exists());
 }

@@ -13,19 +13,41 @@ const LEVEL: ControllerSpec = ControllerSpec::Constant(0.0);
 #[test]
 fn tree_below_its_height_is_a_crash() {
     let mut app = test_app(500);
-    add_map(&mut app, flat_map(128, TerrainKind::Grass, &[(10, 12, ObstacleKind::ForestTree, 20.0)]));
+    add_map(
+        &mut app,
+        flat_map(
+            128,
+            TerrainKind::Grass,
+            &[(10, 12, ObstacleKind::ForestTree, 20.0)],
+        ),
+    );
     let a = add_aircraft(&mut app, east(100.0, 200.0, 10.0), LEVEL, 5, 0);
     step(&mut app, 20);
     let r = outcome(&app, a);
-    assert_eq!(r.outcome, Outcome::Crashed(CrashCause::Tree), "even with 5 health");
+    assert_eq!(
+        r.outcome,
+        Outcome::Crashed(CrashCause::Tree),
+        "even with 5 health"
+    );
     assert_eq!(r.reward, 0.0);
-    assert!(r.stop.x >= 160.0 && r.stop.x < 220.0, "crashed at the tree, x = {}", r.stop.x);
+    assert!(
+        r.stop.x >= 160.0 && r.stop.x < 220.0,
+        "crashed at the tree, x = {}",
+        r.stop.x
+    );
 }
 
 #[test]
 fn flying_over_a_tree_above_its_height_is_fine_and_landing_ends_the_trial() {
     let mut app = test_app(500);
-    add_map(&mut app, flat_map(128, TerrainKind::Grass, &[(10, 12, ObstacleKind::ForestTree, 20.0)]));
+    add_map(
+        &mut app,
+        flat_map(
+            128,
+            TerrainKind::Grass,
+            &[(10, 12, ObstacleKind::ForestTree, 20.0)],
+        ),
+    );
     let a = add_aircraft(&mut app, east(100.0, 200.0, 40.0), LEVEL, 1, 0);
     step(&mut app, 60);
     let r = outcome(&app, a);
@@ -33,7 +55,11 @@ fn flying_over_a_tree_above_its_height_is_fine_and_landing_ends_the_trial() {
     assert_eq!(r.reward, 1.0);
     // 40 m of height at 9.09:1, then a 245 m roll.
     let expect = 100.0 + 40.0 / 3.85 * 35.0 + 245.0;
-    assert!((r.stop.x - expect).abs() < 2.0, "stopped at {} (expected {expect})", r.stop.x);
+    assert!(
+        (r.stop.x - expect).abs() < 2.0,
+        "stopped at {} (expected {expect})",
+        r.stop.x
+    );
 }
 
 #[test]
@@ -41,7 +67,14 @@ fn a_35_m_step_does_not_tunnel_through_a_tree_tile() {
     // The aircraft jumps from x = 150 to 185 within one step at 5 m: the tree tile (160–176 m)
     // lies strictly between the two end points.
     let mut app = test_app(50);
-    add_map(&mut app, flat_map(64, TerrainKind::Grass, &[(10, 12, ObstacleKind::AppleTree, 6.0)]));
+    add_map(
+        &mut app,
+        flat_map(
+            64,
+            TerrainKind::Grass,
+            &[(10, 12, ObstacleKind::AppleTree, 6.0)],
+        ),
+    );
     let a = add_aircraft(&mut app, east(150.0, 200.0, 8.0), LEVEL, 1, 0);
     step(&mut app, 3);
     assert_eq!(outcome(&app, a).outcome, Outcome::Crashed(CrashCause::Tree));
@@ -51,28 +84,49 @@ fn a_35_m_step_does_not_tunnel_through_a_tree_tile() {
 fn rocks_and_stumps_cost_one_health_point() {
     for kind in [ObstacleKind::Rock, ObstacleKind::Stump] {
         let mut app = test_app(500);
-        add_map(&mut app, flat_map(64, TerrainKind::Grass, &[(12, 12, kind, 1.0)]));
+        add_map(
+            &mut app,
+            flat_map(64, TerrainKind::Grass, &[(12, 12, kind, 1.0)]),
+        );
         // Touches down at ~109 m, rolls over the obstacle at 192–208 m.
         let tough = add_aircraft(&mut app, east(100.0, 200.0, 1.0), LEVEL, 2, 0);
         let frail = add_aircraft(&mut app, east(100.0, 200.0, 1.0), LEVEL, 1, 1);
         step(&mut app, 40);
         assert_eq!(outcome(&app, tough).outcome, Outcome::Landed, "{kind:?}");
-        assert_eq!(app.world().get::<Health>(tough).expect("health").hp, 1, "{kind:?}");
-        assert_eq!(outcome(&app, frail).outcome, Outcome::Crashed(CrashCause::Damage), "{kind:?}");
+        assert_eq!(
+            app.world().get::<Health>(tough).expect("health").hp,
+            1,
+            "{kind:?}"
+        );
+        assert_eq!(
+            outcome(&app, frail).outcome,
+            Outcome::Crashed(CrashCause::Damage),
+            "{kind:?}"
+        );
     }
 }
 
 #[test]
 fn crops_damage_and_are_destroyed_for_that_aircraft_only() {
     let mut app = test_app(500);
-    add_map(&mut app, flat_map(64, TerrainKind::Crops, &[(12, 12, ObstacleKind::Crop, 1.2)]));
+    add_map(
+        &mut app,
+        flat_map(64, TerrainKind::Crops, &[(12, 12, ObstacleKind::Crop, 1.2)]),
+    );
     let a = add_aircraft(&mut app, east(100.0, 200.0, 1.0), LEVEL, 2, 0);
     let b = add_aircraft(&mut app, east(100.0, 200.0, 1.0), LEVEL, 2, 1);
     step(&mut app, 40);
     for e in [a, b] {
         assert_eq!(outcome(&app, e).outcome, Outcome::Landed);
-        assert_eq!(app.world().get::<Health>(e).expect("health").hp, 1, "each aircraft hits its own crop");
-        assert_eq!(app.world().get::<DestroyedCrops>(e).expect("crops").0, vec![0]);
+        assert_eq!(
+            app.world().get::<Health>(e).expect("health").hp,
+            1,
+            "each aircraft hits its own crop"
+        );
+        assert_eq!(
+            app.world().get::<DestroyedCrops>(e).expect("crops").0,
+            vec![0]
+        );
     }
 }
 
@@ -80,7 +134,10 @@ fn crops_damage_and_are_destroyed_for_that_aircraft_only() {
 fn shared_destruction_removes_a_crop_for_everyone() {
     let mut app = test_app(500);
     app.world_mut().init_resource::<SharedDestruction>();
-    add_map(&mut app, flat_map(64, TerrainKind::Crops, &[(12, 12, ObstacleKind::Crop, 1.2)]));
+    add_map(
+        &mut app,
+        flat_map(64, TerrainKind::Crops, &[(12, 12, ObstacleKind::Crop, 1.2)]),
+    );
     let a = add_aircraft(&mut app, east(100.0, 200.0, 1.0), LEVEL, 1, 0);
     let b = add_aircraft(&mut app, east(100.0, 200.0, 1.0), LEVEL, 1, 1);
     step(&mut app, 40);
@@ -106,7 +163,10 @@ fn touching_down_in_water_is_a_crash_but_flying_over_it_is_fine() {
     // Over water from x = 100 until 640 m, touches down on grass after 40 m of height.
     let dry = add_aircraft(&mut app, east(100.0, 400.0, 70.0), LEVEL, 1, 1);
     step(&mut app, 60);
-    assert_eq!(outcome(&app, wet).outcome, Outcome::Crashed(CrashCause::Water));
+    assert_eq!(
+        outcome(&app, wet).outcome,
+        Outcome::Crashed(CrashCause::Water)
+    );
     assert_eq!(outcome(&app, dry).outcome, Outcome::Landed);
 }
 
@@ -114,7 +174,13 @@ fn touching_down_in_water_is_a_crash_but_flying_over_it_is_fine() {
 fn leaving_the_map_or_the_ceiling_is_out_of_bounds() {
     let mut app = test_app(500);
     add_map(&mut app, flat_map(64, TerrainKind::Grass, &[]));
-    let west = add_aircraft(&mut app, GliderState::new(Vec3::new(50.0, 500.0, 500.0), std::f32::consts::PI), LEVEL, 1, 0);
+    let west = add_aircraft(
+        &mut app,
+        GliderState::new(Vec3::new(50.0, 500.0, 500.0), std::f32::consts::PI),
+        LEVEL,
+        1,
+        0,
+    );
     let climber = add_aircraft_with(
         &mut app,
         east(500.0, 500.0, 1020.0),
@@ -137,7 +203,13 @@ fn leaving_the_map_or_the_ceiling_is_out_of_bounds() {
 fn the_step_limit_times_out_and_ended_aircraft_stop_moving() {
     let mut app = test_app(5);
     add_map(&mut app, flat_map(128, TerrainKind::Grass, &[]));
-    let a = add_aircraft(&mut app, GliderState::new(Vec3::new(1000.0, 1000.0, 800.0), 0.0), ControllerSpec::Constant(20.0), 1, 0);
+    let a = add_aircraft(
+        &mut app,
+        GliderState::new(Vec3::new(1000.0, 1000.0, 800.0), 0.0),
+        ControllerSpec::Constant(20.0),
+        1,
+        0,
+    );
     step(&mut app, 10);
     let r = outcome(&app, a);
     assert_eq!(r.outcome, Outcome::TimedOut);

@@ -1,5 +1,7 @@
 //! Facts of the glide kernel (PAPER §2).
-use deadstick::aircraft::dynamics::{clamp_bank, sin_cos_small, step, GlideParams, GliderState, Phase, SinkModel};
+use deadstick::aircraft::dynamics::{
+    GlideParams, GliderState, Phase, SinkModel, clamp_bank, sin_cos_small, step,
+};
 use glam::{Vec2, Vec3};
 use proptest::prelude::*;
 
@@ -16,7 +18,10 @@ fn standard_rate_turn_at_15_degrees_bank() {
         s = step(&s, bank, &p, 1.0, 1.0);
     }
     let turned = s.heading().to_degrees();
-    assert!((turned - 30.0).abs() < 1e-3, "10 s at 15° bank turned {turned}°, expected 30°");
+    assert!(
+        (turned - 30.0).abs() < 1e-3,
+        "10 s at 15° bank turned {turned}°, expected 30°"
+    );
 }
 
 #[test]
@@ -28,7 +33,10 @@ fn sink_and_advance_per_step() {
     let d = (s1.pos.truncate() - s0.pos.truncate()).length();
     assert!((d - 35.0).abs() < 1e-3, "moved {d} m in 1 s");
     let dir = (s1.pos.truncate() - s0.pos.truncate()) / d;
-    assert!((dir - Vec2::new(0.3f32.cos(), 0.3f32.sin())).length() < 1e-5, "position uses the start heading");
+    assert!(
+        (dir - Vec2::new(0.3f32.cos(), 0.3f32.sin())).length() < 1e-5,
+        "position uses the start heading"
+    );
     assert_eq!(s1.prev, s0.pos);
 }
 
@@ -50,7 +58,11 @@ fn touchdown_is_interpolated_and_roll_stops_after_v2_over_2a() {
     s = step(&s, 0.0, &p, 1.0, 1.0);
     assert_eq!(s.phase, Phase::Rolling);
     assert_eq!(s.pos.z, 0.0);
-    assert!((s.pos.x - 1017.5).abs() < 1e-3, "touched down half-way: {}", s.pos.x);
+    assert!(
+        (s.pos.x - 1017.5).abs() < 1e-3,
+        "touched down half-way: {}",
+        s.pos.x
+    );
     let x0 = s.pos.x;
     let mut n = 0;
     while s.phase == Phase::Rolling {

@@ -1,5 +1,5 @@
 //! The O(n) Pole of Inaccessibility agrees with a brute force on small random maps.
-use deadstick::terrain::poi::{pole_brute_force, pole_of_inaccessibility, Poi};
+use deadstick::terrain::poi::{Poi, pole_brute_force, pole_of_inaccessibility};
 use proptest::prelude::*;
 
 proptest! {
@@ -29,7 +29,14 @@ fn known_square_and_its_centre() {
     }
     mask[0] = true;
     let p = pole_of_inaccessibility(&mask, None, w, h).expect("grass exists");
-    assert_eq!(p, Poi { side: 3, x0: 2, y0: 1 });
+    assert_eq!(
+        p,
+        Poi {
+            side: 3,
+            x0: 2,
+            y0: 1
+        }
+    );
     assert_eq!(p.centre_tiles(), (3.5, 2.5));
     assert_eq!(pole_of_inaccessibility(&[false; 4], None, 2, 2), None);
 }
@@ -40,7 +47,10 @@ fn labels_keep_the_square_inside_one_field() {
     let (w, h) = (8, 8);
     let mask = vec![true; w * h];
     let labels: Vec<u32> = (0..w * h).map(|i| if i % w < 3 { 0 } else { 1 }).collect();
-    assert_eq!(pole_of_inaccessibility(&mask, None, w, h).map(|p| p.side), Some(8));
+    assert_eq!(
+        pole_of_inaccessibility(&mask, None, w, h).map(|p| p.side),
+        Some(8)
+    );
     let p = pole_of_inaccessibility(&mask, Some(&labels), w, h).expect("grass");
     assert_eq!(p.side, 5);
     assert!(p.x0 >= 3);

@@ -1,6 +1,6 @@
 //! Scenario files: every shipped file runs, and bad input gets an error naming the file,
 //! line, column and field.
-use deadstick::app::{run_scenario, RunOptions};
+use deadstick::app::{RunOptions, run_scenario};
 use deadstick::scenario::{Scenario, ScenarioError};
 use std::path::Path;
 
@@ -25,7 +25,13 @@ fn parse(text: &str) -> Result<Scenario, ScenarioError> {
 
 fn invalid(text: &str) -> (usize, usize, String, String) {
     match parse(text) {
-        Err(ScenarioError::Invalid { line, col, field, message, .. }) => (line, col, field, message),
+        Err(ScenarioError::Invalid {
+            line,
+            col,
+            field,
+            message,
+            ..
+        }) => (line, col, field, message),
         other => panic!("expected an Invalid error, got {other:?}"),
     }
 }
@@ -42,13 +48,21 @@ fn bank_limit_of_90_degrees_is_refused_at_its_line() {
     assert_eq!(field, "groups[0].aircraft.bank_limit_deg");
     assert_eq!((line, col), (9, 17));
     assert!(msg.contains("(0, 90)"), "{msg}");
-    let text = parse(&GOOD.replace("30.0", "90.0")).unwrap_err().to_string();
-    assert!(text.starts_with("test.ron:9:17: field `groups[0].aircraft.bank_limit_deg`"), "{text}");
+    let text = parse(&GOOD.replace("30.0", "90.0"))
+        .unwrap_err()
+        .to_string();
+    assert!(
+        text.starts_with("test.ron:9:17: field `groups[0].aircraft.bank_limit_deg`"),
+        "{text}"
+    );
 }
 
 #[test]
 fn negative_speed_is_refused() {
-    let bad = GOOD.replace("bank_limit_deg: 30.0,", "bank_limit_deg: 30.0,\n                airspeed_mps: -3.0,");
+    let bad = GOOD.replace(
+        "bank_limit_deg: 30.0,",
+        "bank_limit_deg: 30.0,\n                airspeed_mps: -3.0,",
+    );
     let (line, _, field, _) = invalid(&bad);
     assert_eq!(field, "groups[0].aircraft.airspeed_mps");
     assert_eq!(line, 10);
@@ -104,11 +118,26 @@ fn a_goal_in_water_is_refused_before_flying() {
         .position(|&k| k == deadstick::terrain::TerrainKind::Water as u8)
         .expect("the default map has water");
     let (x, y) = (cell as u32 % 256, cell as u32 / 256);
-    let bad = GOOD.replace("name: \"t\",", &format!("name: \"t\",\n    goal: Tile({x}, {y}),"));
+    let bad = GOOD.replace(
+        "name: \"t\",",
+        &format!("name: \"t\",\n    goal: Tile({x}, {y}),"),
+    );
     let s = parse(&bad).expect("parses; water is found when the map is generated");
-    let e = run_scenario(&s, &RunOptions { threads: 1, steps_per_update: 16 }).unwrap_err();
+    let e = run_scenario(
+        &s,
+        &RunOptions {
+            threads: 1,
+            steps_per_update: 16,
+        },
+    )
+    .unwrap_err();
     match e {
-        ScenarioError::Invalid { line, field, message, .. } => {
+        ScenarioError::Invalid {
+            line,
+            field,
+            message,
+            ..
+        } => {
             assert_eq!(field, "goal");
             assert_eq!(line, 3);
             assert!(message.contains("water"), "{message}");
@@ -126,10 +155,21 @@ fn every_shipped_scenario_loads_and_runs() {
             continue;
         }
         let s = Scenario::load(&path).unwrap_or_else(|e| panic!("{e}"));
-        let r = run_scenario(&s, &RunOptions { threads: 2, steps_per_update: 32 }).unwrap_or_else(|e| panic!("{e}"));
+        let r = run_scenario(
+            &s,
+            &RunOptions {
+                threads: 2,
+                steps_per_update: 32,
+            },
+        )
+        .unwrap_or_else(|e| panic!("{e}"));
         let total: u32 = s.groups.iter().map(|g| g.count).sum();
         assert_eq!(r.aircraft.len(), total as usize, "{}", path.display());
-        assert!(r.aircraft.iter().all(|a| a.steps > 0), "every aircraft ended: {}", path.display());
+        assert!(
+            r.aircraft.iter().all(|a| a.steps > 0),
+            "every aircraft ended: {}",
+            path.display()
+        );
         n += 1;
     }
     assert!(n >= 2, "default.ron and forest_oob.ron at least");
@@ -138,20 +178,56 @@ fn every_shipped_scenario_loads_and_runs() {
 #[test]
 fn scripted_lands_a_clear_majority_of_paper_starts_in_the_target_field() {
     let s = Scenario::load("scenarios/default.ron").expect("default.ron");
-    let r = run_scenario(&s, &RunOptions { threads: 2, steps_per_update: 32 }).expect("runs");
-    let scripted = r.summary.iter().find(|g| g.controller == "scripted").expect("scripted group");
+    let r = run_scenario(
+        &s,
+        &RunOptions {
+            threads: 2,
+            steps_per_update: 32,
+        },
+    )
+    .expect("runs");
+    let scripted = r
+        .summary
+        .iter()
+        .find(|g| g.controller == "scripted")
+        .expect("scripted group");
     assert!(scripted.n >= 100);
-    assert!(scripted.success_rate > 0.75, "scripted success {}", scripted.success_rate);
-    let constant = r.summary.iter().find(|g| g.controller.starts_with("constant")).expect("constant group");
+    assert!(
+        scripted.success_rate > 0.75,
+        "scripted success {}",
+        scripted.success_rate
+    );
+    let constant = r
+        .summary
+        .iter()
+        .find(|g| g.controller.starts_with("constant"))
+        .expect("constant group");
     assert!(constant.success_rate < scripted.success_rate);
 }
 
 #[test]
 fn groups_with_the_same_start_distribution_fly_the_same_starts() {
     let s = Scenario::load("scenarios/default.ron").expect("default.ron");
-    let r = run_scenario(&s, &RunOptions { threads: 1, steps_per_update: 32 }).expect("runs");
-    let a: Vec<_> = r.aircraft.iter().filter(|a| a.group == "scripted").map(|a| a.start).collect();
-    let b: Vec<_> = r.aircraft.iter().filter(|a| a.group == "constant").map(|a| a.start).collect();
+    let r = run_scenario(
+        &s,
+        &RunOptions {
+            threads: 1,
+            steps_per_update: 32,
+        },
+    )
+    .expect("runs");
+    let a: Vec<_> = r
+        .aircraft
+        .iter()
+        .filter(|a| a.group == "scripted")
+        .map(|a| a.start)
+        .collect();
+    let b: Vec<_> = r
+        .aircraft
+        .iter()
+        .filter(|a| a.group == "constant")
+        .map(|a| a.start)
+        .collect();
     assert_eq!(a, b);
     // And they lie in the paper's cube.
     for p in a {

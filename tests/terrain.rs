@@ -1,5 +1,5 @@
 //! Terrain generation: determinism per seed and the placement rules per kind.
-use deadstick::terrain::{generate, ObstacleKind, TerrainKind, TerrainParams};
+use deadstick::terrain::{ObstacleKind, TerrainKind, TerrainParams, generate};
 
 #[test]
 fn same_seed_same_map_other_seed_other_map() {
@@ -14,9 +14,18 @@ fn same_seed_same_map_other_seed_other_map() {
 #[test]
 fn generation_does_not_depend_on_the_thread_count() {
     let p = TerrainParams::default();
-    let one = rayon::ThreadPoolBuilder::new().num_threads(1).build().expect("pool");
-    let two = rayon::ThreadPoolBuilder::new().num_threads(2).build().expect("pool");
-    assert_eq!(one.install(|| generate(&p, 5)), two.install(|| generate(&p, 5)));
+    let one = rayon::ThreadPoolBuilder::new()
+        .num_threads(1)
+        .build()
+        .expect("pool");
+    let two = rayon::ThreadPoolBuilder::new()
+        .num_threads(2)
+        .build()
+        .expect("pool");
+    assert_eq!(
+        one.install(|| generate(&p, 5)),
+        two.install(|| generate(&p, 5))
+    );
 }
 
 #[test]
@@ -33,7 +42,9 @@ fn every_kind_appears_and_objects_obey_their_terrain() {
         assert_eq!(m.cell_obstacle[o.cell as usize], i as u32);
         let kind = TerrainKind::from_u8(m.kinds[o.cell as usize]);
         let ok = match o.kind {
-            ObstacleKind::AppleTree | ObstacleKind::Stump | ObstacleKind::Rock => kind == TerrainKind::Orchard,
+            ObstacleKind::AppleTree | ObstacleKind::Stump | ObstacleKind::Rock => {
+                kind == TerrainKind::Orchard
+            }
             ObstacleKind::Crop => kind == TerrainKind::Crops,
             ObstacleKind::ForestTree => kind == TerrainKind::Forest,
             ObstacleKind::BananaTree => kind == TerrainKind::Sand,
@@ -47,13 +58,30 @@ fn every_kind_appears_and_objects_obey_their_terrain() {
         .filter(|o| m.kinds[o.cell as usize] == TerrainKind::Grass as u8)
         .count();
     assert_eq!(grass_objects, 0, "grass is safe everywhere");
-    let forest = m.kinds.iter().filter(|&&v| v == TerrainKind::Forest as u8).count() as f64;
+    let forest = m
+        .kinds
+        .iter()
+        .filter(|&&v| v == TerrainKind::Forest as u8)
+        .count() as f64;
     let trees = counts[&ObstacleKind::ForestTree] as f64;
-    assert!((trees / forest - p.forest_density).abs() < 0.1, "forest density {}", trees / forest);
-    let orchard = m.kinds.iter().filter(|&&v| v == TerrainKind::Orchard as u8).count() as f64;
-    let orch_obj = (counts[&ObstacleKind::AppleTree] + counts[&ObstacleKind::Stump] + counts[&ObstacleKind::Rock]) as f64;
+    assert!(
+        (trees / forest - p.forest_density).abs() < 0.1,
+        "forest density {}",
+        trees / forest
+    );
+    let orchard = m
+        .kinds
+        .iter()
+        .filter(|&&v| v == TerrainKind::Orchard as u8)
+        .count() as f64;
+    let orch_obj = (counts[&ObstacleKind::AppleTree]
+        + counts[&ObstacleKind::Stump]
+        + counts[&ObstacleKind::Rock]) as f64;
     assert!((orch_obj / orchard - p.orchard_density).abs() < 0.04);
-    assert!(counts[&ObstacleKind::AppleTree] > counts[&ObstacleKind::Rock] + counts[&ObstacleKind::Stump]);
+    assert!(
+        counts[&ObstacleKind::AppleTree]
+            > counts[&ObstacleKind::Rock] + counts[&ObstacleKind::Stump]
+    );
     assert!(m.max_obstacle_height <= p.forest_tree_height_m.1);
 }
 
@@ -82,7 +110,11 @@ fn forest_trees_are_clustered_orchards_are_not() {
     }
     let d = p.forest_density;
     let uniform = d * d + (1.0 - d) * (1.0 - d);
-    assert!(same as f64 / pairs as f64 > uniform + 0.02, "{} vs {uniform}", same as f64 / pairs as f64);
+    assert!(
+        same as f64 / pairs as f64 > uniform + 0.02,
+        "{} vs {uniform}",
+        same as f64 / pairs as f64
+    );
 }
 
 #[test]

@@ -182,12 +182,10 @@ pub fn plan_approach(
         let mut x = 0.0;
         while x < 400.0 {
             let q = touchdown - u * x;
-            if let Some(cell) = grid.cell(q.x, q.y) {
-                if let Some(o) = grid.obstacle_in(cell) {
-                    if o.height + 3.0 > x / ratio {
-                        blocked += 1.0;
-                    }
-                }
+            if let Some(o) = grid.cell(q.x, q.y).and_then(|c| grid.obstacle_in(c))
+                && o.height + 3.0 > x / ratio
+            {
+                blocked += 1.0;
             }
             x += 8.0;
         }

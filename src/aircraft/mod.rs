@@ -104,6 +104,7 @@ pub fn step_slice(
 }
 
 /// Steps every active aircraft with the glide kernel (parallel, slice by slice).
+#[allow(clippy::type_complexity)]
 pub fn integrate_glide(
     clock: Res<SimClock>,
     table: Res<AircraftTable>,
@@ -137,7 +138,13 @@ pub type AircraftBundle = (
         crate::health::DestroyedCrops,
         MapId,
     ),
-    (Goal, AircraftId, AircraftRng, Active, crate::scenario::ControllerSpec),
+    (
+        Goal,
+        AircraftId,
+        AircraftRng,
+        Active,
+        crate::scenario::ControllerSpec,
+    ),
 );
 
 /// Everything needed to spawn one aircraft.

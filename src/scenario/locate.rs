@@ -128,10 +128,8 @@ pub fn locate(text: &str, path: &str) -> (usize, usize) {
             '(' | '[' | '{' => {
                 if let Some(top) = stack.last() {
                     // The element/field that this bracket opens.
-                    let mut p = path_of(&stack);
-                    if top.key.is_none() {
-                        p.last_mut().map(|s| *s = Seg::Index(top.index));
-                    }
+                    let p = path_of(&stack);
+                    let _ = top;
                     let sc = score(&p);
                     if sc > best.0 {
                         best = (sc, (line, col));
@@ -175,7 +173,7 @@ pub fn locate(text: &str, path: &str) -> (usize, usize) {
                     }
                     let p = path_of(&stack);
                     let sc = score(&p);
-                    if sc > best.0 || (sc == target.len() && sc > 0 && best.0 < sc) {
+                    if sc > best.0 {
                         best = (sc, start);
                     }
                     if sc == target.len() && sc > 0 {

@@ -10,6 +10,13 @@
 //! Angles in files are degrees where the field name says so (`bank_limit_deg`); positions are
 //! in tiles where the name says so (`centre_tiles`), everything else is SI.
 
+// `!(x > 0.0)` is deliberate throughout validation: it also refuses NaN.
+#![allow(
+    clippy::neg_cmp_op_on_partial_ord,
+    clippy::nonminimal_bool,
+    clippy::collapsible_match
+)]
+
 pub mod locate;
 mod spawn;
 

@@ -1,10 +1,10 @@
 //! Shared helpers for the integration tests: a real headless App and hand-made maps.
 #![allow(dead_code)]
 
-use deadstick::aircraft::{spawn_aircraft, AircraftId, AircraftSpawn, AircraftTable};
+use deadstick::aircraft::{AircraftId, AircraftSpawn, AircraftTable, spawn_aircraft};
 use deadstick::app::DeadstickPlugins;
 use deadstick::prelude::*;
-use deadstick::terrain::{spawn_map, MapData, ObstacleData, TerrainParams};
+use deadstick::terrain::{MapData, ObstacleData, TerrainParams, spawn_map};
 
 /// A headless engine app (single thread) with a step limit.
 pub fn test_app(max_steps: u64) -> App {
@@ -30,7 +30,11 @@ pub fn step(app: &mut App, n: usize) {
 }
 
 /// A `size`² map of 16 m tiles, all `fill`, one field, with the given obstacles.
-pub fn flat_map(size: u32, fill: TerrainKind, obstacles: &[(u32, u32, ObstacleKind, f32)]) -> MapGrid {
+pub fn flat_map(
+    size: u32,
+    fill: TerrainKind,
+    obstacles: &[(u32, u32, ObstacleKind, f32)],
+) -> MapGrid {
     let n = (size * size) as usize;
     let mut data = MapData {
         size,
@@ -43,7 +47,11 @@ pub fn flat_map(size: u32, fill: TerrainKind, obstacles: &[(u32, u32, ObstacleKi
     for &(x, y, kind, h) in obstacles {
         let cell = y * size + x;
         data.cell_obstacle[cell as usize] = data.obstacles.len() as u32;
-        data.obstacles.push(ObstacleData { cell, kind, height: h });
+        data.obstacles.push(ObstacleData {
+            cell,
+            kind,
+            height: h,
+        });
         data.max_obstacle_height = data.max_obstacle_height.max(h);
     }
     let params = TerrainParams {
@@ -59,8 +67,21 @@ pub fn add_map(app: &mut App, grid: MapGrid) -> Entity {
 }
 
 /// Spawns one aircraft with default glide parameters on map 0.
-pub fn add_aircraft(app: &mut App, state: GliderState, controller: ControllerSpec, health: i32, index: u32) -> Entity {
-    add_aircraft_with(app, state, controller, health, index, GlideParams::default())
+pub fn add_aircraft(
+    app: &mut App,
+    state: GliderState,
+    controller: ControllerSpec,
+    health: i32,
+    index: u32,
+) -> Entity {
+    add_aircraft_with(
+        app,
+        state,
+        controller,
+        health,
+        index,
+        GlideParams::default(),
+    )
 }
 
 /// Spawns one aircraft with the given glide parameters on map 0.
