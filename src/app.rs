@@ -13,7 +13,10 @@ use crate::plugins::ControllerPlugins;
 use crate::results::{RunReport, collect_report};
 use crate::scenario::{Scenario, ScenarioError, spawn_scenario};
 use crate::sim::{SimConfig, SimPlugin, SimStatus};
-use bevy_app::{App, AppExit, PluginGroup, PluginGroupBuilder, TaskPoolOptions, TaskPoolPlugin};
+use bevy_app::{
+    App, AppExit, PluginGroup, PluginGroupBuilder, TaskPoolOptions, TaskPoolPlugin,
+    TaskPoolThreadAssignmentPolicy,
+};
 
 /// The whole engine as a plugin group.
 pub struct DeadstickPlugins {
@@ -25,7 +28,7 @@ impl PluginGroup for DeadstickPlugins {
     fn build(self) -> PluginGroupBuilder {
         PluginGroupBuilder::start::<Self>()
             .add(TaskPoolPlugin {
-                task_pool_options: TaskPoolOptions::with_num_threads(self.sim.threads.max(1)),
+                task_pool_options: pool_options(self.sim.threads.max(1)),
             })
             .add(SimPlugin::with_config(self.sim))
             .add(AircraftPlugin)
@@ -33,6 +36,25 @@ impl PluginGroup for DeadstickPlugins {
             .add(HealthPlugin)
             .add(EpisodePlugin)
             .add_group(ControllerPlugins)
+    }
+}
+
+/// Task pools with exactly `threads` compute threads (the simulation does no I/O or async work
+/// on the pools, so those get one thread each beside them).
+pub fn pool_options(threads: usize) -> TaskPoolOptions {
+    let one = |min: usize| TaskPoolThreadAssignmentPolicy {
+        min_threads: min,
+        max_threads: min,
+        percent: 1.0,
+        on_thread_spawn: None,
+        on_thread_destroy: None,
+    };
+    TaskPoolOptions {
+        min_total_threads: threads + 2,
+        max_total_threads: threads + 2,
+        io: one(1),
+        async_compute: one(1),
+        compute: one(threads),
     }
 }
 

@@ -107,6 +107,7 @@ pub fn step_slice(
 #[allow(clippy::type_complexity)]
 pub fn integrate_glide(
     clock: Res<SimClock>,
+    status: Res<crate::sim::SimStatus>,
     table: Res<AircraftTable>,
     mut q: Query<
         (&mut GliderState, &ControlInput, &AircraftType, &Surface),
@@ -115,15 +116,23 @@ pub fn integrate_glide(
 ) {
     let dt = clock.dt;
     let table = &table.0[..];
-    match q.contiguous_par_iter_mut() {
-        Ok(it) => it.for_each(|(mut s, u, t, g)| {
+    if status.parallel {
+        if let Ok(it) = q.contiguous_par_iter_mut() {
+            it.for_each(|(mut s, u, t, g)| {
+                step_slice(s.bypass_change_detection(), u, t, g, table, dt)
+            });
+            return;
+        }
+    } else if let Ok(it) = q.contiguous_iter_mut() {
+        for (mut s, u, t, g) in it {
             step_slice(s.bypass_change_detection(), u, t, g, table, dt);
-        }),
-        Err(_) => q.par_iter_mut().for_each(|(mut s, u, t, g)| {
-            let p = &table[t.0 as usize];
-            *s = dynamics::step(&s, u.bank, p, ROLL_FRICTION[(g.0 as usize).min(5)], dt);
-        }),
+        }
+        return;
     }
+    q.par_iter_mut().for_each(|(mut s, u, t, g)| {
+        let p = &table[t.0 as usize];
+        *s = dynamics::step(&s, u.bank, p, ROLL_FRICTION[(g.0 as usize).min(5)], dt);
+    });
 }
 
 /// The components of one aircraft.

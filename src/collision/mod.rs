@@ -132,7 +132,56 @@ pub fn traverse_cells(
     }
 }
 
-/// Detects obstacle and water contacts along each active aircraft's last step.
+/// Checks one aircraft; returns its new surface kind and last-obstacle index.
+#[inline]
+fn check_one(
+    e: Entity,
+    s: &GliderState,
+    map: MapId,
+    grid: &MapGrid,
+    last_obstacle: u32,
+    out: &mut MessageWriter<Collided>,
+) -> (u8, u32) {
+    let kind = grid.data.kinds[grid.cell_clamped(s.pos.x, s.pos.y)];
+    let low = s.pos.z.min(s.prev.z);
+    if low >= grid.data.max_obstacle_height && s.phase == Phase::Flying {
+        return (kind, last_obstacle);
+    }
+    let (z0, z1) = (s.prev.z, s.pos.z);
+    let on_ground = s.phase != Phase::Flying;
+    let mut last = last_obstacle;
+    traverse_cells(grid, s.prev.truncate(), s.pos.truncate(), |cell, t_exit| {
+        // Lowest height inside this tile: the descent is monotone, so at the exit.
+        let z = z0 + (z1 - z0) * t_exit;
+        if on_ground && z <= 0.0 && grid.data.kinds[cell] == TerrainKind::Water as u8 {
+            out.write(Collided {
+                aircraft: e,
+                map,
+                hit: HitKind::Water,
+            });
+        }
+        let oi = grid.data.cell_obstacle[cell];
+        if oi != u32::MAX && oi != last {
+            let o = &grid.data.obstacles[oi as usize];
+            if z < o.height {
+                out.write(Collided {
+                    aircraft: e,
+                    map,
+                    hit: HitKind::Obstacle {
+                        index: oi,
+                        kind: o.kind,
+                    },
+                });
+                last = oi;
+            }
+        }
+    });
+    (kind, last)
+}
+
+/// Detects obstacle and water contacts along each active aircraft's last step, walking the
+/// aircraft table slice by slice.
+#[allow(clippy::type_complexity)]
 pub fn detect_collisions(
     maps: Query<(&MapId, &MapGrid)>,
     mut aircraft: Query<(Entity, &GliderState, &MapId, &mut Surface, &mut Contact), With<Active>>,
@@ -146,48 +195,30 @@ pub fn detect_collisions(
         }
         grids[i] = Some(g);
     }
+    let grid_of = |m: &MapId| grids.get(m.0 as usize).copied().flatten();
+    if let Ok(it) = aircraft.contiguous_iter_mut() {
+        for (es, ss, ms, mut surf, mut cont) in it {
+            let surf = surf.bypass_change_detection();
+            let cont = cont.bypass_change_detection();
+            for i in 0..es.len() {
+                let Some(grid) = grid_of(&ms[i]) else {
+                    continue;
+                };
+                let (k, last) =
+                    check_one(es[i], &ss[i], ms[i], grid, cont[i].last_obstacle, &mut out);
+                surf[i].0 = k;
+                cont[i].last_obstacle = last;
+            }
+        }
+        return;
+    }
     for (e, s, map, mut surface, mut contact) in &mut aircraft {
-        let Some(Some(grid)) = grids.get(map.0 as usize) else {
-            continue;
-        };
-        let kind = grid.data.kinds[grid.cell_clamped(s.pos.x, s.pos.y)];
-        if surface.0 != kind {
-            surface.0 = kind;
+        let Some(grid) = grid_of(map) else { continue };
+        let (k, last) = check_one(e, s, *map, grid, contact.last_obstacle, &mut out);
+        if surface.0 != k {
+            surface.0 = k;
         }
-        let low = s.pos.z.min(s.prev.z);
-        if low >= grid.data.max_obstacle_height && s.phase == Phase::Flying {
-            continue;
-        }
-        let (z0, z1) = (s.prev.z, s.pos.z);
-        let on_ground = s.phase != Phase::Flying;
-        let mut last = contact.last_obstacle;
-        traverse_cells(grid, s.prev.truncate(), s.pos.truncate(), |cell, t_exit| {
-            // Lowest height inside this tile: the descent is monotone, so at the exit.
-            let z = z0 + (z1 - z0) * t_exit;
-            if on_ground && z <= 0.0 && grid.data.kinds[cell] == TerrainKind::Water as u8 {
-                out.write(Collided {
-                    aircraft: e,
-                    map: *map,
-                    hit: HitKind::Water,
-                });
-            }
-            let oi = grid.data.cell_obstacle[cell];
-            if oi != u32::MAX && oi != last {
-                let o = &grid.data.obstacles[oi as usize];
-                if z < o.height {
-                    out.write(Collided {
-                        aircraft: e,
-                        map: *map,
-                        hit: HitKind::Obstacle {
-                            index: oi,
-                            kind: o.kind,
-                        },
-                    });
-                    last = oi;
-                }
-            }
-        });
-        if last != contact.last_obstacle {
+        if contact.last_obstacle != last {
             contact.last_obstacle = last;
         }
     }

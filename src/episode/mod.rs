@@ -113,7 +113,7 @@ pub fn terminate_trials(
         }
     }
     let mut ended = 0usize;
-    for (e, s, h, map, goal) in &q {
+    let mut end = |e: Entity, s: &GliderState, h: &Health, map: &MapId, goal: &Goal| {
         let ext = extent.get(map.0 as usize).copied().unwrap_or_else(|| {
             maps.iter()
                 .find(|(id, _)| **id == *map)
@@ -121,17 +121,16 @@ pub fn terminate_trials(
         });
         let p = s.pos;
         let outcome = if h.hp <= 0 {
-            Some(Outcome::Crashed(h.last_cause.unwrap_or(CrashCause::Damage)))
+            Outcome::Crashed(h.last_cause.unwrap_or(CrashCause::Damage))
         } else if !(p.x >= 0.0 && p.x < ext && p.y >= 0.0 && p.y < ext && p.z <= z_max) {
-            Some(Outcome::OutOfBounds)
+            Outcome::OutOfBounds
         } else if s.phase == Phase::Stopped {
-            Some(Outcome::Landed)
+            Outcome::Landed
         } else if timed_out {
-            Some(Outcome::TimedOut)
+            Outcome::TimedOut
         } else {
-            None
+            return;
         };
-        let Some(outcome) = outcome else { continue };
         let in_field = outcome == Outcome::Landed
             && maps.iter().any(|(id, g)| {
                 *id == *map
@@ -147,6 +146,20 @@ pub fn terminate_trials(
             reward: if outcome == Outcome::Landed { 1.0 } else { 0.0 },
         });
         ended += 1;
+    };
+    match q.contiguous_iter() {
+        Ok(it) => {
+            for (es, ss, hs, ms, gs) in it {
+                for i in 0..es.len() {
+                    end(es[i], &ss[i], &hs[i], &ms[i], &gs[i]);
+                }
+            }
+        }
+        Err(_) => {
+            for (e, s, h, map, goal) in &q {
+                end(e, s, h, map, goal);
+            }
+        }
     }
     status.active -= ended.min(status.active);
     status.ended += ended;

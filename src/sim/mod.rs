@@ -6,15 +6,16 @@
 //! aircraft is still active. Feature plugins only put their systems `.in_set(..)`. The
 //! simulation never reads wall time: every system reads the one [`SimClock`].
 //!
-//! The executor is chosen by [`SimConfig::threads`]: one thread runs the single-threaded
-//! executor (lowest fixed cost per step, which dominates small worlds); more threads run the
-//! multi-threaded one. Per-aircraft work inside systems is parallel either way when the
-//! compute task pool has threads.
+//! The step's sets are a strict chain, so a multi-threaded executor has nothing to overlap and
+//! only adds fixed cost (measured: ~50× slower per step at 100 aircraft on 2 cores). The
+//! schedule therefore always uses the single-threaded executor, and the parallelism lives
+//! inside the per-aircraft systems: they split their work over the compute task pool
+//! ([`SimConfig::threads`]) once the world holds at least [`PAR_THRESHOLD`] active aircraft.
 
 use bevy_app::{App, AppExit, Plugin, Update};
 use bevy_ecs::prelude::*;
 use bevy_ecs::schedule::ScheduleLabel;
-use bevy_ecs::schedule::{MultiThreadedExecutor, SingleThreadedExecutor};
+use bevy_ecs::schedule::SingleThreadedExecutor;
 
 /// The schedule that advances the simulation by one step.
 #[derive(ScheduleLabel, Clone, Debug, PartialEq, Eq, Hash)]
@@ -82,9 +83,15 @@ impl Default for SimConfig {
     }
 }
 
+/// Below this many active aircraft, per-aircraft systems run serially (task dispatch costs
+/// more than it saves).
+pub const PAR_THRESHOLD: usize = 8192;
+
 /// Live counts kept by spawning and termination (no per-step scan of the world).
 #[derive(Resource, Clone, Copy, Debug, Default, PartialEq, Eq)]
 pub struct SimStatus {
+    /// Whether per-aircraft systems should split their work over threads this step.
+    pub parallel: bool,
     /// Aircraft still flying or rolling.
     pub active: usize,
     /// Aircraft whose trial has ended.
@@ -109,11 +116,7 @@ impl Plugin for SimPlugin {
     fn build(&self, app: &mut App) {
         let cfg = self.config.clone();
         let mut schedule = Schedule::new(SimSchedule);
-        if cfg.threads <= 1 {
-            schedule.set_executor(SingleThreadedExecutor::new());
-        } else {
-            schedule.set_executor(MultiThreadedExecutor::new());
-        }
+        schedule.set_executor(SingleThreadedExecutor::new());
         schedule.configure_sets(
             (
                 SimSystems::Spawn,
@@ -141,9 +144,17 @@ impl Plugin for SimPlugin {
 }
 
 /// Advances the clock at the end of every step.
-pub fn advance_clock(mut clock: ResMut<SimClock>) {
+pub fn advance_clock(
+    mut clock: ResMut<SimClock>,
+    cfg: Res<SimConfig>,
+    mut status: ResMut<SimStatus>,
+) {
     clock.step += 1;
     clock.t += clock.dt as f64;
+    let par = cfg.threads > 1 && status.active >= PAR_THRESHOLD;
+    if status.parallel != par {
+        status.parallel = par;
+    }
 }
 
 /// Runs the step schedule `steps_per_update` times while aircraft are active.
