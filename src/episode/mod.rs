@@ -106,19 +106,18 @@ pub fn terminate_trials(
     let steps = clock.step + 1;
     let timed_out = steps >= cfg.max_steps;
     let z_max = cfg.z_max;
-    let mut extent = [f32::INFINITY; 8];
+    let mut grids: Vec<Option<&MapGrid>> = Vec::new();
     for (id, g) in &maps {
-        if (id.0 as usize) < extent.len() {
-            extent[id.0 as usize] = g.extent;
+        let i = id.0 as usize;
+        if grids.len() <= i {
+            grids.resize(i + 1, None);
         }
+        grids[i] = Some(g);
     }
     let mut ended = 0usize;
     let mut end = |e: Entity, s: &GliderState, h: &Health, map: &MapId, goal: &Goal| {
-        let ext = extent.get(map.0 as usize).copied().unwrap_or_else(|| {
-            maps.iter()
-                .find(|(id, _)| **id == *map)
-                .map_or(f32::INFINITY, |(_, g)| g.extent)
-        });
+        let grid = grids.get(map.0 as usize).copied().flatten();
+        let ext = grid.map_or(f32::INFINITY, |g| g.extent);
         let p = s.pos;
         let outcome = if h.hp <= 0 {
             Outcome::Crashed(h.last_cause.unwrap_or(CrashCause::Damage))
@@ -132,10 +131,8 @@ pub fn terminate_trials(
             return;
         };
         let in_field = outcome == Outcome::Landed
-            && maps.iter().any(|(id, g)| {
-                *id == *map
-                    && g.field_at(p.x, p.y) == goal.field
-                    && g.kind_at(p.x, p.y) == TerrainKind::Grass
+            && grid.is_some_and(|g| {
+                g.field_at(p.x, p.y) == goal.field && g.kind_at(p.x, p.y) == TerrainKind::Grass
             });
         commands.entity(e).remove::<Active>().insert(OutcomeRecord {
             outcome,

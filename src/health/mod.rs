@@ -82,7 +82,13 @@ pub fn apply_damage(
                 kind: ObstacleKind::Crop,
             } => {
                 let gone = match shared.as_deref_mut() {
-                    Some(s) => !s.0.insert((c.map.0, index)),
+                    Some(s) => {
+                        let gone = !s.0.insert((c.map.0, index));
+                        if !gone {
+                            crops.0.push(index);
+                        }
+                        gone
+                    }
                     None => {
                         if crops.0.contains(&index) {
                             true
