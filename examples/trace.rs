@@ -30,9 +30,14 @@ fn main() {
     loop {
         app.update();
         let w = app.world_mut();
-        let mut q = w.query::<(&AircraftId, &GliderState, Option<&OutcomeRecord>)>();
+        let mut q = w.query::<(
+            &AircraftId,
+            deadstick::aircraft::KinematicsQuery,
+            Option<&OutcomeRecord>,
+        )>();
         let step = w.resource::<SimClock>().step;
-        for (id, st, rec) in q.iter(w) {
+        for (id, k, rec) in q.iter(w) {
+            let st = deadstick::aircraft::glider_state(k);
             if id.group == group && id.index == index {
                 println!(
                     "{} {:.0} {:.0} {:.0} {:.0} {:.1} {:?} {:?}",

@@ -2,9 +2,11 @@
 //! the ECS schedule or by a hand-written struct-of-arrays loop with the same kernel and the
 //! same terrain look-ups. Public so `benches/` and the tests share one definition.
 
-use crate::aircraft::dynamics::{GlideParams, GliderState, clamp_bank, fly};
+use crate::aircraft::dynamics::{GlideParams, GliderState, Phase};
+use crate::aircraft::lanes::{self, LaneCtx, Lanes};
 use crate::aircraft::{
-    AircraftId, AircraftSpawn, AircraftTable, AircraftType, Goal, spawn_aircraft,
+    AircraftId, AircraftSpawn, AircraftTable, AircraftType, ControlInput, GlideAux, Goal,
+    StepFlags, Surface, spawn_aircraft,
 };
 use crate::app::DeadstickPlugins;
 use crate::scenario::ControllerSpec;
@@ -93,7 +95,8 @@ pub fn ecs_steps(app: &mut App, steps: usize) {
     }
 }
 
-/// The same fleet as plain arrays: the hand-written baseline.
+/// The same fleet as plain arrays: the hand-written baseline. It runs the very batch kernel
+/// the ECS runs ([`lanes::advance`]: glide step, tile look-up, bounds check), on `Vec`s.
 pub struct SoaFleet {
     /// East, m.
     pub x: Vec<f32>,
@@ -102,17 +105,19 @@ pub struct SoaFleet {
     /// Up, m.
     pub z: Vec<f32>,
     /// cos θ.
-    pub cx: Vec<f32>,
+    pub dx: Vec<f32>,
     /// sin θ.
-    pub sy: Vec<f32>,
-    /// Bank command, rad.
-    pub bank: Vec<f32>,
+    pub dy: Vec<f32>,
+    /// Phase.
+    pub phase: Vec<Phase>,
+    /// Scalar-kernel state.
+    pub aux: Vec<GlideAux>,
+    /// Bank commands, rad.
+    pub cmd: Vec<ControlInput>,
     /// Terrain under each aircraft.
-    pub surface: Vec<u8>,
-    /// Still flying (f_constr holds).
-    pub alive: Vec<bool>,
-    /// Below the tallest obstacle (would need the swept check).
-    pub low: Vec<bool>,
+    pub surface: Vec<Surface>,
+    /// Step flags.
+    pub flags: Vec<StepFlags>,
 }
 
 impl SoaFleet {
@@ -123,47 +128,47 @@ impl SoaFleet {
             x: f.iter().map(|a| a.0.pos.x).collect(),
             y: f.iter().map(|a| a.0.pos.y).collect(),
             z: f.iter().map(|a| a.0.pos.z).collect(),
-            cx: f.iter().map(|a| a.0.dir.x).collect(),
-            sy: f.iter().map(|a| a.0.dir.y).collect(),
-            bank: f.iter().map(|a| a.1.to_radians()).collect(),
-            surface: vec![0; n],
-            alive: vec![true; n],
-            low: vec![false; n],
+            dx: f.iter().map(|a| a.0.dir.x).collect(),
+            dy: f.iter().map(|a| a.0.dir.y).collect(),
+            phase: vec![Phase::Flying; n],
+            aux: vec![GlideAux::default(); n],
+            cmd: f
+                .iter()
+                .map(|a| ControlInput {
+                    bank: a.1.to_radians(),
+                })
+                .collect(),
+            surface: vec![Surface(0); n],
+            flags: vec![StepFlags(0); n],
         }
     }
 
-    /// One step: clamp, kernel, tile look-up, f_constr — what the ECS step does per aircraft.
+    /// One step of the whole fleet.
     pub fn step(&mut self, grid: &MapGrid, p: &GlideParams, dt: f32, z_max: f32) {
-        let n = self.x.len();
-        let ext = grid.extent;
-        let hmax = grid.data.max_obstacle_height;
-        let (x, y, z, cx, sy) = (
-            &mut self.x[..n],
-            &mut self.y[..n],
-            &mut self.z[..n],
-            &mut self.cx[..n],
-            &mut self.sy[..n],
+        let ctx = LaneCtx {
+            params: p,
+            dt,
+            ceiling: grid.data.max_obstacle_height,
+            extent: grid.extent,
+            z_max,
+            kinds: &grid.kinds_wide,
+            size: grid.size,
+            inv_tile: grid.inv_tile,
+        };
+        lanes::advance(
+            &ctx,
+            Lanes {
+                x: &mut self.x,
+                y: &mut self.y,
+                z: &mut self.z,
+                dx: &mut self.dx,
+                dy: &mut self.dy,
+                phase: &mut self.phase,
+                aux: &mut self.aux,
+                cmd: &self.cmd,
+                surface: &mut self.surface,
+                flags: &mut self.flags,
+            },
         );
-        let (bank, surface, alive, low) = (
-            &self.bank[..n],
-            &mut self.surface[..n],
-            &mut self.alive[..n],
-            &mut self.low[..n],
-        );
-        for i in 0..n {
-            if !alive[i] {
-                continue;
-            }
-            let b = clamp_bank(bank[i], p.bank_limit);
-            let (nx, ny, nz, ncx, nsy) = fly(x[i], y[i], z[i], cx[i], sy[i], b, p, dt);
-            x[i] = nx;
-            y[i] = ny;
-            z[i] = nz;
-            cx[i] = ncx;
-            sy[i] = nsy;
-            surface[i] = grid.data.kinds[grid.cell_clamped(nx, ny)];
-            low[i] = nz < hmax;
-            alive[i] = nx >= 0.0 && nx < ext && ny >= 0.0 && ny < ext && nz > 0.0 && nz <= z_max;
-        }
     }
 }

@@ -5,8 +5,7 @@
 //! thread counts), so the same scenario and seed give byte-identical files whatever the
 //! thread count.
 
-use crate::aircraft::dynamics::GliderState;
-use crate::aircraft::{AircraftId, Goal};
+use crate::aircraft::{AircraftId, Goal, KinematicsQuery, glider_state};
 use crate::episode::{CrashCause, Outcome, OutcomeRecord};
 use crate::scenario::Scenario;
 use bevy_ecs::prelude::*;
@@ -87,10 +86,11 @@ pub struct RunReport {
 
 /// Gathers the outcome of every aircraft in the world.
 pub fn collect_report(world: &mut World, s: &Scenario) -> RunReport {
-    let mut q = world.query::<(&AircraftId, &Goal, Option<&OutcomeRecord>, &GliderState)>();
+    let mut q = world.query::<(&AircraftId, &Goal, Option<&OutcomeRecord>, KinematicsQuery)>();
     let mut rows: Vec<(AircraftId, AircraftResult)> = q
         .iter(world)
-        .map(|(id, goal, rec, st)| {
+        .map(|(id, goal, rec, k)| {
+            let st = glider_state(k);
             let g = &s.groups[id.group as usize];
             let mi = s.map_index(g).unwrap_or(0);
             let start = crate::scenario::spawn_start(

@@ -157,6 +157,15 @@ fn touching_down_in_water_is_a_crash_but_flying_over_it_is_fine() {
             grid.data.kinds[(y * size + x) as usize] = TerrainKind::Water as u8;
         }
     }
+    let grid = MapGrid::new(
+        "water",
+        0,
+        &deadstick::terrain::TerrainParams {
+            size,
+            ..Default::default()
+        },
+        grid.data,
+    );
     let mut app = test_app(500);
     add_map(&mut app, grid);
     let wet = add_aircraft(&mut app, east(100.0, 200.0, 5.0), LEVEL, 3, 0);
@@ -214,7 +223,7 @@ fn the_step_limit_times_out_and_ended_aircraft_stop_moving() {
     let r = outcome(&app, a);
     assert_eq!(r.outcome, Outcome::TimedOut);
     assert_eq!(r.steps, 5);
-    let s = *app.world().get::<GliderState>(a).expect("state");
+    let s = state_of(&mut app, a);
     assert_eq!(s.pos, r.stop, "no system moves an ended aircraft");
     assert!((800.0 - s.pos.z - 5.0 * 3.85).abs() < 1e-3);
 }

@@ -130,3 +130,88 @@ proptest! {
         prop_assert!(err < 2e-3, "heading error {}", err);
     }
 }
+
+/// The batch kernel (vectorised lanes plus scalar fix-ups) gives exactly what the scalar
+/// kernel gives, aircraft by aircraft, through touchdown and roll-out.
+#[test]
+fn batch_lanes_match_the_scalar_kernel() {
+    use deadstick::aircraft::lanes::{LOW, LaneCtx, Lanes, OUT, STOPPED, advance};
+    use deadstick::aircraft::{ControlInput, GlideAux, StepFlags, Surface};
+    let p = GlideParams::default();
+    let n = 64;
+    let size = 64u32;
+    let kinds: Vec<u32> = (0..size * size).map(|i| i % 5).collect();
+    let ctx = LaneCtx {
+        params: &p,
+        dt: 1.0,
+        ceiling: 12.0,
+        extent: size as f32 * 16.0,
+        z_max: 1024.0,
+        kinds: &kinds,
+        size,
+        inv_tile: 1.0 / 16.0,
+    };
+    let mut scalar: Vec<GliderState> = (0..n)
+        .map(|i| {
+            GliderState::new(
+                Vec3::new(100.0 + 13.0 * i as f32, 500.0, 2.0 + 9.0 * i as f32),
+                0.1 * i as f32,
+            )
+        })
+        .collect();
+    let cmd: Vec<ControlInput> = (0..n)
+        .map(|i| ControlInput {
+            bank: (i as f32 - 30.0) * 0.03,
+        })
+        .collect();
+    let mut x: Vec<f32> = scalar.iter().map(|s| s.pos.x).collect();
+    let mut y: Vec<f32> = scalar.iter().map(|s| s.pos.y).collect();
+    let mut z: Vec<f32> = scalar.iter().map(|s| s.pos.z).collect();
+    let mut dx: Vec<f32> = scalar.iter().map(|s| s.dir.x).collect();
+    let mut dy: Vec<f32> = scalar.iter().map(|s| s.dir.y).collect();
+    let mut phase = vec![Phase::Flying; n];
+    let mut aux = vec![GlideAux::default(); n];
+    let mut surface = vec![Surface(0); n];
+    let mut flags = vec![StepFlags(0); n];
+    let mut seen_low = false;
+    for _ in 0..200 {
+        let frictions: Vec<f32> = surface
+            .iter()
+            .map(|s| deadstick::terrain::ROLL_FRICTION[s.0 as usize])
+            .collect();
+        advance(
+            &ctx,
+            Lanes {
+                x: &mut x,
+                y: &mut y,
+                z: &mut z,
+                dx: &mut dx,
+                dy: &mut dy,
+                phase: &mut phase,
+                aux: &mut aux,
+                cmd: &cmd,
+                surface: &mut surface,
+                flags: &mut flags,
+            },
+        );
+        for i in 0..n {
+            scalar[i] = step(&scalar[i], cmd[i].bank, &p, frictions[i], 1.0);
+            let s = scalar[i];
+            assert_eq!(
+                (x[i], y[i], z[i], dx[i], dy[i], phase[i]),
+                (s.pos.x, s.pos.y, s.pos.z, s.dir.x, s.dir.y, s.phase),
+                "aircraft {i}"
+            );
+            let f = flags[i].0;
+            assert_eq!(f & STOPPED != 0, s.phase == Phase::Stopped);
+            let out =
+                !(s.pos.x >= 0.0 && s.pos.x < ctx.extent && s.pos.y >= 0.0 && s.pos.y < ctx.extent);
+            assert_eq!(f & OUT != 0, out, "aircraft {i}");
+            if s.phase != Phase::Flying {
+                assert!(f & LOW != 0);
+                seen_low = true;
+            }
+        }
+    }
+    assert!(seen_low);
+}

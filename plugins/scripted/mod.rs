@@ -22,7 +22,7 @@
 //! Steering turns a desired heading into bank with a first-order heading loop
 //! (bank = heading error / (τ c_φ), clamped).
 
-use crate::aircraft::AircraftId;
+use crate::aircraft::{AircraftId, KinematicsQuery, glider_state};
 use crate::prelude::*;
 use crate::scenario::ScriptedConfig;
 use std::collections::HashMap;
@@ -327,7 +327,7 @@ pub fn fly_scripted(
     table: Res<AircraftTable>,
     mut q: Query<
         (
-            &GliderState,
+            KinematicsQuery,
             &AircraftType,
             &mut ScriptedGlide,
             &mut ControlInput,
@@ -336,11 +336,12 @@ pub fn fly_scripted(
     >,
 ) {
     let table = &table.0;
-    q.par_iter_mut().for_each(|(s, ty, mut c, mut input)| {
+    q.par_iter_mut().for_each(|(k, ty, mut c, mut input)| {
+        let s = glider_state(k);
         if s.phase != Phase::Flying {
             return;
         }
-        let (bank, mode, side) = scripted_bank(s, &c, &table[ty.0 as usize]);
+        let (bank, mode, side) = scripted_bank(&s, &c, &table[ty.0 as usize]);
         input.bank = bank;
         if c.mode != mode || c.side != side {
             c.mode = mode;

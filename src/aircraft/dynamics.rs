@@ -18,7 +18,18 @@ use glam::{Vec2, Vec3};
 use serde::{Deserialize, Serialize};
 
 /// Flight phase of an aircraft.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize, Default)]
+#[derive(
+    bevy_ecs::component::Component,
+    Clone,
+    Copy,
+    Debug,
+    PartialEq,
+    Eq,
+    Hash,
+    Serialize,
+    Deserialize,
+    Default,
+)]
 #[repr(u8)]
 pub enum Phase {
     /// Airborne, gliding.
@@ -90,8 +101,10 @@ impl GlideParams {
     }
 }
 
-/// Kinematic state of one aircraft: the ECS component and the kernel's data.
-#[derive(bevy_ecs::component::Component, Clone, Copy, Debug, PartialEq, Default)]
+/// Kinematic state of one aircraft: the kernel's data. In the ECS it is spread over
+/// struct-of-arrays columns (see [`crate::aircraft`]); [`crate::aircraft::glider_state`]
+/// assembles it back.
+#[derive(Clone, Copy, Debug, PartialEq, Default)]
 #[repr(C)]
 pub struct GliderState {
     /// Position (east, north, up), m.
@@ -136,18 +149,15 @@ pub fn sin_cos_small(a: f32) -> (f32, f32) {
     (s, c)
 }
 
-/// Clamps a commanded bank to the limit; a non-finite command counts as wings level.
+/// Clamps a commanded bank to the limit; NaN counts as wings level (branch-free).
 #[inline(always)]
 pub fn clamp_bank(cmd: f32, limit: f32) -> f32 {
-    if cmd.is_finite() {
-        cmd.clamp(-limit, limit)
-    } else {
-        0.0
-    }
+    let c = cmd.max(-limit).min(limit);
+    if cmd.is_nan() { 0.0 } else { c }
 }
 
-/// One airborne step on scalars (shared by [`step`] and the struct-of-arrays harness).
-/// Returns the new (x, y, z, dir_x, dir_y) for an already clamped bank.
+/// One airborne step on scalars. Returns the new (x, y, z, dir_x, dir_y) for an already
+/// clamped bank. Dispatches to [`fly_small`] when it applies, so both give identical results.
 #[inline(always)]
 #[allow(clippy::too_many_arguments)]
 pub fn fly(
@@ -160,6 +170,10 @@ pub fn fly(
     p: &GlideParams,
     dt: f32,
 ) -> (f32, f32, f32, f32, f32) {
+    let turn = p.c_phi * bank * dt;
+    if p.sink_model == SinkModel::Constant && turn.abs() <= 0.5 {
+        return fly_small(x, y, z, cx, sy, bank, p, dt);
+    }
     let sink = match p.sink_model {
         SinkModel::Constant => p.sink_rate,
         SinkModel::LoadFactor => {
@@ -167,15 +181,49 @@ pub fn fly(
             p.sink_rate / (c * c.sqrt())
         }
     };
-    let nx = x + (p.airspeed * cx + p.wind.x) * dt;
-    let ny = y + (p.airspeed * sy + p.wind.y) * dt;
-    let nz = z - sink * dt;
-    let turn = p.c_phi * bank * dt;
     let (s, c) = if turn.abs() <= 0.5 {
         sin_cos_small(turn)
     } else {
         turn.sin_cos()
     };
+    rotate_and_move(x, y, z, cx, sy, sink, s, c, p, dt)
+}
+
+/// The airborne step for the common case — constant sink, per-step turn of at most 0.5 rad —
+/// with no branch and no libm call, so a loop of it vectorises.
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+pub fn fly_small(
+    x: f32,
+    y: f32,
+    z: f32,
+    cx: f32,
+    sy: f32,
+    bank: f32,
+    p: &GlideParams,
+    dt: f32,
+) -> (f32, f32, f32, f32, f32) {
+    let (s, c) = sin_cos_small(p.c_phi * bank * dt);
+    rotate_and_move(x, y, z, cx, sy, p.sink_rate, s, c, p, dt)
+}
+
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+fn rotate_and_move(
+    x: f32,
+    y: f32,
+    z: f32,
+    cx: f32,
+    sy: f32,
+    sink: f32,
+    s: f32,
+    c: f32,
+    p: &GlideParams,
+    dt: f32,
+) -> (f32, f32, f32, f32, f32) {
+    let nx = x + (p.airspeed * cx + p.wind.x) * dt;
+    let ny = y + (p.airspeed * sy + p.wind.y) * dt;
+    let nz = z - sink * dt;
     let rx = cx * c - sy * s;
     let ry = sy * c + cx * s;
     // One Newton step towards unit length keeps the heading vector normalised.

@@ -1,27 +1,126 @@
 //! Aircraft: components and the dynamics system.
 //!
-//! [`AircraftPlugin`] puts [`integrate_glide`] in [`SimSystems::Dynamics`]. It walks the
-//! aircraft table by table with bevy's contiguous (slice) iteration, in parallel on the
-//! compute task pool, and applies the pure kernel [`dynamics::step`] to each active aircraft.
-//! Glide parameters are shared per aircraft type: each aircraft holds an [`AircraftType`]
-//! index into the [`AircraftTable`] resource, which keeps the hot component small.
+//! [`AircraftPlugin`] puts [`integrate_glide`] in [`SimSystems::Dynamics`].
 //!
-//! Components: [`GliderState`](dynamics::GliderState) (kinematics), [`ControlInput`] (the
-//! controller's bank command), [`AircraftType`], [`Surface`] (terrain under the aircraft, set
-//! by collision), [`Goal`], [`AircraftId`], [`AircraftRng`] and the [`Active`] marker that is
-//! removed when the aircraft's trial ends.
+//! The kinematic state lives in struct-of-arrays columns — one component per hot scalar:
+//! [`PosX`], [`PosY`], [`PosZ`], [`DirX`], [`DirY`] (unit heading vector), plus the flight
+//! [`Phase`](dynamics::Phase) and the rarely touched [`GlideAux`] — so that bevy's contiguous
+//! iteration hands the dynamics system plain `f32` slices that the batch kernel
+//! ([`lanes::advance`]) vectorises. [`glider_state`] assembles the same data into the
+//! kernel's [`GliderState`] for anyone who wants one aircraft (controllers, tests, planners).
+//!
+//! The dynamics pass also classifies each aircraft in [`StepFlags`] (near the ground, out of
+//! bounds, stopped), so the collision and termination passes only touch the few that need
+//! them. Glide parameters are shared per aircraft type: each aircraft holds an
+//! [`AircraftType`] index into the [`AircraftTable`] resource.
+//!
+//! Other components: [`ControlInput`] (the controller's bank command), [`Surface`] (terrain
+//! under the aircraft), [`Goal`], [`AircraftId`], [`AircraftRng`] and the [`Active`] marker
+//! that is removed when the aircraft's trial ends.
 
 pub mod dynamics;
+pub mod lanes;
 
-use crate::sim::{SimClock, SimSystems};
-use crate::terrain::{MapId, ROLL_FRICTION};
+use crate::sim::{SimClock, SimConfig, SimSystems};
+use crate::terrain::{MapGrid, MapId};
 use bevy_app::{App, Plugin};
 use bevy_ecs::prelude::*;
-use dynamics::{GlideParams, GliderState};
-use glam::Vec2;
+use dynamics::{GlideParams, GliderState, Phase};
+use glam::{Vec2, Vec3};
+
+/// East position, m.
+#[derive(Component, Clone, Copy, Debug, Default, PartialEq)]
+#[repr(transparent)]
+pub struct PosX(pub f32);
+/// North position, m.
+#[derive(Component, Clone, Copy, Debug, Default, PartialEq)]
+#[repr(transparent)]
+pub struct PosY(pub f32);
+/// Height above ground, m.
+#[derive(Component, Clone, Copy, Debug, Default, PartialEq)]
+#[repr(transparent)]
+pub struct PosZ(pub f32);
+/// cos θ of the heading.
+#[derive(Component, Clone, Copy, Debug, Default, PartialEq)]
+#[repr(transparent)]
+pub struct DirX(pub f32);
+/// sin θ of the heading.
+#[derive(Component, Clone, Copy, Debug, Default, PartialEq)]
+#[repr(transparent)]
+pub struct DirY(pub f32);
+
+/// State that only the scalar kernel keeps up to date: valid for aircraft near the ground
+/// ([`lanes::LOW`]) and for all aircraft on the ground.
+#[derive(Component, Clone, Copy, Debug, Default, PartialEq)]
+pub struct GlideAux {
+    /// Position at the start of the last step (the swept segment for collisions).
+    pub prev: Vec3,
+    /// Ground speed while rolling, m/s.
+    pub speed: f32,
+    /// Bank applied during the last scalar step, rad.
+    pub bank: f32,
+}
+
+/// Classification of the aircraft by the last dynamics pass (bits of [`lanes`]).
+#[derive(Component, Clone, Copy, Debug, Default, PartialEq, Eq)]
+#[repr(transparent)]
+pub struct StepFlags(pub u8);
+
+/// The read-only columns that make up an aircraft's kinematic state.
+pub type KinematicsQuery = (
+    &'static PosX,
+    &'static PosY,
+    &'static PosZ,
+    &'static DirX,
+    &'static DirY,
+    &'static Phase,
+    &'static GlideAux,
+);
+
+/// The kinematic columns of one aircraft (one item of [`KinematicsQuery`]).
+pub type Kinematics<'a> = (
+    &'a PosX,
+    &'a PosY,
+    &'a PosZ,
+    &'a DirX,
+    &'a DirY,
+    &'a Phase,
+    &'a GlideAux,
+);
+
+/// Assembles the kernel's [`GliderState`] from an aircraft's columns.
+#[inline]
+pub fn glider_state(k: Kinematics) -> GliderState {
+    GliderState {
+        pos: Vec3::new(k.0.0, k.1.0, k.2.0),
+        dir: Vec2::new(k.3.0, k.4.0),
+        prev: k.6.prev,
+        bank: k.6.bank,
+        speed: k.6.speed,
+        phase: *k.5,
+    }
+}
+
+/// The columns of a state, to insert or spawn.
+pub fn kinematics_bundle(s: &GliderState) -> (PosX, PosY, PosZ, DirX, DirY, Phase, GlideAux) {
+    (
+        PosX(s.pos.x),
+        PosY(s.pos.y),
+        PosZ(s.pos.z),
+        DirX(s.dir.x),
+        DirY(s.dir.y),
+        s.phase,
+        GlideAux {
+            prev: s.prev,
+            speed: s.speed,
+            bank: s.bank,
+        },
+    )
+}
 
 /// The bank command a controller writes each step, rad (clamped by the dynamics).
 #[derive(Component, Clone, Copy, Debug, Default, PartialEq)]
+#[repr(transparent)]
 pub struct ControlInput {
     /// Commanded bank, rad (positive turns towards +θ, i.e. left/counter-clockwise).
     pub bank: f32,
@@ -35,8 +134,9 @@ pub struct AircraftType(pub u16);
 #[derive(Resource, Clone, Debug, Default)]
 pub struct AircraftTable(pub Vec<GlideParams>);
 
-/// Terrain kind under the aircraft after the last collision pass (`TerrainKind as u8`).
+/// Terrain kind under the aircraft after the last dynamics pass (`TerrainKind as u8`).
 #[derive(Component, Clone, Copy, Debug, Default, PartialEq, Eq)]
+#[repr(transparent)]
 pub struct Surface(pub u8);
 
 /// Marker: the aircraft's trial is still running.
@@ -80,65 +180,219 @@ impl Plugin for AircraftPlugin {
     }
 }
 
-/// Applies [`dynamics::step`] to a slice of aircraft of one table.
-#[inline]
-pub fn step_slice(
-    states: &mut [GliderState],
-    inputs: &[ControlInput],
-    types: &[AircraftType],
-    surfaces: &[Surface],
-    table: &[GlideParams],
-    dt: f32,
+/// The columns the dynamics pass reads and writes.
+pub type DynamicsQuery = (
+    &'static mut PosX,
+    &'static mut PosY,
+    &'static mut PosZ,
+    &'static mut DirX,
+    &'static mut DirY,
+    &'static mut Phase,
+    &'static mut GlideAux,
+    &'static ControlInput,
+    &'static AircraftType,
+    &'static MapId,
+    &'static mut Surface,
+    &'static mut StepFlags,
+);
+
+/// Steps every active aircraft: table by table, in runs of one aircraft type on one map, with
+/// the batch kernel [`lanes::advance`] (in parallel over tables and chunks when the world is
+/// large).
+pub fn integrate_glide(
+    clock: Res<SimClock>,
+    cfg: Res<SimConfig>,
+    status: Res<crate::sim::SimStatus>,
+    summary: Res<crate::sim::StepSummary>,
+    table: Res<AircraftTable>,
+    maps: Query<(&MapId, &MapGrid)>,
+    mut q: Query<DynamicsQuery, With<Active>>,
 ) {
-    if table.len() == 1 {
-        let p = &table[0];
-        for ((s, u), g) in states.iter_mut().zip(inputs).zip(surfaces) {
-            *s = dynamics::step(s, u.bank, p, ROLL_FRICTION[(g.0 as usize).min(5)], dt);
+    let mut grids: Vec<Option<&MapGrid>> = Vec::new();
+    for (id, g) in &maps {
+        let i = id.0 as usize;
+        if grids.len() <= i {
+            grids.resize(i + 1, None);
         }
+        grids[i] = Some(g);
+    }
+    let (dt, z_max, table) = (clock.dt, cfg.z_max, &table.0[..]);
+    summary.clear();
+    let summary = &*summary;
+    let run = |cols: DynamicsCols| summary.add(advance_runs(cols, &grids, table, dt, z_max));
+    if status.parallel {
+        let Ok(it) = q.contiguous_par_iter_mut() else {
+            unreachable!("aircraft components are table-stored, so the query is dense")
+        };
+        it.for_each(|c| run(split(c)));
     } else {
-        for (((s, u), t), g) in states.iter_mut().zip(inputs).zip(types).zip(surfaces) {
-            let p = &table[t.0 as usize];
-            *s = dynamics::step(s, u.bank, p, ROLL_FRICTION[(g.0 as usize).min(5)], dt);
+        let Ok(it) = q.contiguous_iter_mut() else {
+            unreachable!("aircraft components are table-stored, so the query is dense")
+        };
+        for c in it {
+            run(split(c));
         }
     }
 }
 
-/// Steps every active aircraft with the glide kernel (parallel, slice by slice).
-#[allow(clippy::type_complexity)]
-pub fn integrate_glide(
-    clock: Res<SimClock>,
-    status: Res<crate::sim::SimStatus>,
-    table: Res<AircraftTable>,
-    mut q: Query<
-        (&mut GliderState, &ControlInput, &AircraftType, &Surface),
-        (With<Active>, With<MapId>),
-    >,
-) {
-    let dt = clock.dt;
-    let table = &table.0[..];
-    if status.parallel {
-        if let Ok(it) = q.contiguous_par_iter_mut() {
-            it.for_each(|(mut s, u, t, g)| {
-                step_slice(s.bypass_change_detection(), u, t, g, table, dt)
-            });
-            return;
+type DynamicsItem<'w> = <DynamicsQuery as bevy_ecs::query::ContiguousQueryData>::Contiguous<'w, 'w>;
+
+/// Plain slices of one table's dynamics columns.
+pub struct DynamicsCols<'a> {
+    x: &'a mut [PosX],
+    y: &'a mut [PosY],
+    z: &'a mut [PosZ],
+    dx: &'a mut [DirX],
+    dy: &'a mut [DirY],
+    phase: &'a mut [Phase],
+    aux: &'a mut [GlideAux],
+    cmd: &'a [ControlInput],
+    ty: &'a [AircraftType],
+    map: &'a [MapId],
+    surface: &'a mut [Surface],
+    flags: &'a mut [StepFlags],
+}
+
+fn split(c: DynamicsItem<'_>) -> DynamicsCols<'_> {
+    let (
+        mut x,
+        mut y,
+        mut z,
+        mut dx,
+        mut dy,
+        mut phase,
+        mut aux,
+        cmd,
+        ty,
+        map,
+        mut surface,
+        mut flags,
+    ) = c;
+    // The kinematic columns change every step; nothing reads their change ticks, so the
+    // per-row tick writes are skipped.
+    let x = x.bypass_change_detection() as *mut [PosX];
+    let y = y.bypass_change_detection() as *mut [PosY];
+    let z = z.bypass_change_detection() as *mut [PosZ];
+    let dx = dx.bypass_change_detection() as *mut [DirX];
+    let dy = dy.bypass_change_detection() as *mut [DirY];
+    let phase = phase.bypass_change_detection() as *mut [Phase];
+    let aux = aux.bypass_change_detection() as *mut [GlideAux];
+    let surface = surface.bypass_change_detection() as *mut [Surface];
+    let flags = flags.bypass_change_detection() as *mut [StepFlags];
+    // SAFETY: each pointer comes from a distinct column slice that the query item borrows
+    // for 'w; the item is consumed here, so the slices are the only access.
+    unsafe {
+        DynamicsCols {
+            x: &mut *x,
+            y: &mut *y,
+            z: &mut *z,
+            dx: &mut *dx,
+            dy: &mut *dy,
+            phase: &mut *phase,
+            aux: &mut *aux,
+            cmd,
+            ty,
+            map,
+            surface: &mut *surface,
+            flags: &mut *flags,
         }
-    } else if let Ok(it) = q.contiguous_iter_mut() {
-        for (mut s, u, t, g) in it {
-            step_slice(s.bypass_change_detection(), u, t, g, table, dt);
-        }
-        return;
     }
-    q.par_iter_mut().for_each(|(mut s, u, t, g)| {
-        let p = &table[t.0 as usize];
-        *s = dynamics::step(&s, u.bank, p, ROLL_FRICTION[(g.0 as usize).min(5)], dt);
-    });
+}
+
+fn cast<A, B>(s: &mut [A]) -> &mut [B] {
+    debug_assert_eq!(std::mem::size_of::<A>(), std::mem::size_of::<B>());
+    // SAFETY: only called with `repr(transparent)` newtypes over B.
+    unsafe { std::slice::from_raw_parts_mut(s.as_mut_ptr() as *mut B, s.len()) }
+}
+
+/// End of the run of equal (type, map) starting at `start`: whole chunks are compared with a
+/// branch-free fold (it vectorises), the exact end is found inside the first unequal chunk.
+fn run_end(ty: &[AircraftType], map: &[MapId], start: usize) -> usize {
+    const CHUNK: usize = 64;
+    let (t, m) = (ty[start].0, map[start].0);
+    let n = ty.len();
+    let mut i = start;
+    while i + CHUNK <= n {
+        let same = ty[i..i + CHUNK]
+            .iter()
+            .zip(&map[i..i + CHUNK])
+            .fold(true, |a, (x, y)| a & (x.0 == t) & (y.0 == m));
+        if !same {
+            break;
+        }
+        i += CHUNK;
+    }
+    while i < n && ty[i].0 == t && map[i].0 == m {
+        i += 1;
+    }
+    i
+}
+
+fn advance_runs(
+    c: DynamicsCols,
+    grids: &[Option<&MapGrid>],
+    table: &[GlideParams],
+    dt: f32,
+    z_max: f32,
+) -> u8 {
+    let mut any = 0u8;
+    let n = c.x.len();
+    let (mut x, mut y, mut z, mut dx, mut dy) = (c.x, c.y, c.z, c.dx, c.dy);
+    let (mut phase, mut aux, mut cmd, mut surface, mut flags) =
+        (c.phase, c.aux, c.cmd, c.surface, c.flags);
+    let mut start = 0;
+    while start < n {
+        let (t, m) = (c.ty[start], c.map[start]);
+        let end = run_end(c.ty, c.map, start);
+        let k = end - start;
+        let (x0, x1) = std::mem::take(&mut x).split_at_mut(k);
+        let (y0, y1) = std::mem::take(&mut y).split_at_mut(k);
+        let (z0, z1) = std::mem::take(&mut z).split_at_mut(k);
+        let (dx0, dx1) = std::mem::take(&mut dx).split_at_mut(k);
+        let (dy0, dy1) = std::mem::take(&mut dy).split_at_mut(k);
+        let (p0, p1) = std::mem::take(&mut phase).split_at_mut(k);
+        let (a0, a1) = std::mem::take(&mut aux).split_at_mut(k);
+        let (c0, c1) = cmd.split_at(k);
+        let (s0, s1) = std::mem::take(&mut surface).split_at_mut(k);
+        let (f0, f1) = std::mem::take(&mut flags).split_at_mut(k);
+        (x, y, z, dx, dy, phase, aux, cmd, surface, flags) =
+            (x1, y1, z1, dx1, dy1, p1, a1, c1, s1, f1);
+        if let Some(Some(grid)) = grids.get(m.0 as usize) {
+            let ctx = lanes::LaneCtx {
+                params: &table[t.0 as usize],
+                dt,
+                ceiling: grid.data.max_obstacle_height,
+                extent: grid.extent,
+                z_max,
+                kinds: &grid.kinds_wide,
+                size: grid.size,
+                inv_tile: grid.inv_tile,
+            };
+            any |= lanes::advance(
+                &ctx,
+                lanes::Lanes {
+                    x: cast(x0),
+                    y: cast(y0),
+                    z: cast(z0),
+                    dx: cast(dx0),
+                    dy: cast(dy0),
+                    phase: p0,
+                    aux: a0,
+                    cmd: c0,
+                    surface: s0,
+                    flags: f0,
+                },
+            );
+        }
+        start = end;
+    }
+    any
 }
 
 /// The components of one aircraft.
 pub type AircraftBundle = (
+    (PosX, PosY, PosZ, DirX, DirY, Phase, GlideAux, StepFlags),
     (
-        GliderState,
         ControlInput,
         AircraftType,
         Surface,
@@ -183,9 +437,10 @@ impl AircraftSpawn {
     /// The aircraft's components.
     pub fn bundle(self) -> AircraftBundle {
         use rand::SeedableRng;
+        let (px, py, pz, dx, dy, ph, aux) = kinematics_bundle(&self.state);
         (
+            (px, py, pz, dx, dy, ph, aux, StepFlags::default()),
             (
-                self.state,
                 ControlInput::default(),
                 self.ty,
                 Surface(self.surface),

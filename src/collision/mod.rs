@@ -1,19 +1,20 @@
 //! Collision: swept obstacle and water contacts.
 //!
-//! [`CollisionPlugin`] puts [`detect_collisions`] in [`SimSystems::Collision`]. For each active
-//! aircraft it records the terrain kind under it ([`Surface`], used for the roll deceleration)
-//! and, only when the aircraft is below the tallest obstacle of its map, walks every tile the
-//! last step's segment crossed (an exact grid traversal, so a 35 m step never tunnels through
+//! [`CollisionPlugin`] puts [`detect_collisions`] in [`SimSystems::Collision`]. It visits only
+//! the aircraft the dynamics pass flagged [`LOW`] (below the tallest obstacle of their map, or
+//! on the ground) and walks every tile the last step's segment crossed (an exact grid traversal, so a 35 m step never tunnels through
 //! a 16 m tile). An obstacle is hit when the aircraft is in its tile below its height; water is
 //! hit when the aircraft is on the ground (touchdown or roll) in a water tile. Each hit is a
 //! [`Collided`] message for the damage system. Flying over water or obstacles is fine.
 
-use crate::aircraft::dynamics::{GliderState, Phase};
-use crate::aircraft::{Active, Surface};
+use crate::aircraft::dynamics::Phase;
+use crate::aircraft::lanes::LOW;
+use crate::aircraft::{Active, GlideAux, PosX, PosY, PosZ, StepFlags};
 use crate::sim::SimSystems;
 use crate::terrain::{MapGrid, MapId, ObstacleKind, TerrainKind};
 use bevy_app::{App, Plugin};
 use bevy_ecs::prelude::*;
+use glam::Vec3;
 
 /// What an aircraft hit.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -132,25 +133,23 @@ pub fn traverse_cells(
     }
 }
 
-/// Checks one aircraft; returns its new surface kind and last-obstacle index.
+/// Checks the swept segment `prev → pos` of one aircraft; returns its new last-obstacle index.
 #[inline]
-fn check_one(
+#[allow(clippy::too_many_arguments)]
+pub fn check_segment(
     e: Entity,
-    s: &GliderState,
+    prev: Vec3,
+    pos: Vec3,
+    phase: Phase,
     map: MapId,
     grid: &MapGrid,
     last_obstacle: u32,
     out: &mut MessageWriter<Collided>,
-) -> (u8, u32) {
-    let kind = grid.data.kinds[grid.cell_clamped(s.pos.x, s.pos.y)];
-    let low = s.pos.z.min(s.prev.z);
-    if low >= grid.data.max_obstacle_height && s.phase == Phase::Flying {
-        return (kind, last_obstacle);
-    }
-    let (z0, z1) = (s.prev.z, s.pos.z);
-    let on_ground = s.phase != Phase::Flying;
+) -> u32 {
+    let (z0, z1) = (prev.z, pos.z);
+    let on_ground = phase != Phase::Flying;
     let mut last = last_obstacle;
-    traverse_cells(grid, s.prev.truncate(), s.pos.truncate(), |cell, t_exit| {
+    traverse_cells(grid, prev.truncate(), pos.truncate(), |cell, t_exit| {
         // Lowest height inside this tile: the descent is monotone, so at the exit.
         let z = z0 + (z1 - z0) * t_exit;
         if on_ground && z <= 0.0 && grid.data.kinds[cell] == TerrainKind::Water as u8 {
@@ -176,17 +175,33 @@ fn check_one(
             }
         }
     });
-    (kind, last)
+    last
 }
 
-/// Detects obstacle and water contacts along each active aircraft's last step, walking the
-/// aircraft table slice by slice.
-#[allow(clippy::type_complexity)]
+/// The columns the collision pass reads (and the contact it updates).
+pub type CollisionQuery = (
+    Entity,
+    &'static StepFlags,
+    &'static PosX,
+    &'static PosY,
+    &'static PosZ,
+    &'static Phase,
+    &'static GlideAux,
+    &'static MapId,
+    &'static mut Contact,
+);
+
+/// Detects obstacle and water contacts of the aircraft flagged [`LOW`] by the dynamics pass:
+/// a scan of one byte per aircraft, then the swept check for the few near the ground.
 pub fn detect_collisions(
     maps: Query<(&MapId, &MapGrid)>,
-    mut aircraft: Query<(Entity, &GliderState, &MapId, &mut Surface, &mut Contact), With<Active>>,
+    mut aircraft: Query<CollisionQuery, With<Active>>,
     mut out: MessageWriter<Collided>,
+    summary: Res<crate::sim::StepSummary>,
 ) {
+    if summary.get() & LOW == 0 {
+        return;
+    }
     let mut grids: Vec<Option<&MapGrid>> = Vec::new();
     for (id, g) in &maps {
         let i = id.0 as usize;
@@ -195,31 +210,32 @@ pub fn detect_collisions(
         }
         grids[i] = Some(g);
     }
-    let grid_of = |m: &MapId| grids.get(m.0 as usize).copied().flatten();
-    if let Ok(it) = aircraft.contiguous_iter_mut() {
-        for (es, ss, ms, mut surf, mut cont) in it {
-            let surf = surf.bypass_change_detection();
-            let cont = cont.bypass_change_detection();
-            for i in 0..es.len() {
-                let Some(grid) = grid_of(&ms[i]) else {
-                    continue;
-                };
-                let (k, last) =
-                    check_one(es[i], &ss[i], ms[i], grid, cont[i].last_obstacle, &mut out);
-                surf[i].0 = k;
-                cont[i].last_obstacle = last;
+    let Ok(it) = aircraft.contiguous_iter_mut() else {
+        unreachable!("aircraft components are table-stored, so the query is dense")
+    };
+    for (es, fl, xs, ys, zs, ph, aux, ms, mut cont) in it {
+        if !fl.iter().fold(false, |a, f| a | (f.0 & LOW != 0)) {
+            continue;
+        }
+        let cont = cont.bypass_change_detection();
+        for i in 0..es.len() {
+            if fl[i].0 & LOW == 0 {
+                continue;
             }
-        }
-        return;
-    }
-    for (e, s, map, mut surface, mut contact) in &mut aircraft {
-        let Some(grid) = grid_of(map) else { continue };
-        let (k, last) = check_one(e, s, *map, grid, contact.last_obstacle, &mut out);
-        if surface.0 != k {
-            surface.0 = k;
-        }
-        if contact.last_obstacle != last {
-            contact.last_obstacle = last;
+            let Some(Some(grid)) = grids.get(ms[i].0 as usize) else {
+                continue;
+            };
+            let pos = Vec3::new(xs[i].0, ys[i].0, zs[i].0);
+            cont[i].last_obstacle = check_segment(
+                es[i],
+                aux[i].prev,
+                pos,
+                ph[i],
+                ms[i],
+                grid,
+                cont[i].last_obstacle,
+                &mut out,
+            );
         }
     }
 }

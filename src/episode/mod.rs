@@ -1,15 +1,16 @@
 //! Outcomes and termination.
 //!
-//! [`EpisodePlugin`] puts [`terminate_trials`] in [`SimSystems::Termination`]. An active
-//! aircraft ends, in this order of precedence, as crashed (health 0, with the cause of the last
+//! [`EpisodePlugin`] puts [`terminate_trials`] in [`SimSystems::Termination`]. It reads the
+//! step flags set by the dynamics and damage passes (one byte per aircraft), except at the step
+//! limit, when every remaining aircraft ends. An active aircraft ends, in this order of precedence, as crashed (health 0, with the cause of the last
 //! damage), out of bounds (left the map horizontally or climbed above f_constr's ceiling),
 //! landed (stopped on the ground) or timed out (the step limit). Its [`OutcomeRecord`] holds
 //! the stopping point, the distance to the goal, whether it stopped inside the target field
 //! and the paper's binary reward (1 for a safe landing, 0 otherwise); the [`Active`] marker is
 //! removed so no system touches it again.
 
-use crate::aircraft::dynamics::{GliderState, Phase};
-use crate::aircraft::{Active, Goal};
+use crate::aircraft::lanes::{DEAD, OUT, STOPPED};
+use crate::aircraft::{Active, Goal, PosX, PosY, PosZ, StepFlags};
 use crate::health::Health;
 use crate::sim::{SimClock, SimConfig, SimStatus, SimSystems};
 use crate::terrain::{MapGrid, MapId, TerrainKind};
@@ -100,12 +101,27 @@ pub fn terminate_trials(
     clock: Res<SimClock>,
     cfg: Res<SimConfig>,
     mut status: ResMut<SimStatus>,
+    summary: Res<crate::sim::StepSummary>,
     maps: Query<(&MapId, &MapGrid)>,
-    q: Query<(Entity, &GliderState, &Health, &MapId, &Goal), With<Active>>,
+    q: Query<
+        (
+            Entity,
+            &StepFlags,
+            &PosX,
+            &PosY,
+            &PosZ,
+            &Health,
+            &MapId,
+            &Goal,
+        ),
+        With<Active>,
+    >,
 ) {
     let steps = clock.step + 1;
     let timed_out = steps >= cfg.max_steps;
-    let z_max = cfg.z_max;
+    if !timed_out && summary.get() & (DEAD | OUT | STOPPED) == 0 {
+        return;
+    }
     let mut grids: Vec<Option<&MapGrid>> = Vec::new();
     for (id, g) in &maps {
         let i = id.0 as usize;
@@ -115,15 +131,13 @@ pub fn terminate_trials(
         grids[i] = Some(g);
     }
     let mut ended = 0usize;
-    let mut end = |e: Entity, s: &GliderState, h: &Health, map: &MapId, goal: &Goal| {
+    let mut end = |e: Entity, flags: u8, p: Vec3, h: &Health, map: &MapId, goal: &Goal| {
         let grid = grids.get(map.0 as usize).copied().flatten();
-        let ext = grid.map_or(f32::INFINITY, |g| g.extent);
-        let p = s.pos;
-        let outcome = if h.hp <= 0 {
+        let outcome = if h.hp <= 0 || flags & DEAD != 0 {
             Outcome::Crashed(h.last_cause.unwrap_or(CrashCause::Damage))
-        } else if !(p.x >= 0.0 && p.x < ext && p.y >= 0.0 && p.y < ext && p.z <= z_max) {
+        } else if flags & OUT != 0 {
             Outcome::OutOfBounds
-        } else if s.phase == Phase::Stopped {
+        } else if flags & STOPPED != 0 {
             Outcome::Landed
         } else if timed_out {
             Outcome::TimedOut
@@ -144,17 +158,28 @@ pub fn terminate_trials(
         });
         ended += 1;
     };
-    match q.contiguous_iter() {
-        Ok(it) => {
-            for (es, ss, hs, ms, gs) in it {
-                for i in 0..es.len() {
-                    end(es[i], &ss[i], &hs[i], &ms[i], &gs[i]);
-                }
-            }
+    let Ok(it) = q.contiguous_iter() else {
+        unreachable!("aircraft components are table-stored, so the query is dense")
+    };
+    for (es, fl, xs, ys, zs, hs, ms, gs) in it {
+        if !timed_out
+            && !fl
+                .iter()
+                .fold(false, |a, f| a | (f.0 & (DEAD | OUT | STOPPED) != 0))
+        {
+            continue;
         }
-        Err(_) => {
-            for (e, s, h, map, goal) in &q {
-                end(e, s, h, map, goal);
+        for i in 0..es.len() {
+            let f = fl[i].0;
+            if f & (DEAD | OUT | STOPPED) != 0 || timed_out {
+                end(
+                    es[i],
+                    f,
+                    Vec3::new(xs[i].0, ys[i].0, zs[i].0),
+                    &hs[i],
+                    &ms[i],
+                    &gs[i],
+                );
             }
         }
     }

@@ -6,6 +6,8 @@
 //! 1 health; a crop costs 1 health and is destroyed — for that aircraft only (its own
 //! [`DestroyedCrops`]) unless the scenario opted into [`SharedDestruction`].
 
+use crate::aircraft::StepFlags;
+use crate::aircraft::lanes::DEAD;
 use crate::collision::{Collided, HitKind};
 use crate::episode::CrashCause;
 use crate::sim::SimSystems;
@@ -61,11 +63,12 @@ impl Plugin for HealthPlugin {
 /// Applies the damage rules to this step's contacts.
 pub fn apply_damage(
     mut msgs: ResMut<Messages<Collided>>,
-    mut q: Query<(&mut Health, &mut DestroyedCrops)>,
+    mut q: Query<(&mut Health, &mut DestroyedCrops, &mut StepFlags)>,
     mut shared: Option<ResMut<SharedDestruction>>,
+    summary: Res<crate::sim::StepSummary>,
 ) {
     for c in msgs.drain() {
-        let Ok((mut h, mut crops)) = q.get_mut(c.aircraft) else {
+        let Ok((mut h, mut crops, mut flags)) = q.get_mut(c.aircraft) else {
             continue;
         };
         match c.hit {
@@ -107,6 +110,10 @@ pub fn apply_damage(
                 h.hp -= 1;
                 h.last_cause = Some(CrashCause::Damage);
             }
+        }
+        if h.hp <= 0 {
+            flags.0 |= DEAD;
+            summary.add(DEAD);
         }
     }
 }

@@ -85,7 +85,29 @@ impl Default for SimConfig {
 
 /// Below this many active aircraft, per-aircraft systems run serially (task dispatch costs
 /// more than it saves).
-pub const PAR_THRESHOLD: usize = 8192;
+pub const PAR_THRESHOLD: usize = 32768;
+
+/// Bitwise OR of every aircraft's step flags this step (dynamics and damage write it; the
+/// collision and termination passes skip the step when their bits are clear).
+#[derive(Resource, Debug, Default)]
+pub struct StepSummary(pub std::sync::atomic::AtomicU8);
+
+impl StepSummary {
+    /// Adds flags.
+    pub fn add(&self, f: u8) {
+        self.0.fetch_or(f, std::sync::atomic::Ordering::Relaxed);
+    }
+
+    /// The flags so far.
+    pub fn get(&self) -> u8 {
+        self.0.load(std::sync::atomic::Ordering::Relaxed)
+    }
+
+    /// Clears for a new step.
+    pub fn clear(&self) {
+        self.0.store(0, std::sync::atomic::Ordering::Relaxed);
+    }
+}
 
 /// Live counts kept by spawning and termination (no per-step scan of the world).
 #[derive(Resource, Clone, Copy, Debug, Default, PartialEq, Eq)]
@@ -138,6 +160,7 @@ impl Plugin for SimPlugin {
             t: 0.0,
         });
         app.init_resource::<SimStatus>();
+        app.init_resource::<StepSummary>();
         app.insert_resource(cfg);
         app.add_systems(Update, drive_sim);
     }

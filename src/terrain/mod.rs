@@ -312,12 +312,16 @@ pub struct MapGrid {
     pub seed: u64,
     /// Scenario name of the map.
     pub name: String,
+    /// `data.kinds` widened to u32: the batch kernel's look-up table (a gather needs 32-bit
+    /// elements to vectorise).
+    pub kinds_wide: Vec<u32>,
 }
 
 impl MapGrid {
     /// Builds the grid of generated data.
     pub fn new(name: &str, seed: u64, params: &TerrainParams, data: MapData) -> Self {
         MapGrid {
+            kinds_wide: data.kinds.iter().map(|&k| k as u32).collect(),
             data,
             size: params.size,
             tile_m: params.tile_m,

@@ -124,3 +124,10 @@ pub fn outcome(app: &App, e: Entity) -> OutcomeRecord {
         .get::<OutcomeRecord>(e)
         .expect("aircraft should have ended")
 }
+
+/// The kernel state of an aircraft, assembled from its columns.
+pub fn state_of(app: &mut App, e: Entity) -> GliderState {
+    let w = app.world_mut();
+    let mut q = w.query::<deadstick::aircraft::KinematicsQuery>();
+    deadstick::aircraft::glider_state(q.get(w, e).expect("aircraft"))
+}
