@@ -44,7 +44,7 @@ const SALT_FIELDS: u64 = 0x6669_656c_6400_0002;
 const SALT_OBJECTS: u64 = 0x6f62_6a65_6374_0003;
 
 fn rng(seed: u64, salt: u64) -> Pcg64Mcg {
-    Pcg64Mcg::seed_from_u64(seed ^ salt)
+    Pcg64Mcg::seed_from_u64(crate::scenario::mix(seed, salt))
 }
 
 /// Generates a map. Deterministic: the same params and seed give the same map.
@@ -149,54 +149,57 @@ fn field_kinds(params: &TerrainParams, seed: u64) -> Vec<TerrainKind> {
         .collect()
 }
 
-/// Nearest field point per tile (exact), by a uniform bucket grid searched ring by ring.
+/// Nearest field point per tile (exact). The map is cut into square buckets; for each bucket
+/// the candidate points are those that could be nearest to some tile in it: every point whose
+/// closest possible distance to the bucket is no more than the smallest farthest-distance of
+/// any point (the nearest point of a tile is never farther than that bound). Tiles then scan
+/// only their bucket's few candidates, in parallel by rows. Ties go to the lower index.
 fn voronoi_fields(params: &TerrainParams, seed: u64) -> Vec<u32> {
     let n = params.size as usize;
     let pts = field_points(params, seed);
     let nb = ((pts.len() as f64).sqrt().ceil() as usize).clamp(1, n);
-    let bsize = n as f32 / nb as f32;
-    let mut buckets: Vec<Vec<u32>> = vec![Vec::new(); nb * nb];
-    for (i, p) in pts.iter().enumerate() {
-        let bx = ((p[0] / bsize) as usize).min(nb - 1);
-        let by = ((p[1] / bsize) as usize).min(nb - 1);
-        buckets[by * nb + bx].push(i as u32);
+    let bsize = n.div_ceil(nb);
+    let nb = n.div_ceil(bsize);
+    // Candidate lists per bucket, flattened.
+    let mut cand_start = Vec::with_capacity(nb * nb + 1);
+    let mut cand: Vec<u32> = Vec::new();
+    for by in 0..nb {
+        for bx in 0..nb {
+            let (x0, y0) = ((bx * bsize) as f32 + 0.5, (by * bsize) as f32 + 0.5);
+            let (x1, y1) = (
+                (((bx + 1) * bsize).min(n)) as f32 - 0.5,
+                (((by + 1) * bsize).min(n)) as f32 - 0.5,
+            );
+            let near = |p: &[f32; 2]| {
+                let dx = (x0 - p[0]).max(0.0).max(p[0] - x1);
+                let dy = (y0 - p[1]).max(0.0).max(p[1] - y1);
+                dx * dx + dy * dy
+            };
+            let far = |p: &[f32; 2]| {
+                let dx = (p[0] - x0).abs().max((p[0] - x1).abs());
+                let dy = (p[1] - y0).abs().max((p[1] - y1).abs());
+                dx * dx + dy * dy
+            };
+            let bound = pts.iter().map(far).fold(f32::INFINITY, f32::min);
+            cand_start.push(cand.len());
+            cand.extend((0..pts.len() as u32).filter(|&i| near(&pts[i as usize]) <= bound));
+        }
     }
+    cand_start.push(cand.len());
     let mut out = vec![0u32; n * n];
     out.par_chunks_mut(n).enumerate().for_each(|(iy, row)| {
         let y = iy as f32 + 0.5;
-        let by = ((y / bsize) as usize).min(nb - 1) as i64;
+        let by = iy / bsize;
         for (ix, o) in row.iter_mut().enumerate() {
             let x = ix as f32 + 0.5;
-            let bx = ((x / bsize) as usize).min(nb - 1) as i64;
+            let b = by * nb + ix / bsize;
             let mut best = (f32::INFINITY, 0u32);
-            let mut ring = 0i64;
-            loop {
-                for cy in (by - ring)..=(by + ring) {
-                    if cy < 0 || cy >= nb as i64 {
-                        continue;
-                    }
-                    for cx in (bx - ring)..=(bx + ring) {
-                        if cx < 0 || cx >= nb as i64 {
-                            continue;
-                        }
-                        if (cy - by).abs() != ring && (cx - bx).abs() != ring {
-                            continue;
-                        }
-                        for &pi in &buckets[cy as usize * nb + cx as usize] {
-                            let p = pts[pi as usize];
-                            let d = (p[0] - x) * (p[0] - x) + (p[1] - y) * (p[1] - y);
-                            if d < best.0 || (d == best.0 && pi < best.1) {
-                                best = (d, pi);
-                            }
-                        }
-                    }
+            for &pi in &cand[cand_start[b]..cand_start[b + 1]] {
+                let p = pts[pi as usize];
+                let d = (p[0] - x) * (p[0] - x) + (p[1] - y) * (p[1] - y);
+                if d < best.0 || (d == best.0 && pi < best.1) {
+                    best = (d, pi);
                 }
-                // Every bucket outside this ring is at least `ring * bsize` away.
-                let reach = ring as f32 * bsize;
-                if best.0 <= reach * reach || ring > nb as i64 {
-                    break;
-                }
-                ring += 1;
             }
             *o = best.1;
         }
@@ -208,91 +211,149 @@ fn height(r: &mut Pcg64Mcg, h: super::HeightRange) -> f32 {
     h.0 + (h.1 - h.0).max(0.0) * r.random::<f32>()
 }
 
-fn gaussian(r: &mut Pcg64Mcg) -> f64 {
-    // Box–Muller; u1 in (0, 1].
+/// Two independent standard normals (Box–Muller; u1 in (0, 1]).
+fn gaussian_pair(r: &mut Pcg64Mcg) -> (f64, f64) {
     let u1 = 1.0 - r.random::<f64>();
     let u2 = r.random::<f64>();
-    (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()
+    let rad = (-2.0 * u1.ln()).sqrt();
+    let (s, c) = (std::f64::consts::TAU * u2).sin_cos();
+    (rad * c, rad * s)
 }
 
+/// Objects, field by field in parallel: each Voronoi field has its own random stream (seeded
+/// by the map seed and the field id), so the result does not depend on the thread count.
+/// Uniform sparse objects (orchard, beach) are drawn tile by tile; clustered ones (forest
+/// trees, crops) are Gaussian blobs around random centres inside the field, kept only where
+/// they land on an empty tile of the same kind and field.
 fn place_objects(params: &TerrainParams, seed: u64, data: &mut MapData) {
-    let mut r = rng(seed, SALT_OBJECTS);
     let n = params.size as usize;
-    let put = |data: &mut MapData, cell: usize, kind: ObstacleKind, h: f32| {
-        data.cell_obstacle[cell] = data.obstacles.len() as u32;
-        data.obstacles.push(ObstacleData {
-            cell: cell as u32,
-            kind,
-            height: h,
-        });
-    };
-    // Uniform sparse: orchard objects and beach banana trees.
-    for cell in 0..n * n {
-        let k = data.kinds[cell];
-        if k == TerrainKind::Orchard as u8 {
-            if r.random::<f64>() < params.orchard_density {
-                let (kind, h) = if r.random::<f64>() < params.apple_fraction {
-                    (ObstacleKind::AppleTree, params.apple_tree_height_m)
-                } else if r.random::<bool>() {
-                    (ObstacleKind::Stump, params.stump_height_m)
-                } else {
-                    (ObstacleKind::Rock, params.rock_height_m)
-                };
-                let h = height(&mut r, h);
-                put(data, cell, kind, h);
-            }
-        } else if k == TerrainKind::Sand as u8 && r.random::<f64>() < params.banana_density {
-            let h = height(&mut r, params.banana_tree_height_m);
-            put(data, cell, ObstacleKind::BananaTree, h);
-        }
+    let nf = data
+        .fields
+        .iter()
+        .copied()
+        .max()
+        .map_or(0, |m| m as usize + 1);
+    // Counting sort of the cells by field.
+    let mut start = vec![0usize; nf + 1];
+    for &f in &data.fields {
+        start[f as usize + 1] += 1;
     }
-    // Clustered: forest trees and crops as 2D Gaussian blobs.
-    for (tk, ok, density, sigma, hr) in [
-        (
-            TerrainKind::Forest,
-            ObstacleKind::ForestTree,
-            params.forest_density,
-            params.forest_cluster_sigma_tiles,
-            params.forest_tree_height_m,
-        ),
-        (
-            TerrainKind::Crops,
-            ObstacleKind::Crop,
-            params.crop_density,
-            params.crop_cluster_sigma_tiles,
-            params.crop_height_m,
-        ),
-    ] {
-        let cells: Vec<u32> = (0..(n * n) as u32)
-            .filter(|&c| data.kinds[c as usize] == tk as u8)
-            .collect();
-        if cells.is_empty() || density <= 0.0 {
-            continue;
-        }
-        let sigma = sigma.max(0.5);
-        let blob_area = std::f64::consts::TAU * sigma * sigma;
-        let n_blobs = ((cells.len() as f64 / blob_area).ceil() as usize).max(1);
-        let centres: Vec<u32> = (0..n_blobs)
-            .map(|_| cells[r.random_range(0..cells.len())])
-            .collect();
-        let target = (density.min(1.0) * cells.len() as f64).round() as usize;
-        let mut placed = 0usize;
-        let mut attempts = 0usize;
-        while placed < target && attempts < target * 4 + 16 {
-            attempts += 1;
-            let c = centres[r.random_range(0..centres.len())] as usize;
-            let cx = (c % n) as f64 + 0.5 + sigma * gaussian(&mut r);
-            let cy = (c / n) as f64 + 0.5 + sigma * gaussian(&mut r);
-            if cx < 0.0 || cy < 0.0 || cx >= n as f64 || cy >= n as f64 {
-                continue;
+    for i in 0..nf {
+        start[i + 1] += start[i];
+    }
+    let mut fill = start.clone();
+    let mut order = vec![0u32; n * n];
+    let mut local = vec![0u32; n * n];
+    for (cell, &f) in data.fields.iter().enumerate() {
+        let k = &mut fill[f as usize];
+        order[*k] = cell as u32;
+        local[cell] = (*k - start[f as usize]) as u32;
+        *k += 1;
+    }
+    let kinds = &data.kinds;
+    let fields = &data.fields;
+    let per_field: Vec<Vec<ObstacleData>> = (0..nf)
+        .into_par_iter()
+        .map(|f| {
+            let cells = &order[start[f]..start[f + 1]];
+            let mut r = rng(seed ^ SALT_OBJECTS, f as u64 + 1);
+            let mut out = Vec::new();
+            let mut taken = vec![false; cells.len()];
+            for (li, &cell) in cells.iter().enumerate() {
+                let k = kinds[cell as usize];
+                if k == TerrainKind::Orchard as u8 {
+                    if r.random::<f64>() < params.orchard_density {
+                        let (kind, h) = if r.random::<f64>() < params.apple_fraction {
+                            (ObstacleKind::AppleTree, params.apple_tree_height_m)
+                        } else if r.random::<bool>() {
+                            (ObstacleKind::Stump, params.stump_height_m)
+                        } else {
+                            (ObstacleKind::Rock, params.rock_height_m)
+                        };
+                        out.push(ObstacleData {
+                            cell,
+                            kind,
+                            height: height(&mut r, h),
+                        });
+                        taken[li] = true;
+                    }
+                } else if k == TerrainKind::Sand as u8 && r.random::<f64>() < params.banana_density
+                {
+                    let h = height(&mut r, params.banana_tree_height_m);
+                    out.push(ObstacleData {
+                        cell,
+                        kind: ObstacleKind::BananaTree,
+                        height: h,
+                    });
+                    taken[li] = true;
+                }
             }
-            let cell = cy as usize * n + cx as usize;
-            if data.kinds[cell] != tk as u8 || data.cell_obstacle[cell] != u32::MAX {
-                continue;
+            for (tk, ok, density, sigma, hr) in [
+                (
+                    TerrainKind::Forest,
+                    ObstacleKind::ForestTree,
+                    params.forest_density,
+                    params.forest_cluster_sigma_tiles,
+                    params.forest_tree_height_m,
+                ),
+                (
+                    TerrainKind::Crops,
+                    ObstacleKind::Crop,
+                    params.crop_density,
+                    params.crop_cluster_sigma_tiles,
+                    params.crop_height_m,
+                ),
+            ] {
+                let own: Vec<u32> = cells
+                    .iter()
+                    .copied()
+                    .filter(|&c| kinds[c as usize] == tk as u8)
+                    .collect();
+                if own.is_empty() || density <= 0.0 {
+                    continue;
+                }
+                let sigma = sigma.max(0.5);
+                let blob_area = std::f64::consts::TAU * sigma * sigma;
+                let n_blobs = ((own.len() as f64 / blob_area).ceil() as usize).max(1);
+                let centres: Vec<u32> = (0..n_blobs)
+                    .map(|_| own[r.random_range(0..own.len())])
+                    .collect();
+                let target = (density.min(1.0) * own.len() as f64).round() as usize;
+                let mut placed = 0usize;
+                let mut attempts = 0usize;
+                while placed < target && attempts < target * 4 + 16 {
+                    attempts += 1;
+                    let c = centres[r.random_range(0..centres.len())] as usize;
+                    let (gx, gy) = gaussian_pair(&mut r);
+                    let cx = (c % n) as f64 + 0.5 + sigma * gx;
+                    let cy = (c / n) as f64 + 0.5 + sigma * gy;
+                    if cx < 0.0 || cy < 0.0 || cx >= n as f64 || cy >= n as f64 {
+                        continue;
+                    }
+                    let cell = cy as usize * n + cx as usize;
+                    if kinds[cell] != tk as u8 || fields[cell] as usize != f {
+                        continue;
+                    }
+                    let li = local[cell] as usize;
+                    if taken[li] {
+                        continue;
+                    }
+                    taken[li] = true;
+                    out.push(ObstacleData {
+                        cell: cell as u32,
+                        kind: ok,
+                        height: height(&mut r, hr),
+                    });
+                    placed += 1;
+                }
             }
-            let h = height(&mut r, hr);
-            put(data, cell, ok, h);
-            placed += 1;
+            out
+        })
+        .collect();
+    for list in per_field {
+        for o in list {
+            data.cell_obstacle[o.cell as usize] = data.obstacles.len() as u32;
+            data.obstacles.push(o);
         }
     }
 }
