@@ -235,3 +235,27 @@ fn groups_with_the_same_start_distribution_fly_the_same_starts() {
         assert!((864.0..=1024.0).contains(&p[2]));
     }
 }
+
+#[test]
+fn the_readme_example_scenario_is_valid_and_matches_the_defaults() {
+    let readme = std::fs::read_to_string("README.md").expect("README.md");
+    let start = readme.find("```ron\n").expect("a ron block in README.md") + 7;
+    let end = start + readme[start..].find("```").expect("closed block");
+    let s = Scenario::from_str_named(&readme[start..end], Path::new("README.md"))
+        .unwrap_or_else(|e| panic!("{e}"));
+    assert_eq!(
+        s.maps[0].terrain,
+        deadstick::terrain::TerrainParams::default()
+    );
+    assert_eq!(
+        s.groups[0].aircraft,
+        deadstick::scenario::AircraftSpec::default()
+    );
+    assert_eq!(s.limits, deadstick::scenario::Limits::default());
+    match &s.groups[0].controller {
+        deadstick::scenario::ControllerSpec::Scripted(c) => {
+            assert_eq!(*c, deadstick::scenario::ScriptedConfig::default())
+        }
+        other => panic!("expected Scripted, got {other:?}"),
+    }
+}

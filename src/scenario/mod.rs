@@ -211,7 +211,7 @@ impl Default for AircraftSpec {
             airspeed_mps: p.airspeed,
             sink_rate_mps: p.sink_rate,
             c_phi: p.c_phi,
-            bank_limit_deg: p.bank_limit.to_degrees(),
+            bank_limit_deg: 30.0,
             wind_mps: (0.0, 0.0),
             load_factor_sink: false,
             roll_decel_mps2: p.roll_decel,
