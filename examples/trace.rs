@@ -15,6 +15,7 @@ fn main() {
         &RunOptions {
             threads: 1,
             steps_per_update: 1,
+            ..Default::default()
         },
     )
     .expect("app");

@@ -7,6 +7,8 @@
 //! controller plugins are registered together, so many policies fly in one world.
 
 pub mod constant;
+#[cfg(feature = "rerun")]
+pub mod rerun;
 pub mod scripted;
 
 use bevy_app::{PluginGroup, PluginGroupBuilder};

@@ -17,6 +17,7 @@ use bevy_app::{
     App, AppExit, PluginGroup, PluginGroupBuilder, TaskPoolOptions, TaskPoolPlugin,
     TaskPoolThreadAssignmentPolicy,
 };
+use bevy_ecs::schedule::IntoScheduleConfigs;
 
 /// The whole engine as a plugin group.
 pub struct DeadstickPlugins {
@@ -35,6 +36,7 @@ impl PluginGroup for DeadstickPlugins {
             .add(CollisionPlugin)
             .add(HealthPlugin)
             .add(EpisodePlugin)
+            .add(crate::vision::VisionPlugin)
             .add_group(ControllerPlugins)
     }
 }
@@ -63,8 +65,11 @@ pub fn pool_options(threads: usize) -> TaskPoolOptions {
 pub struct RunOptions {
     /// Worker threads (default: all cores).
     pub threads: usize,
-    /// Called after every `App::update` with (ended, total).
+    /// Sim steps per `App::update`.
     pub steps_per_update: u32,
+    /// Record to Rerun.
+    #[cfg(feature = "rerun")]
+    pub recording: Option<crate::plugins::rerun::RerunConfig>,
 }
 
 impl Default for RunOptions {
@@ -72,6 +77,19 @@ impl Default for RunOptions {
         RunOptions {
             threads: std::thread::available_parallelism().map_or(1, |n| n.get()),
             steps_per_update: 16,
+            #[cfg(feature = "rerun")]
+            recording: None,
+        }
+    }
+}
+
+impl RunOptions {
+    /// Single-threaded options with `steps_per_update` (tests and tools).
+    pub fn single(steps_per_update: u32) -> Self {
+        RunOptions {
+            threads: 1,
+            steps_per_update,
+            ..Default::default()
         }
     }
 }
@@ -94,6 +112,19 @@ pub fn build_app(s: &Scenario, opts: &RunOptions) -> Result<App, ScenarioError> 
     app.add_plugins(DeadstickPlugins {
         sim: sim_config(s, opts),
     });
+    #[cfg(feature = "rerun")]
+    if let Some(cfg) = &opts.recording {
+        let rec =
+            crate::plugins::rerun::start_recorder(cfg.clone()).map_err(|m| ScenarioError::Io {
+                file: s.source.clone().unwrap_or_default(),
+                source: std::io::Error::other(m),
+            })?;
+        app.insert_resource(rec);
+        app.add_systems(
+            crate::sim::SimSchedule,
+            crate::plugins::rerun::record_step.in_set(crate::sim::SimSystems::Log),
+        );
+    }
     app.finish();
     app.cleanup();
     spawn_scenario(app.world_mut(), s)?;
@@ -114,6 +145,13 @@ pub fn run_scenario_with(
         if st.active == 0 || app.should_exit().is_some_and(|e| e != AppExit::Success) {
             break;
         }
+    }
+    #[cfg(feature = "rerun")]
+    if let Some(r) = app
+        .world()
+        .get_resource::<crate::plugins::rerun::RerunRecorder>()
+    {
+        r.finish();
     }
     Ok(collect_report(app.world_mut(), s))
 }

@@ -14,7 +14,10 @@
 //!   and end each aircraft's trial with an [`episode::Outcome`].
 //! * [`scenario`] reads RON scenario files, validates them with errors that name the file,
 //!   line, column and field, and spawns their maps and aircraft.
-//! * [`plugins`] holds the swappable controllers (constant bank, scripted glide).
+//! * [`vision`] renders a map's base image from procedural textures and the aircraft's
+//!   downward camera frames.
+//! * [`plugins`] holds the swappable controllers (constant bank, scripted glide) and the Rerun
+//!   recorder.
 //! * [`app`] assembles all of it into a headless [`bevy_app::App`] and runs it to completion.
 //!
 //! A minimal run:
@@ -36,6 +39,7 @@ pub mod results;
 pub mod scenario;
 pub mod sim;
 pub mod terrain;
+pub mod vision;
 
 #[path = "../plugins/mod.rs"]
 pub mod plugins;

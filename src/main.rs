@@ -44,6 +44,33 @@ enum Cmd {
         /// No progress bar.
         #[arg(long)]
         quiet: bool,
+        /// Record the run to this Rerun file (.rrd), for playback with `rerun FILE`.
+        #[cfg(feature = "rerun")]
+        #[arg(long, value_name = "PATH")]
+        rrd: Option<PathBuf>,
+        /// Stream the run to a newly spawned Rerun viewer (`rerun` must be on PATH).
+        #[cfg(feature = "rerun")]
+        #[arg(long, conflicts_with_all = ["rrd", "connect"])]
+        spawn: bool,
+        /// Stream the run to a running Rerun viewer (default: the local one).
+        #[cfg(feature = "rerun")]
+        #[arg(long, value_name = "URL", num_args = 0..=1, default_missing_value = "", conflicts_with = "rrd")]
+        connect: Option<String>,
+    },
+    /// Write the base image, the map and a camera frame of one aircraft as PNGs.
+    Render {
+        /// Scenario file (RON).
+        file: PathBuf,
+        /// Aircraft index, counting through the groups in order (default 0).
+        #[arg(long, default_value_t = 0)]
+        aircraft: usize,
+        /// Simulation step of the camera frame (default 0: the start). An aircraft that ended
+        /// earlier is shown where it stopped.
+        #[arg(long, default_value_t = 0)]
+        step: u64,
+        /// Output folder (base.png, map.png, camera_a<K>_s<T>.png).
+        #[arg(long)]
+        out: PathBuf,
     },
     /// Draw a scenario's map (terrain colours, obstacles, target field, goal) as a PNG.
     Map {
@@ -62,6 +89,7 @@ enum Cmd {
 }
 
 fn main() -> ExitCode {
+    env_logger::Builder::from_env(env_logger::Env::default().default_filter_or("warn")).init();
     let cli = Cli::parse();
     match run(cli) {
         Ok(()) => ExitCode::SUCCESS,
@@ -80,6 +108,12 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             out,
             threads,
             quiet,
+            #[cfg(feature = "rerun")]
+            rrd,
+            #[cfg(feature = "rerun")]
+            spawn,
+            #[cfg(feature = "rerun")]
+            connect,
         } => {
             let mut s = Scenario::load(&file)?;
             if let Some(seed) = seed {
@@ -89,6 +123,19 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             if let Some(t) = threads {
                 anyhow::ensure!(t >= 1, "--threads must be at least 1");
                 opts.threads = t;
+            }
+            #[cfg(feature = "rerun")]
+            {
+                use deadstick::plugins::rerun::{RerunConfig, RerunSink};
+                let sink = match (rrd, spawn, connect) {
+                    (Some(p), _, _) => Some(RerunSink::File(p)),
+                    (None, true, _) => Some(RerunSink::Spawn),
+                    (None, false, Some(u)) => {
+                        Some(RerunSink::Connect((!u.is_empty()).then_some(u)))
+                    }
+                    _ => None,
+                };
+                opts.recording = sink.map(|s| RerunConfig::default().with_sink(s));
             }
             let dir = out
                 .or_else(|| s.outputs.dir.clone())
@@ -124,6 +171,12 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             );
             Ok(())
         }
+        Cmd::Render {
+            file,
+            aircraft,
+            step,
+            out,
+        } => render(&file, aircraft, step, &out),
         Cmd::Map {
             file,
             png,
@@ -166,5 +219,103 @@ fn write_map_png(
     let img = png::render_map(&grid, scale, Some(goal.pos));
     let bytes = png::encode_png(&img)?;
     write_atomic(path, &bytes).with_context(|| format!("writing {}", path.display()))?;
+    Ok(())
+}
+
+fn render(
+    file: &std::path::Path,
+    aircraft: usize,
+    step: u64,
+    out: &std::path::Path,
+) -> anyhow::Result<()> {
+    use deadstick::aircraft::{AircraftId, PosX, PosY, PosZ};
+    use deadstick::health::DestroyedCrops;
+    use deadstick::terrain::{MapGrid, MapId, png};
+    use deadstick::vision::{BaseImages, CameraSpec, prepare_base_images, render_frame};
+    let s = Scenario::load(file)?;
+    let total: usize = s.groups.iter().map(|g| g.count as usize).sum();
+    anyhow::ensure!(
+        aircraft < total,
+        "--aircraft {aircraft} is out of range: the scenario has {total} aircraft"
+    );
+    let (mut gi, mut idx) = (0usize, aircraft);
+    while idx >= s.groups[gi].count as usize {
+        idx -= s.groups[gi].count as usize;
+        gi += 1;
+    }
+    let group = &s.groups[gi];
+    let mi = s.map_index(group).unwrap_or(0) as u16;
+    let mut app = deadstick::app::build_app(
+        &s,
+        &RunOptions {
+            threads: 1,
+            steps_per_update: 1,
+            ..Default::default()
+        },
+    )?;
+    prepare_base_images(app.world_mut(), &[mi]);
+    for _ in 0..step {
+        if app.world().resource::<deadstick::sim::SimStatus>().active == 0 {
+            break;
+        }
+        deadstick::sim::step_world(app.world_mut());
+    }
+    let w = app.world_mut();
+    let mut q = w.query::<(&AircraftId, &PosX, &PosY, &PosZ, &DestroyedCrops)>();
+    let (x, y, z, crops) = q
+        .iter(w)
+        .find(|(id, ..)| id.group as usize == gi && id.index as usize == idx)
+        .map(|(_, x, y, z, c)| (x.0, y.0, z.0, c.0.clone()))
+        .context("aircraft not found in the world")?;
+    let mut mq = w.query::<(&MapId, &MapGrid)>();
+    let grid = mq
+        .iter(w)
+        .find(|(id, _)| id.0 == mi)
+        .map(|(_, g)| g.clone())
+        .context("map not found")?;
+    let base = w.resource::<BaseImages>().0[mi as usize]
+        .clone()
+        .context("base image")?;
+    let cam = group.camera.clone().unwrap_or_else(CameraSpec::default);
+    let mut frame = Vec::new();
+    render_frame(
+        &base,
+        &grid,
+        glam::Vec2::new(x, y),
+        z,
+        cam.fov_deg,
+        cam.width,
+        cam.height,
+        &crops,
+        &mut frame,
+    );
+    let frame_img =
+        image::RgbImage::from_raw(cam.width, cam.height, frame).context("frame size")?;
+    let goal_spec = group.goal.clone().unwrap_or_else(|| s.goal.clone());
+    let goal =
+        deadstick::scenario::resolve_goal(&grid, &goal_spec).map_err(|m| s.invalid("goal", m))?;
+    let outputs = [
+        ("base.png".to_string(), base.to_rgb_image()),
+        (
+            "map.png".to_string(),
+            png::render_map(&grid, 4, Some(goal.pos)),
+        ),
+        (format!("camera_a{aircraft}_s{step}.png"), frame_img),
+    ];
+    for (name, img) in outputs {
+        let path = out.join(&name);
+        write_atomic(&path, &png::encode_png(&img)?)
+            .with_context(|| format!("writing {}", path.display()))?;
+        println!(
+            "wrote {} ({}×{})",
+            path.display(),
+            img.width(),
+            img.height()
+        );
+    }
+    println!(
+        "aircraft {aircraft} ({} #{idx}) at ({x:.0}, {y:.0}, {z:.0}) m",
+        group.name
+    );
     Ok(())
 }

@@ -128,6 +128,7 @@ fn a_goal_in_water_is_refused_before_flying() {
         &RunOptions {
             threads: 1,
             steps_per_update: 16,
+            ..Default::default()
         },
     )
     .unwrap_err();
@@ -160,6 +161,7 @@ fn every_shipped_scenario_loads_and_runs() {
             &RunOptions {
                 threads: 2,
                 steps_per_update: 32,
+                ..Default::default()
             },
         )
         .unwrap_or_else(|e| panic!("{e}"));
@@ -183,6 +185,7 @@ fn scripted_lands_a_clear_majority_of_paper_starts_in_the_target_field() {
         &RunOptions {
             threads: 2,
             steps_per_update: 32,
+            ..Default::default()
         },
     )
     .expect("runs");
@@ -213,6 +216,7 @@ fn groups_with_the_same_start_distribution_fly_the_same_starts() {
         &RunOptions {
             threads: 1,
             steps_per_update: 32,
+            ..Default::default()
         },
     )
     .expect("runs");

@@ -310,6 +310,9 @@ pub struct GroupSpec {
     /// Goal (default: the scenario's goal).
     #[serde(default)]
     pub goal: Option<GoalSpec>,
+    /// Give these aircraft a downward camera (`CameraImage` each step, PAPER §3).
+    #[serde(default)]
+    pub camera: Option<crate::vision::CameraSpec>,
 }
 
 fn default_health() -> i32 {
@@ -620,6 +623,26 @@ impl Scenario {
             }
             if let Some(goal) = &g.goal {
                 self.validate_goal(goal, &f("goal"), Some(mi))?;
+            }
+            if let Some(c) = &g.camera {
+                if !(1..=8192).contains(&c.width) || !(1..=8192).contains(&c.height) {
+                    return err(
+                        f("camera"),
+                        format!(
+                            "frame size must be 1..=8192 pixels, got {}×{}",
+                            c.width, c.height
+                        ),
+                    );
+                }
+                if !(c.fov_deg > 0.0 && c.fov_deg < 90.0) {
+                    return err(
+                        f("camera.fov_deg"),
+                        format!("must be in (0, 90) degrees, got {}", c.fov_deg),
+                    );
+                }
+                if c.every_steps == 0 {
+                    return err(f("camera.every_steps"), "must be at least 1");
+                }
             }
         }
         Ok(())

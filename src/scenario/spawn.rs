@@ -9,7 +9,7 @@ use super::{GoalSpec, HeadingSpec, Scenario, ScenarioError};
 use crate::aircraft::dynamics::GliderState;
 use crate::aircraft::{AircraftId, AircraftSpawn, AircraftTable, AircraftType, Goal};
 use crate::health::SharedDestruction;
-use crate::sim::SimStatus;
+use crate::sim::{GroupNames, SimStatus};
 use crate::terrain::{MapGrid, MapId, TerrainKind, generate, poi, spawn_map};
 use bevy_ecs::prelude::*;
 use glam::{Vec2, Vec3};
@@ -168,10 +168,30 @@ pub fn spawn_scenario(world: &mut World, s: &Scenario) -> Result<Spawned, Scenar
                 .bundle()
             })
             .collect();
-        world.spawn_batch(batch);
+        let first = world.spawn_batch(batch).collect::<Vec<Entity>>();
+        if let Some(cam) = &g.camera {
+            for e in first {
+                world.entity_mut(e).insert((
+                    crate::vision::Camera(cam.clone()),
+                    crate::vision::CameraImage::default(),
+                ));
+            }
+        }
         total += g.count as usize;
     }
+    let camera_maps: Vec<u16> = s
+        .groups
+        .iter()
+        .filter(|g| g.camera.is_some())
+        .filter_map(|g| s.map_index(g).map(|m| m as u16))
+        .collect();
+    if !camera_maps.is_empty() {
+        crate::vision::prepare_base_images(world, &camera_maps);
+    }
     world.get_resource_or_init::<SimStatus>().active += total;
+    world.insert_resource(GroupNames(
+        s.groups.iter().map(|g| g.name.clone()).collect(),
+    ));
     Ok(Spawned {
         maps,
         goals,

@@ -109,6 +109,10 @@ impl StepSummary {
     }
 }
 
+/// Names of the aircraft groups, in group order (set when a scenario is spawned).
+#[derive(Resource, Clone, Debug, Default)]
+pub struct GroupNames(pub Vec<String>);
+
 /// Live counts kept by spawning and termination (no per-step scan of the world).
 #[derive(Resource, Clone, Copy, Debug, Default, PartialEq, Eq)]
 pub struct SimStatus {

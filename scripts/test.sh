@@ -1,0 +1,14 @@
+#!/usr/bin/env bash
+# The test command: installs what the tests need (the Rerun CLI, from PyPI, in a venv under
+# ~/.cache) and runs the whole suite in release mode.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+VENV="${DEADSTICK_VENV:-$HOME/.cache/deadstick-venv}"
+if [ ! -x "$VENV/bin/rerun" ]; then
+    python3 -m venv "$VENV"
+    "$VENV/bin/pip" install --quiet --disable-pip-version-check "rerun-sdk==0.36.3"
+fi
+export DEADSTICK_RERUN="$VENV/bin/rerun"
+"$DEADSTICK_RERUN" analytics disable >/dev/null 2>&1 || true
+export CARGO_TARGET_DIR="${CARGO_TARGET_DIR:-$HOME/.cache/deadstick-target}"
+cargo test --release "$@"

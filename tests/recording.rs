@@ -1,0 +1,86 @@
+//! A recording written by `engine run --rrd` passes `rerun rrd verify`, and `rerun rrd print`
+//! lists the entities a user looks for. Needs the Rerun CLI: `scripts/test.sh` installs it
+//! (rerun-sdk 0.36.3 from PyPI) and points `DEADSTICK_RERUN` at it.
+#![cfg(feature = "rerun")]
+use std::process::Command;
+
+fn rerun_cli() -> String {
+    std::env::var("DEADSTICK_RERUN").unwrap_or_else(|_| "rerun".into())
+}
+
+#[test]
+fn engine_run_writes_a_recording_that_rerun_verifies_and_lists() {
+    let dir = std::env::temp_dir().join(format!("deadstick-rrd-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).expect("dir");
+    let text = std::fs::read_to_string("scenarios/default.ron")
+        .expect("default")
+        .replacen(
+            "count: 200,",
+            "count: 20,\n            camera: Some(CameraSpec(width: 64, height: 64)),",
+            1,
+        )
+        .replacen("count: 200,", "count: 20,", 1);
+    let file = dir.join("small.ron");
+    std::fs::write(&file, text).expect("write");
+    let rrd = dir.join("run.rrd");
+    let st = Command::new(env!("CARGO_BIN_EXE_engine"))
+        .args(["run", "--quiet", "--out"])
+        .arg(dir.join("out"))
+        .arg(&file)
+        .arg("--rrd")
+        .arg(&rrd)
+        .status()
+        .expect("engine runs");
+    assert!(st.success());
+    assert!(rrd.exists(), "the recording is in place after the run");
+    let verify = Command::new(rerun_cli())
+        .args(["rrd", "verify"])
+        .arg(&rrd)
+        .output()
+        .unwrap_or_else(|e| {
+            panic!(
+                "cannot run `{} rrd verify` ({e}); run the tests with scripts/test.sh",
+                rerun_cli()
+            )
+        });
+    assert!(
+        verify.status.success(),
+        "rrd verify failed: {}{}",
+        String::from_utf8_lossy(&verify.stdout),
+        String::from_utf8_lossy(&verify.stderr)
+    );
+    let print = Command::new(rerun_cli())
+        .args(["rrd", "print", "-vv"])
+        .arg(&rrd)
+        .output()
+        .expect("rrd print");
+    assert!(print.status.success());
+    let text = String::from_utf8_lossy(&print.stdout).to_string()
+        + &String::from_utf8_lossy(&print.stderr);
+    for entity in [
+        "/maps/main/image",
+        "/world/main/ground",
+        "/world/main/obstacles",
+        "/world/main/goal",
+        "/world/main/target_field",
+        "/world/aircraft/scripted",
+        "/world/aircraft/constant",
+        "/world/paths/scripted",
+        "/aircraft/scripted/0/altitude",
+        "/aircraft/scripted/0/bank",
+        "/aircraft/scripted/0/health",
+        "/events",
+        "/camera/scripted/0",
+    ] {
+        assert!(
+            text.contains(entity),
+            "`rerun rrd print` does not list {entity}"
+        );
+    }
+    for timeline in ["step", "sim_time"] {
+        assert!(
+            text.contains(&format!("index_name: {timeline}")),
+            "no {timeline} timeline"
+        );
+    }
+}
