@@ -62,7 +62,7 @@ impl Default for RerunConfig {
         RerunConfig {
             sink: RerunSink::File(PathBuf::from("run.rrd")),
             every: 1,
-            path_every: 25,
+            path_every: 100,
             scalars_per_group: 32,
             camera_every: 10,
         }
@@ -92,7 +92,7 @@ struct GroupInfo {
 
 enum Msg {
     Static {
-        maps: Vec<MapStatic>,
+        maps: Vec<(MapGrid, Vec2, u32)>,
         groups: Vec<GroupInfo>,
     },
     Step(Box<StepMsg>),
@@ -248,79 +248,24 @@ const PALETTE: [[u8; 3]; 8] = [
 ];
 
 fn static_message(world: &mut World) -> Msg {
-    let mut q = world.query::<(&MapId, &MapGrid)>();
     let mut goals: HashMap<u16, (Vec2, u32)> = HashMap::new();
     let mut gq = world.query::<(&MapId, &Goal)>();
     for (m, g) in gq.iter(world) {
         goals.entry(m.0).or_insert((g.pos, g.field));
     }
-    let mut maps: Vec<(u16, MapStatic)> = q
+    let mut q = world.query::<(&MapId, &MapGrid)>();
+    let mut maps: Vec<(u16, (MapGrid, Vec2, u32))> = q
         .iter(world)
         .map(|(id, grid)| {
             let (goal, field) = goals.get(&id.0).copied().unwrap_or((Vec2::ZERO, u32::MAX));
-            let img = crate::terrain::png::render_map(grid, 4, Some(goal));
-            let obstacles = grid
-                .data
-                .obstacles
-                .iter()
-                .map(|o| {
-                    let c = grid.tile_centre(o.cell % grid.size, o.cell / grid.size);
-                    ([c.x, c.y, o.height], o.kind.colour())
-                })
-                .collect();
-            // Outline of the target field: tile edges between it and anything else.
-            let n = grid.size;
-            let inside = |x: i64, y: i64| {
-                x >= 0 && y >= 0 && x < n as i64 && y < n as i64 && {
-                    let c = (y as u32 * n + x as u32) as usize;
-                    grid.data.fields[c] == field && grid.data.kinds[c] == TerrainKind::Grass as u8
-                }
-            };
-            let t = grid.tile_m;
-            let mut outline = Vec::new();
-            for y in 0..n as i64 {
-                for x in 0..n as i64 {
-                    if !inside(x, y) {
-                        continue;
-                    }
-                    let (x0, y0, x1, y1) = (
-                        x as f32 * t,
-                        y as f32 * t,
-                        (x + 1) as f32 * t,
-                        (y + 1) as f32 * t,
-                    );
-                    if !inside(x - 1, y) {
-                        outline.push([[x0, y0, 0.5], [x0, y1, 0.5]]);
-                    }
-                    if !inside(x + 1, y) {
-                        outline.push([[x1, y0, 0.5], [x1, y1, 0.5]]);
-                    }
-                    if !inside(x, y - 1) {
-                        outline.push([[x0, y0, 0.5], [x1, y0, 0.5]]);
-                    }
-                    if !inside(x, y + 1) {
-                        outline.push([[x0, y1, 0.5], [x1, y1, 0.5]]);
-                    }
-                }
-            }
-            (
-                id.0,
-                MapStatic {
-                    name: grid.name.clone(),
-                    extent: grid.extent,
-                    image: (img.width(), img.height(), img.into_raw()),
-                    obstacles,
-                    goal: goal.to_array(),
-                    outline,
-                },
-            )
+            (id.0, (grid.clone(), goal, field))
         })
         .collect();
     maps.sort_by_key(|(id, _)| *id);
-    let groups = match world.get_resource::<GroupNames>() {
-        Some(g) => g.0.clone(),
-        None => Vec::new(),
-    };
+    let groups = world
+        .get_resource::<GroupNames>()
+        .map(|g| g.0.clone())
+        .unwrap_or_default();
     Msg::Static {
         maps: maps.into_iter().map(|(_, m)| m).collect(),
         groups: groups
@@ -331,6 +276,63 @@ fn static_message(world: &mut World) -> Msg {
                 colour: PALETTE[i % PALETTE.len()],
             })
             .collect(),
+    }
+}
+
+/// What the recorder logs once per map (built on the recorder thread).
+fn map_static(grid: &MapGrid, goal: Vec2, field: u32) -> MapStatic {
+    let img = crate::terrain::png::render_map(grid, (512 / grid.size).max(1), Some(goal));
+    let obstacles = grid
+        .data
+        .obstacles
+        .iter()
+        .map(|o| {
+            let c = grid.tile_centre(o.cell % grid.size, o.cell / grid.size);
+            ([c.x, c.y, o.height], o.kind.colour())
+        })
+        .collect();
+    // Outline of the target field: tile edges between it and anything else.
+    let n = grid.size;
+    let inside = |x: i64, y: i64| {
+        x >= 0 && y >= 0 && x < n as i64 && y < n as i64 && {
+            let c = (y as u32 * n + x as u32) as usize;
+            grid.data.fields[c] == field && grid.data.kinds[c] == TerrainKind::Grass as u8
+        }
+    };
+    let t = grid.tile_m;
+    let mut outline = Vec::new();
+    for y in 0..n as i64 {
+        for x in 0..n as i64 {
+            if !inside(x, y) {
+                continue;
+            }
+            let (x0, y0, x1, y1) = (
+                x as f32 * t,
+                y as f32 * t,
+                (x + 1) as f32 * t,
+                (y + 1) as f32 * t,
+            );
+            if !inside(x - 1, y) {
+                outline.push([[x0, y0, 0.5], [x0, y1, 0.5]]);
+            }
+            if !inside(x + 1, y) {
+                outline.push([[x1, y0, 0.5], [x1, y1, 0.5]]);
+            }
+            if !inside(x, y - 1) {
+                outline.push([[x0, y0, 0.5], [x1, y0, 0.5]]);
+            }
+            if !inside(x, y + 1) {
+                outline.push([[x0, y1, 0.5], [x1, y1, 0.5]]);
+            }
+        }
+    }
+    MapStatic {
+        name: grid.name.clone(),
+        extent: grid.extent,
+        image: (img.width(), img.height(), img.into_raw()),
+        obstacles,
+        goal: goal.to_array(),
+        outline,
     }
 }
 
@@ -386,14 +388,18 @@ pub fn record_step(world: &mut World) {
             }
         }
     }
-    // Outcomes decided this step (their records carry the step count).
-    let mut oq = world.query::<(&AircraftId, &OutcomeRecord)>();
-    let names = world
-        .get_resource::<GroupNames>()
-        .map(|g| g.0.clone())
-        .unwrap_or_default();
-    for (id, r) in oq.iter(world) {
-        if r.steps == step {
+    // Outcomes decided this step.
+    let ended = world.resource::<crate::episode::EndedThisStep>().0.clone();
+    if !ended.is_empty() {
+        let names = world
+            .get_resource::<GroupNames>()
+            .map(|g| g.0.clone())
+            .unwrap_or_default();
+        for e in ended {
+            let (Some(id), Some(r)) = (world.get::<AircraftId>(e), world.get::<OutcomeRecord>(e))
+            else {
+                continue;
+            };
             let g = names.get(id.group as usize).cloned().unwrap_or_default();
             msg.events.push(format!(
                 "{g}#{}: {} at ({:.0}, {:.0}) m, {:.0} m from the goal{}",
@@ -462,8 +468,8 @@ impl Writer {
             Msg::Static { maps, groups } => {
                 self.paths = vec![HashMap::new(); groups.len().max(1)];
                 self.groups = groups;
-                for m in maps {
-                    self.log_map(m);
+                for (grid, goal, field) in maps {
+                    self.log_map(map_static(&grid, goal, field));
                 }
             }
             Msg::Step(s) => self.log_step(*s),
@@ -550,8 +556,11 @@ impl Writer {
                 ));
             }
         }
-        for e in &s.events {
-            let r = self.rec.log("events", &::rerun::TextLog::new(e.as_str()));
+        if let Some(first) = s.events.first() {
+            // One row per step holding all of this step's outcome events.
+            let log = ::rerun::TextLog::new(first.as_str())
+                .with_many_text(s.events.iter().map(|e| e.as_str()));
+            let r = self.rec.log("events", &log);
             self.check(r);
         }
         for (g, i, w, h, px) in s.cameras {

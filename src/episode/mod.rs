@@ -81,12 +81,18 @@ impl OutcomeRecord {
     }
 }
 
+/// Aircraft whose trial ended in the last step (for loggers and recorders), in the order the
+/// termination pass found them.
+#[derive(Resource, Clone, Debug, Default)]
+pub struct EndedThisStep(pub Vec<Entity>);
+
 /// Registers [`terminate_trials`].
 #[derive(Default)]
 pub struct EpisodePlugin;
 
 impl Plugin for EpisodePlugin {
     fn build(&self, app: &mut App) {
+        app.init_resource::<EndedThisStep>();
         app.add_systems(
             crate::sim::SimSchedule,
             terminate_trials.in_set(SimSystems::Termination),
@@ -102,6 +108,7 @@ pub fn terminate_trials(
     cfg: Res<SimConfig>,
     mut status: ResMut<SimStatus>,
     summary: Res<crate::sim::StepSummary>,
+    mut ended_now: ResMut<EndedThisStep>,
     maps: Query<(&MapId, &MapGrid)>,
     q: Query<
         (
@@ -119,6 +126,9 @@ pub fn terminate_trials(
 ) {
     let steps = clock.step + 1;
     let timed_out = steps >= cfg.max_steps;
+    if !ended_now.0.is_empty() {
+        ended_now.0.clear();
+    }
     if !timed_out && summary.get() & (DEAD | OUT | STOPPED) == 0 {
         return;
     }
@@ -157,6 +167,7 @@ pub fn terminate_trials(
             reward: if outcome == Outcome::Landed { 1.0 } else { 0.0 },
         });
         ended += 1;
+        ended_now.0.push(e);
     };
     let Ok(it) = q.contiguous_iter() else {
         unreachable!("aircraft components are table-stored, so the query is dense")
