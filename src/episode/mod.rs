@@ -101,7 +101,7 @@ impl Plugin for EpisodePlugin {
 }
 
 /// Decides which aircraft ended this step and records their outcomes.
-#[allow(clippy::type_complexity)]
+#[allow(clippy::type_complexity, clippy::too_many_arguments)]
 pub fn terminate_trials(
     mut commands: Commands,
     clock: Res<SimClock>,
