@@ -10,7 +10,9 @@
 //! * `maps/<map>/image`: each map as a static image; `world/<map>/ground`: the same image as a
 //!   textured ground plane in 3D; `world/<map>/obstacles` (points at their tops, coloured by
 //!   kind); `world/<map>/goal` and `world/<map>/target_field` (the field's outline);
-//! * `world/aircraft/<group>`: one batched points entity per group, coloured by controller;
+//! * `world/aircraft/<group>`: one batched points entity per group, coloured by controller
+//!   (positions buffered and sent as columns every [`RerunConfig::position_flush`] steps:
+//!   one chunk per group instead of one message per step);
 //! * `world/paths/<group>`: each aircraft's path as line strips (refreshed every
 //!   [`RerunConfig::path_every`] steps and at the end);
 //! * `aircraft/<group>/<index>/{altitude,bank,health}`: scalars for the first
@@ -51,6 +53,8 @@ pub struct RerunConfig {
     pub every: u64,
     /// Refresh the path line strips every this many steps.
     pub path_every: u64,
+    /// Send the buffered positions (as columns) every this many steps.
+    pub position_flush: u64,
     /// Scalars (altitude, bank, health) for this many aircraft per group.
     pub scalars_per_group: u32,
     /// Log camera frames every this many steps.
@@ -63,6 +67,7 @@ impl Default for RerunConfig {
             sink: RerunSink::File(PathBuf::from("run.rrd")),
             every: 1,
             path_every: 100,
+            position_flush: 50,
             scalars_per_group: 32,
             camera_every: 10,
         }
@@ -431,6 +436,9 @@ struct Writer {
     groups: Vec<GroupInfo>,
     paths: Vec<HashMap<u32, Vec<[f32; 3]>>>,
     scalars: HashMap<(u16, u32), Vec<ScalarRow>>,
+    /// Buffered positions: (step, sim_time, per group the active aircraft's positions),
+    /// sent as columns every `position_flush` steps.
+    pending: Vec<(i64, f64, Vec<Vec<[f32; 3]>>)>,
     last_step: u64,
     warned: bool,
 }
@@ -443,8 +451,39 @@ impl Writer {
             groups: Vec::new(),
             paths: Vec::new(),
             scalars: HashMap::new(),
+            pending: Vec::new(),
             last_step: 0,
             warned: false,
+        }
+    }
+
+    /// Sends the buffered positions: per group one columnar chunk (one row per step).
+    fn flush_positions(&mut self) {
+        if self.pending.is_empty() {
+            return;
+        }
+        let pending = std::mem::take(&mut self.pending);
+        let steps = ::rerun::TimeColumn::new_sequence("step", pending.iter().map(|p| p.0));
+        let times = ::rerun::TimeColumn::new_duration_secs("sim_time", pending.iter().map(|p| p.1));
+        for g in 0..self.groups.len() {
+            let lengths: Vec<usize> = pending
+                .iter()
+                .map(|p| p.2.get(g).map_or(0, |v| v.len()))
+                .collect();
+            let flat: Vec<[f32; 3]> = pending
+                .iter()
+                .flat_map(|p| p.2.get(g).into_iter().flatten().copied())
+                .collect();
+            let path = format!("world/aircraft/{}", self.groups[g].name);
+            match ::rerun::Points3D::new(flat).columns(lengths) {
+                Ok(cols) => {
+                    let r = self
+                        .rec
+                        .send_columns(path, [steps.clone(), times.clone()], cols);
+                    self.check(r);
+                }
+                Err(e) => self.check::<(), _>(Err(e)),
+            }
         }
     }
 
@@ -467,6 +506,17 @@ impl Writer {
         match m {
             Msg::Static { maps, groups } => {
                 self.paths = vec![HashMap::new(); groups.len().max(1)];
+                // Colour and size of each group's points, once; positions come as columns.
+                for g in &groups {
+                    let c = g.colour;
+                    let style = ::rerun::Points3D::update_fields()
+                        .with_colors([::rerun::Color::from_rgb(c[0], c[1], c[2])])
+                        .with_radii([8.0f32]);
+                    let r = self
+                        .rec
+                        .log_static(format!("world/aircraft/{}", g.name), &style);
+                    self.check(r);
+                }
                 self.groups = groups;
                 for (grid, goal, field) in maps {
                     self.log_map(map_static(&grid, goal, field));
@@ -525,22 +575,14 @@ impl Writer {
         self.check(r);
     }
 
-    fn log_step(&mut self, s: StepMsg) {
+    fn log_step(&mut self, mut s: StepMsg) {
         self.rec.set_time_sequence("step", s.step as i64);
         self.rec.set_duration_secs("sim_time", s.t);
         self.last_step = s.step;
-        for (g, pts) in s.positions.iter().enumerate() {
-            if g >= self.groups.len() {
-                continue;
-            }
-            let c = self.groups[g].colour;
-            let p = ::rerun::Points3D::new(pts.iter().copied())
-                .with_colors([::rerun::Color::from_rgb(c[0], c[1], c[2])])
-                .with_radii([8.0f32]);
-            let r = self
-                .rec
-                .log(format!("world/aircraft/{}", self.groups[g].name), &p);
-            self.check(r);
+        self.pending
+            .push((s.step as i64, s.t, std::mem::take(&mut s.positions)));
+        if self.pending.len() as u64 >= self.cfg.position_flush.max(1) {
+            self.flush_positions();
         }
         for &(g, i, p, bank, hp) in &s.samples {
             if let Some(m) = self.paths.get_mut(g as usize) {
@@ -591,6 +633,7 @@ impl Writer {
     }
 
     fn close(&mut self) {
+        self.flush_positions();
         self.rec.set_time_sequence("step", self.last_step as i64);
         self.log_paths();
         let mut keys: Vec<(u16, u32)> = self.scalars.keys().copied().collect();
