@@ -426,6 +426,9 @@ pub fn record_step(world: &mut World) {
         .send(Msg::Step(Box::new(msg)));
 }
 
+/// (step, sim_time, per group the positions of its active aircraft).
+type PendingStep = (i64, f64, Vec<Vec<[f32; 3]>>);
+
 /// (step, sim_time, altitude m, bank °, health) of one aircraft at one step.
 type ScalarRow = (i64, f64, f32, f32, i32);
 
@@ -438,7 +441,7 @@ struct Writer {
     scalars: HashMap<(u16, u32), Vec<ScalarRow>>,
     /// Buffered positions: (step, sim_time, per group the active aircraft's positions),
     /// sent as columns every `position_flush` steps.
-    pending: Vec<(i64, f64, Vec<Vec<[f32; 3]>>)>,
+    pending: Vec<PendingStep>,
     last_step: u64,
     warned: bool,
 }
