@@ -13,8 +13,8 @@
 //! * `world/aircraft/<group>`: one batched points entity per group, coloured by controller
 //!   (positions buffered and sent as columns every [`RerunConfig::position_flush`] steps:
 //!   one chunk per group instead of one message per step);
-//! * `world/paths/<group>`: each aircraft's path as line strips (refreshed every
-//!   [`RerunConfig::path_every`] steps and at the end);
+//! * `world/paths/<group>`: each aircraft's path as line strips (at the end, and every
+//!   [`RerunConfig::path_every`] steps when streaming live);
 //! * `aircraft/<group>/<index>/{altitude,bank,health}`: scalars for the first
 //!   [`RerunConfig::scalars_per_group`] aircraft of each group, sent as columns at the end;
 //! * `events`: one text event per outcome;
@@ -51,7 +51,7 @@ pub struct RerunConfig {
     pub sink: RerunSink,
     /// Log positions every this many steps.
     pub every: u64,
-    /// Refresh the path line strips every this many steps.
+    /// Refresh the path line strips every this many steps (0: only at the end).
     pub path_every: u64,
     /// Send the buffered positions (as columns) every this many steps.
     pub position_flush: u64,
@@ -75,8 +75,14 @@ impl Default for RerunConfig {
 }
 
 impl RerunConfig {
-    /// With this sink.
+    /// With this sink. A file gets the paths once, at the end (playback shows them whole);
+    /// a live viewer gets them refreshed every 100 steps so they grow while it watches.
     pub fn with_sink(mut self, sink: RerunSink) -> Self {
+        self.path_every = if matches!(sink, RerunSink::File(_)) {
+            0
+        } else {
+            100
+        };
         self.sink = sink;
         self
     }
@@ -353,7 +359,7 @@ pub type RecordQuery = (
 );
 
 /// Copies this step's data to the recorder thread.
-pub fn record_step(world: &mut World) {
+pub fn record_step(world: &mut World, active: &mut QueryState<RecordQuery, With<Active>>) {
     let started = world.resource::<RerunRecorder>().started;
     if !started {
         let m = static_message(world);
@@ -362,22 +368,24 @@ pub fn record_step(world: &mut World) {
         r.send(m);
     }
     let clock = *world.resource::<SimClock>();
-    let cfg = world.resource::<RerunRecorder>().config.clone();
+    let (every, camera_every) = {
+        let c = &world.resource::<RerunRecorder>().config;
+        (c.every, c.camera_every)
+    };
     let n_groups = world.get_resource::<GroupNames>().map_or(0, |g| g.0.len());
     let step = clock.step + 1;
-    let log_now = step.is_multiple_of(cfg.every.max(1));
-    let cam_now = step.is_multiple_of(cfg.camera_every.max(1));
+    let log_now = step.is_multiple_of(every.max(1));
+    let cam_now = step.is_multiple_of(camera_every.max(1));
     let mut msg = StepMsg {
         step,
         t: clock.t + clock.dt as f64,
         positions: vec![Vec::new(); n_groups.max(1)],
-        samples: Vec::new(),
+        samples: Vec::with_capacity(world.resource::<crate::sim::SimStatus>().active),
         events: Vec::new(),
         cameras: Vec::new(),
     };
     if log_now || cam_now {
-        let mut q = world.query_filtered::<RecordQuery, With<Active>>();
-        for (id, x, y, z, u, h, cam) in q.iter(world) {
+        for (id, x, y, z, u, h, cam) in active.iter(world) {
             let p = [x.0, y.0, z.0];
             if log_now {
                 if let Some(v) = msg.positions.get_mut(id.group as usize) {
@@ -613,7 +621,7 @@ impl Writer {
             let r = self.rec.log(path, &::rerun::Image::from_rgb24(px, [w, h]));
             self.check(r);
         }
-        if s.step.is_multiple_of(self.cfg.path_every.max(1)) {
+        if self.cfg.path_every > 0 && s.step.is_multiple_of(self.cfg.path_every) {
             self.log_paths();
         }
     }
