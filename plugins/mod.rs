@@ -7,6 +7,7 @@
 //! controller plugins are registered together, so many policies fly in one world.
 
 pub mod constant;
+pub mod mcts;
 #[cfg(feature = "rerun")]
 pub mod rerun;
 pub mod scripted;
@@ -20,6 +21,7 @@ impl PluginGroup for ControllerPlugins {
     fn build(self) -> PluginGroupBuilder {
         PluginGroupBuilder::start::<Self>()
             .add(constant::ConstantPlugin)
+            .add(mcts::MctsPlugin)
             .add(scripted::ScriptedPlugin)
     }
 }

@@ -266,6 +266,37 @@ impl Default for ScriptedConfig {
     }
 }
 
+/// Settings of the IS-MCTS planner (PAPER §5; paper defaults).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct MctsConfig {
+    /// Iterations N_steps.
+    pub steps: u32,
+    /// Vertices sampled per iteration N_samples.
+    pub samples: u32,
+    /// Roll-out horizon H_n, steps.
+    pub horizon: u32,
+    /// Standard deviation of the bank random walk σ, rad.
+    pub sigma_rad: f32,
+    /// Selection temperature τ, m: vertices are drawn with weight exp(−cost / τ).
+    pub tau_m: f32,
+    /// Re-plan from the current state every this many steps (0: plan once, at the start).
+    pub replan_every: u32,
+}
+
+impl Default for MctsConfig {
+    fn default() -> Self {
+        MctsConfig {
+            steps: 2000,
+            samples: 100,
+            horizon: 10,
+            sigma_rad: 0.2,
+            tau_m: 1000.0,
+            replan_every: 0,
+        }
+    }
+}
+
 /// Which controller flies a group. Each variant is served by a controller plugin.
 #[derive(Component, Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub enum ControllerSpec {
@@ -273,6 +304,8 @@ pub enum ControllerSpec {
     Constant(f32),
     /// The scripted glide controller.
     Scripted(ScriptedConfig),
+    /// The IS-MCTS planner: plans at the start (optionally re-plans) and flies the plan.
+    Mcts(MctsConfig),
 }
 
 impl ControllerSpec {
@@ -281,6 +314,7 @@ impl ControllerSpec {
         match self {
             ControllerSpec::Constant(b) => format!("constant({b}°)"),
             ControllerSpec::Scripted(_) => "scripted".into(),
+            ControllerSpec::Mcts(_) => "mcts".into(),
         }
     }
 }
@@ -575,6 +609,27 @@ impl Scenario {
                             f("controller"),
                             "needs final_m > 0, steer_tau_s > 0, weave_m ≥ 0, margin_m ≥ 0, 0 ≤ max_offset_deg < 90",
                         );
+                    }
+                }
+                ControllerSpec::Mcts(c) => {
+                    if c.steps == 0 || c.samples == 0 || c.horizon == 0 {
+                        return err(
+                            f("controller"),
+                            "steps, samples and horizon must be at least 1",
+                        );
+                    }
+                    if (c.steps as u64) * (c.samples as u64) * (c.horizon as u64) > 50_000_000 {
+                        return err(
+                            f("controller"),
+                            "steps × samples × horizon must stay below 50 000 000 (memory)",
+                        );
+                    }
+                    if !(c.sigma_rad >= 0.0
+                        && c.sigma_rad.is_finite()
+                        && c.tau_m > 0.0
+                        && c.tau_m.is_finite())
+                    {
+                        return err(f("controller"), "needs sigma_rad ≥ 0 and tau_m > 0");
                     }
                 }
                 _ => {}

@@ -1,0 +1,94 @@
+//! The IS-MCTS planner: deterministic, inside f_constr, consistent with the kernel, and it
+//! reaches a safe touchdown in the target field from the paper's start cube.
+use deadstick::aircraft::dynamics::fly;
+use deadstick::plugins::mcts::{PlanProblem, plan};
+use deadstick::prelude::*;
+use deadstick::scenario::{MctsConfig, resolve_goal, spawn_start};
+use deadstick::terrain::generate;
+use rand::SeedableRng;
+
+fn problem_parts() -> (Scenario, MapGrid) {
+    let s = Scenario::load("scenarios/default.ron").expect("default.ron");
+    let m = &s.maps[0];
+    let grid = MapGrid::new(&m.name, m.seed, &m.terrain, generate(&m.terrain, m.seed));
+    (s, grid)
+}
+
+#[test]
+fn plans_are_deterministic_feasible_and_follow_the_kernel() {
+    let (s, grid) = problem_parts();
+    let goal = resolve_goal(&grid, &s.goal).expect("goal");
+    let params = s.groups[0].aircraft.params();
+    let cfg = MctsConfig {
+        steps: 300,
+        ..Default::default()
+    };
+    let start = spawn_start(&s, 0, 0, 16.0);
+    let p = PlanProblem {
+        start,
+        params: &params,
+        grid: &grid,
+        goal: goal.pos,
+        field: goal.field,
+        z_max: 1024.0,
+        dt: 1.0,
+    };
+    let a = plan(&p, &cfg, &mut rand_pcg::Pcg64Mcg::seed_from_u64(9));
+    let b = plan(&p, &cfg, &mut rand_pcg::Pcg64Mcg::seed_from_u64(9));
+    let c = plan(&p, &cfg, &mut rand_pcg::Pcg64Mcg::seed_from_u64(10));
+    assert_eq!(a, b);
+    assert_ne!(a.banks, c.banks);
+    assert_eq!(a.states.len(), a.banks.len() + 1);
+    assert!(a.rollout_steps > 0 && a.rollout_steps <= 300 * 100 * 10);
+    for (w, &bank) in a.states.windows(2).zip(&a.banks) {
+        assert!(bank.abs() <= params.bank_limit + 1e-6);
+        let (x, y, z, cx, sy) = fly(
+            w[0].pos.x, w[0].pos.y, w[0].pos.z, w[0].dir.x, w[0].dir.y, bank, &params, 1.0,
+        );
+        assert_eq!(
+            (x, y, z, cx, sy),
+            (w[1].pos.x, w[1].pos.y, w[1].pos.z, w[1].dir.x, w[1].dir.y)
+        );
+        assert!(w[1].pos.z > 0.0 && w[1].pos.z < 1024.0 && grid.contains(w[1].pos.x, w[1].pos.y));
+    }
+}
+
+#[test]
+fn planning_reaches_the_target_field_from_most_paper_starts() {
+    let (s, grid) = problem_parts();
+    let goal = resolve_goal(&grid, &s.goal).expect("goal");
+    let params = s.groups[0].aircraft.params();
+    let cfg = MctsConfig::default();
+    let n = 10;
+    let ok = (0..n)
+        .filter(|&i| {
+            let start = spawn_start(&s, 0, i, 16.0);
+            let p = PlanProblem {
+                start,
+                params: &params,
+                grid: &grid,
+                goal: goal.pos,
+                field: goal.field,
+                z_max: 1024.0,
+                dt: 1.0,
+            };
+            let r = plan(&p, &cfg, &mut rand_pcg::Pcg64Mcg::seed_from_u64(i as u64));
+            r.predicted_in_field && r.cost < 100.0
+        })
+        .count();
+    assert!(ok >= 8, "only {ok}/{n} plans end in the target field");
+}
+
+#[test]
+fn the_mcts_controller_lands_in_the_field_in_the_full_simulation() {
+    let text = std::fs::read_to_string("scenarios/default.ron").expect("default");
+    let s = Scenario::from_str_named(&text, std::path::Path::new("default.ron")).expect("valid");
+    let r = deadstick::app::run_scenario(&s, &deadstick::app::RunOptions::default()).expect("runs");
+    let m = r
+        .summary
+        .iter()
+        .find(|g| g.controller == "mcts")
+        .expect("an mcts group in default.ron");
+    assert!(m.n >= 20);
+    assert!(m.success_rate >= 0.8, "MCTS success {}", m.success_rate);
+}
