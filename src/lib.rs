@@ -32,6 +32,7 @@ pub mod aircraft;
 pub mod app;
 pub mod bench_support;
 pub mod collision;
+pub mod dataset;
 pub mod episode;
 pub mod fsutil;
 pub mod health;

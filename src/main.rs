@@ -57,6 +57,42 @@ enum Cmd {
         #[arg(long, value_name = "URL", num_args = 0..=1, default_missing_value = "", conflicts_with = "rrd")]
         connect: Option<String>,
     },
+    /// Generate IS-MCTS demonstrations as a Minari dataset (resumes an interrupted run).
+    Dataset {
+        /// Scenario file (RON): its first Mcts group (or --group) gives the start
+        /// distribution, aircraft, goal and planner settings.
+        file: PathBuf,
+        /// Dataset root (the Minari datasets path); the data go to
+        /// <out>/deadstick/<name>-v0/data.
+        #[arg(long, default_value = "datasets")]
+        out: PathBuf,
+        /// Episodes to keep (safe landings in the target field).
+        #[arg(long, default_value_t = 500)]
+        episodes: u64,
+        /// Dataset name (default: the scenario's name).
+        #[arg(long)]
+        name: Option<String>,
+        /// Group to take the starts and settings from.
+        #[arg(long)]
+        group: Option<String>,
+        /// Give up after this many attempts (default: 10 × episodes + 100).
+        #[arg(long)]
+        max_attempts: Option<u64>,
+        /// Worker threads (default: all cores). The dataset does not depend on it.
+        #[arg(long)]
+        threads: Option<usize>,
+        /// No progress bar.
+        #[arg(long)]
+        quiet: bool,
+    },
+    /// Summarise a dataset and draw all its trajectories over the map (PNG).
+    DatasetInfo {
+        /// Dataset folder (<root>/deadstick/<name>-v0).
+        dir: PathBuf,
+        /// Output PNG (default: <dir>/trajectories.png).
+        #[arg(long)]
+        png: Option<PathBuf>,
+    },
     /// Write the base image, the map and a camera frame of one aircraft as PNGs.
     Render {
         /// Scenario file (RON).
@@ -177,6 +213,64 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             step,
             out,
         } => render(&file, aircraft, step, &out),
+        Cmd::Dataset {
+            file,
+            out,
+            episodes,
+            name,
+            group,
+            max_attempts,
+            threads,
+            quiet,
+        } => {
+            use deadstick::plugins::mcts::dataset::{DatasetJob, generate_dataset};
+            let s = Scenario::load(&file)?;
+            let job = DatasetJob {
+                root: out,
+                name: name.unwrap_or_else(|| s.name.clone()),
+                episodes,
+                max_attempts: max_attempts.unwrap_or(10 * episodes + 100),
+                batch: 64,
+                group,
+            };
+            let threads = threads
+                .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
+            let bar = if quiet {
+                ProgressBar::hidden()
+            } else {
+                ProgressBar::new(episodes)
+            };
+            bar.set_style(
+                ProgressStyle::with_template(
+                    "{spinner} [{elapsed_precise}] {bar:40} {pos}/{len} kept {msg} ({eta} left)",
+                )
+                .expect("static template"),
+            );
+            let t0 = Instant::now();
+            let r = generate_dataset(&s, &job, threads, |st| {
+                bar.set_position(st.kept);
+                let rate = if st.tried > 0 {
+                    100.0 * st.kept as f64 / st.tried as f64
+                } else {
+                    0.0
+                };
+                bar.set_message(format!("/ {} tried, {rate:.0}% kept", st.tried));
+            });
+            bar.finish_and_clear();
+            let st = r?;
+            println!(
+                "kept {} of {} attempts ({:.1}%), {} steps, in {:.1} s; dataset deadstick/{}-v0 in {}",
+                st.kept,
+                st.tried,
+                100.0 * st.kept as f64 / st.tried.max(1) as f64,
+                st.steps,
+                t0.elapsed().as_secs_f64(),
+                job.name,
+                job.root.display()
+            );
+            Ok(())
+        }
+        Cmd::DatasetInfo { dir, png } => dataset_info(&dir, png),
         Cmd::Map {
             file,
             png,
@@ -317,5 +411,87 @@ fn render(
         "aircraft {aircraft} ({} #{idx}) at ({x:.0}, {y:.0}, {z:.0}) m",
         group.name
     );
+    Ok(())
+}
+
+fn dataset_info(dir: &std::path::Path, png_out: Option<PathBuf>) -> anyhow::Result<()> {
+    use deadstick::dataset::{JobStats, existing_episodes, read_episode};
+    use deadstick::terrain::{MapGrid, generate, png};
+    let data = if dir.join("data").is_dir() {
+        dir.join("data")
+    } else {
+        dir.to_path_buf()
+    };
+    let top = data.parent().context("dataset folder")?.to_path_buf();
+    let meta: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(data.join("metadata.json"))
+            .with_context(|| format!("{}", data.join("metadata.json").display()))?,
+    )
+    .with_context(|| format!("{}: not JSON", data.join("metadata.json").display()))?;
+    let n = existing_episodes(&data);
+    let job: JobStats = std::fs::read_to_string(top.join("job.json"))
+        .ok()
+        .and_then(|t| serde_json::from_str(&t).ok())
+        .unwrap_or_default();
+    let s = Scenario::load(top.join("scenario.ron"))?;
+    let mut steps = 0usize;
+    let mut eps = Vec::new();
+    for id in 0..n {
+        let ep = read_episode(&data, id)?;
+        steps += ep.actions.len();
+        eps.push(ep);
+    }
+    println!("dataset     {}", meta["dataset_id"].as_str().unwrap_or("?"));
+    println!("episodes    {n} (metadata says {})", meta["total_episodes"]);
+    println!(
+        "steps       {steps} (mean {:.1} per episode)",
+        steps as f64 / n.max(1) as f64
+    );
+    println!(
+        "planning    {} of {} attempts kept ({:.1}%); {} plans predicted a stop in the target field",
+        job.kept,
+        job.tried,
+        100.0 * job.kept as f64 / job.tried.max(1) as f64,
+        job.planned_in_field
+    );
+    let map_name = eps.first().map(|e| e.map.0.clone());
+    let m = s
+        .maps
+        .iter()
+        .find(|m| Some(&m.name) == map_name.as_ref())
+        .unwrap_or(&s.maps[0]);
+    let grid = MapGrid::new(&m.name, m.seed, &m.terrain, generate(&m.terrain, m.seed));
+    let goal = eps.first().map(|e| glam::Vec2::new(e.goal[0], e.goal[1]));
+    let scale = 4u32;
+    let mut img = png::render_map(&grid, scale, goal);
+    let size = img.width() as f32;
+    let to_px = |x: f32, y: f32| {
+        (
+            x * grid.inv_tile * scale as f32,
+            size - y * grid.inv_tile * scale as f32,
+        )
+    };
+    for (k, ep) in eps.iter().enumerate() {
+        let c = [
+            255,
+            (40 + (k * 37) % 180) as u8,
+            (200 - (k * 53) % 160) as u8,
+        ];
+        for w in ep.observations.windows(2) {
+            let (a, b) = (to_px(w[0][0], w[0][1]), to_px(w[1][0], w[1][1]));
+            let n = ((b.0 - a.0).abs().max((b.1 - a.1).abs()).ceil() as i32).max(1);
+            for i in 0..=n {
+                let t = i as f32 / n as f32;
+                let (x, y) = (a.0 + (b.0 - a.0) * t, a.1 + (b.1 - a.1) * t);
+                if x >= 0.0 && y >= 0.0 && (x as u32) < img.width() && (y as u32) < img.height() {
+                    img.put_pixel(x as u32, y as u32, image::Rgb(c));
+                }
+            }
+        }
+    }
+    let out = png_out.unwrap_or_else(|| top.join("trajectories.png"));
+    write_atomic(&out, &png::encode_png(&img)?)
+        .with_context(|| format!("writing {}", out.display()))?;
+    println!("trajectories drawn in {}", out.display());
     Ok(())
 }

@@ -24,6 +24,8 @@
 //! parallel, each with its own random stream) and flies the plan; with `replan_every` it plans
 //! again from its current state every that many steps.
 
+pub mod dataset;
+
 use crate::aircraft::dynamics::{clamp_bank, fly};
 use crate::aircraft::{Active, AircraftRng, KinematicsQuery, glider_state};
 use crate::prelude::*;
@@ -283,7 +285,11 @@ pub struct MctsPlugin;
 impl Plugin for MctsPlugin {
     fn build(&self, app: &mut App) {
         app.add_observer(setup_mcts);
-        app.add_systems(SimSchedule, fly_mcts.in_set(SimSystems::Control));
+        app.add_systems(
+            SimSchedule,
+            (fly_mcts, fly_replay).in_set(SimSystems::Control),
+        );
+        app.add_systems(SimSchedule, log_trajectories.in_set(SimSystems::Log));
     }
 }
 
@@ -348,4 +354,44 @@ pub fn fly_mcts(
             let i = (step - pilot.plan_step) as usize;
             input.bank = pilot.banks.get(i).copied().unwrap_or(0.0);
         });
+}
+
+/// A fixed bank sequence to fly (one per step from the start), then wings level: how the
+/// dataset job replays plans in the full simulation.
+#[derive(Component, Clone, Debug, Default, PartialEq)]
+pub struct ReplayBanks(pub Vec<f32>);
+
+/// Every step's (x, y, z, θ, applied bank) of an aircraft that carries it.
+#[derive(Component, Clone, Debug, Default, PartialEq)]
+pub struct TrajectoryLog(pub Vec<[f32; 5]>);
+
+/// Writes the replayed bank of this step.
+pub fn fly_replay(
+    clock: Res<SimClock>,
+    mut q: Query<(&ReplayBanks, &mut ControlInput), With<Active>>,
+) {
+    let i = clock.step as usize;
+    for (b, mut input) in &mut q {
+        input.bank = b.0.get(i).copied().unwrap_or(0.0);
+    }
+}
+
+/// Appends this step's state to each trajectory log.
+pub fn log_trajectories(
+    table: Res<AircraftTable>,
+    mut q: Query<
+        (
+            KinematicsQuery,
+            &ControlInput,
+            &AircraftType,
+            &mut TrajectoryLog,
+        ),
+        With<Active>,
+    >,
+) {
+    for (k, u, ty, mut log) in &mut q {
+        let s = glider_state(k);
+        let bank = crate::aircraft::lanes::applied_bank(u.bank, &table.0[ty.0 as usize], s.phase);
+        log.0.push([s.pos.x, s.pos.y, s.pos.z, s.heading(), bank]);
+    }
 }

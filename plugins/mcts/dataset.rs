@@ -1,0 +1,318 @@
+//! `engine dataset`: IS-MCTS demonstrations as a Minari dataset (PAPER §5).
+//!
+//! Starts are drawn from the scenario's start distribution (attempt i uses the i-th start and
+//! its own planner seed), planned in parallel over attempts, then replayed in the full
+//! simulation — a real engine world with ground roll, obstacles, crops and water, where each
+//! aircraft flies its planned banks and then wings level — and only safe landings inside the
+//! target field are kept, in attempt order, until the requested number of episodes. Attempts
+//! run in fixed batches, so the kept episodes do not depend on the thread count. After every
+//! batch the whole episodes and `job.json` are on disk: an interrupted job resumes where it
+//! stopped, without duplicating or losing episodes.
+
+use super::{PlanProblem, ReplayBanks, TrajectoryLog, plan};
+use crate::aircraft::{AircraftId, AircraftSpawn, AircraftTable, spawn_aircraft};
+use crate::app::{DeadstickPlugins, RunOptions};
+use crate::dataset::{
+    Episode, JobStats, ObsBounds, data_dir, existing_episodes, observation, write_episode,
+    write_metadata,
+};
+use crate::fsutil::write_atomic;
+use crate::prelude::*;
+use crate::scenario::{MctsConfig, mix, resolve_goal, spawn_start};
+use crate::sim::SimStatus;
+use crate::terrain::{generate, spawn_map};
+use rand::SeedableRng;
+use rayon::prelude::*;
+use std::path::{Path, PathBuf};
+
+const SALT_PLAN: u64 = 0x4d43_5453_0000_0001;
+
+/// What to generate.
+#[derive(Clone, Debug)]
+pub struct DatasetJob {
+    /// Root folder (the Minari datasets path).
+    pub root: PathBuf,
+    /// Dataset name (`deadstick/<name>-v0`).
+    pub name: String,
+    /// Episodes to keep.
+    pub episodes: u64,
+    /// Give up after this many attempts.
+    pub max_attempts: u64,
+    /// Attempts per batch.
+    pub batch: u64,
+    /// The group whose start distribution, aircraft and planner settings are used (default:
+    /// the first `Mcts` group, else the first group with the paper's planner settings).
+    pub group: Option<String>,
+}
+
+/// Why a job stopped early or could not start.
+#[derive(Debug, thiserror::Error)]
+pub enum DatasetJobError {
+    /// Bad scenario or group.
+    #[error("{0}")]
+    Scenario(#[from] crate::scenario::ScenarioError),
+    /// Writing failed.
+    #[error("{0}")]
+    Dataset(#[from] crate::dataset::DatasetError),
+    /// Anything else, said plainly.
+    #[error("{0}")]
+    Other(String),
+}
+
+/// The outcome of one attempt.
+struct Attempt {
+    index: u64,
+    seed: u64,
+    start: GliderState,
+    in_field_plan: bool,
+    success: bool,
+    log: Vec<[f32; 5]>,
+}
+
+/// Runs the job; `progress` sees the stats after every batch. Returns the final stats; when
+/// the attempts run out first, the dataset holds what was kept and the error says so.
+pub fn generate_dataset(
+    s: &Scenario,
+    job: &DatasetJob,
+    threads: usize,
+    mut progress: impl FnMut(&JobStats),
+) -> Result<JobStats, DatasetJobError> {
+    let gi = match &job.group {
+        Some(name) => s
+            .groups
+            .iter()
+            .position(|g| &g.name == name)
+            .ok_or_else(|| {
+                DatasetJobError::Other(format!("no group named `{name}` in the scenario"))
+            })?,
+        None => s
+            .groups
+            .iter()
+            .position(|g| matches!(g.controller, ControllerSpec::Mcts(_)))
+            .unwrap_or(0),
+    };
+    let group = &s.groups[gi];
+    let mcfg = match &group.controller {
+        ControllerSpec::Mcts(c) => c.clone(),
+        _ => MctsConfig::default(),
+    };
+    let mi = s.map_index(group).unwrap_or(0);
+    let m = &s.maps[mi];
+    let grid = MapGrid::new(&m.name, m.seed, &m.terrain, generate(&m.terrain, m.seed));
+    let goal_spec = group.goal.clone().unwrap_or_else(|| s.goal.clone());
+    let field = if group.goal.is_some() {
+        format!("groups[{gi}].goal")
+    } else {
+        "goal".to_string()
+    };
+    let goal = resolve_goal(&grid, &goal_spec).map_err(|msg| s.invalid(&field, msg))?;
+    let params = group.aircraft.params();
+    let data = data_dir(&job.root, &job.name);
+    std::fs::create_dir_all(&data)
+        .map_err(|e| DatasetJobError::Other(format!("{}: {e}", data.display())))?;
+    let scen_path = data
+        .parent()
+        .map(|p| p.join("scenario.ron"))
+        .unwrap_or_default();
+    write_atomic(&scen_path, s.to_ron().as_bytes())
+        .map_err(|e| DatasetJobError::Other(format!("{}: {e}", scen_path.display())))?;
+    let job_path = data
+        .parent()
+        .map(|p| p.join("job.json"))
+        .unwrap_or_default();
+    let mut stats: JobStats = std::fs::read_to_string(&job_path)
+        .ok()
+        .and_then(|t| serde_json::from_str(&t).ok())
+        .unwrap_or_default();
+    let have = existing_episodes(&data);
+    if have != stats.kept {
+        // Episodes beyond the job file (written just before an interruption) are whole; count
+        // them and resume after the last one's attempt.
+        let mut steps = 0;
+        let mut last_attempt = None;
+        for id in 0..have {
+            let ep = crate::dataset::read_episode(&data, id)?;
+            steps += ep.actions.len() as u64;
+            last_attempt = Some(ep.attempt);
+        }
+        stats.kept = have;
+        stats.steps = steps;
+        stats.tried = stats.tried.max(last_attempt.map_or(0, |a| a + 1));
+    }
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(threads.max(1))
+        .build()
+        .map_err(|e| DatasetJobError::Other(e.to_string()))?;
+    let tile_m = m.terrain.tile_m;
+    let bounds = ObsBounds::new(grid.extent, s.limits.z_max_m, params.bank_limit);
+    progress(&stats);
+    while stats.kept < job.episodes && stats.tried < job.max_attempts {
+        let first = stats.tried;
+        let last = (first + job.batch).min(job.max_attempts);
+        let plans: Vec<(u64, u64, GliderState, super::Plan)> = pool.install(|| {
+            (first..last)
+                .into_par_iter()
+                .map(|i| {
+                    let start = spawn_start(s, gi, i as u32, tile_m);
+                    let seed = mix(s.seed ^ SALT_PLAN, i);
+                    let problem = PlanProblem {
+                        start,
+                        params: &params,
+                        grid: &grid,
+                        goal: goal.pos,
+                        field: goal.field,
+                        z_max: s.limits.z_max_m,
+                        dt: s.limits.dt_s,
+                    };
+                    let p = plan(
+                        &problem,
+                        &mcfg,
+                        &mut rand_pcg::Pcg64Mcg::seed_from_u64(seed),
+                    );
+                    (i, seed, start, p)
+                })
+                .collect()
+        });
+        let attempts = replay(s, &grid, mi, &params, goal.pos, goal.field, plans, threads);
+        for a in attempts {
+            stats.tried = a.index + 1;
+            stats.planned_in_field += a.in_field_plan as u64;
+            if !a.success {
+                continue;
+            }
+            let ep = episode_of(stats.kept, &a, goal.pos.to_array(), (&m.name, m.seed));
+            write_episode(&data, &ep)?;
+            stats.kept += 1;
+            stats.steps += ep.actions.len() as u64;
+            if stats.kept >= job.episodes {
+                break;
+            }
+        }
+        write_atomic(
+            &job_path,
+            serde_json::to_string(&stats).unwrap_or_default().as_bytes(),
+        )
+        .map_err(|e| DatasetJobError::Other(format!("{}: {e}", job_path.display())))?;
+        progress(&stats);
+    }
+    write_metadata(&data, &job.name, stats.kept, stats.steps, bounds)?;
+    if stats.kept < job.episodes {
+        return Err(DatasetJobError::Other(format!(
+            "kept only {} of {} episodes after {} attempts (the limit): from this start distribution the goal is rarely reachable; the dataset in {} holds what was kept",
+            stats.kept,
+            job.episodes,
+            stats.tried,
+            data.display()
+        )));
+    }
+    Ok(stats)
+}
+
+fn episode_of(id: u64, a: &Attempt, goal: [f32; 2], map: (&str, u64)) -> Episode {
+    let s0 = a.start;
+    let th0 = s0.heading();
+    let mut observations = vec![observation(s0.pos.x, s0.pos.y, s0.pos.z, th0, goal, 0.0)];
+    let mut actions = Vec::with_capacity(a.log.len());
+    for r in &a.log {
+        actions.push(r[4]);
+        observations.push(observation(r[0], r[1], r[2], r[3], goal, r[4]));
+    }
+    let t = actions.len();
+    let mut rewards = vec![0.0; t];
+    let mut terminations = vec![false; t];
+    if t > 0 {
+        rewards[t - 1] = 1.0;
+        terminations[t - 1] = true;
+    }
+    Episode {
+        id,
+        attempt: a.index,
+        seed: a.seed,
+        start: [s0.pos.x, s0.pos.y, s0.pos.z, th0],
+        goal,
+        map: (map.0.to_string(), map.1),
+        observations,
+        actions,
+        rewards,
+        terminations,
+        truncations: vec![false; t],
+    }
+}
+
+/// Flies every plan in one engine world and reports each attempt's outcome and trajectory.
+#[allow(clippy::too_many_arguments)]
+fn replay(
+    s: &Scenario,
+    grid: &MapGrid,
+    mi: usize,
+    params: &GlideParams,
+    goal: Vec2,
+    field: u32,
+    plans: Vec<(u64, u64, GliderState, super::Plan)>,
+    threads: usize,
+) -> Vec<Attempt> {
+    let opts = RunOptions {
+        threads,
+        steps_per_update: 64,
+        ..Default::default()
+    };
+    let mut app = App::new();
+    app.add_plugins(DeadstickPlugins {
+        sim: crate::app::sim_config(s, &opts),
+    });
+    app.finish();
+    app.cleanup();
+    let w = app.world_mut();
+    spawn_map(w, MapId(mi as u16), grid.clone(), false);
+    w.resource_mut::<AircraftTable>().0.push(*params);
+    let mut meta = Vec::new();
+    for (k, (i, seed, start, p)) in plans.into_iter().enumerate() {
+        let surface = grid.data.kinds[grid.cell_clamped(start.pos.x, start.pos.y)];
+        let e = spawn_aircraft(
+            w,
+            AircraftSpawn {
+                state: start,
+                ty: AircraftType(0),
+                map: MapId(mi as u16),
+                goal: Goal { pos: goal, field },
+                health: 1,
+                controller: ControllerSpec::Constant(0.0),
+                id: AircraftId {
+                    group: 0,
+                    index: k as u32,
+                },
+                rng_seed: seed,
+                surface,
+            },
+        );
+        w.entity_mut(e)
+            .insert((ReplayBanks(p.banks), TrajectoryLog::default()));
+        meta.push((e, i, seed, start, p.predicted_in_field));
+    }
+    while app.world().resource::<SimStatus>().active > 0 {
+        app.update();
+    }
+    let w = app.world_mut();
+    meta.into_iter()
+        .map(|(e, index, seed, start, in_field_plan)| {
+            let success = w.get::<OutcomeRecord>(e).is_some_and(|r| r.success());
+            let log = w
+                .get::<TrajectoryLog>(e)
+                .map(|l| l.0.clone())
+                .unwrap_or_default();
+            Attempt {
+                index,
+                seed,
+                start,
+                in_field_plan,
+                success,
+                log,
+            }
+        })
+        .collect()
+}
+
+/// The default dataset root and name for a scenario.
+pub fn default_root(s: &Scenario) -> (PathBuf, String) {
+    (Path::new("datasets").to_path_buf(), s.name.clone())
+}

@@ -1,0 +1,408 @@
+//! Offline datasets in the Minari 0.5 Arrow layout (readable by the `minari` package).
+//!
+//! ```text
+//! <root>/deadstick/namespace_metadata.json
+//! <root>/deadstick/<name>-v0/data/metadata.json        dataset metadata, spaces as JSON strings
+//! <root>/deadstick/<name>-v0/data/<i>/part-0.arrow     episode i: Arrow IPC file, T + 1 rows
+//! <root>/deadstick/<name>-v0/data/<i>/metadata.json    {"id", "total_steps", "seed", ...}
+//! ```
+//!
+//! Observations are float32 vectors of [`OBS_DIM`]: the state (x, y, z, θ) and the
+//! goal-relative features of PAPER §3 (dx, dy to the goal, sin θ, cos θ, previous bank); the
+//! layout is also written into the dataset metadata (`observation_layout`). Actions are the
+//! applied bank (rad). Every file is written to a temporary name and renamed, and the dataset
+//! metadata last, so an interrupted job leaves only whole episodes, which [`existing_episodes`]
+//! finds when the job resumes.
+
+use crate::fsutil::write_atomic;
+use arrow_array::{
+    Array, BooleanArray, FixedSizeListArray, Float32Array, Float64Array, RecordBatch,
+};
+use arrow_schema::{DataType, Field, Schema};
+use serde::{Deserialize, Serialize};
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+
+/// Observation size.
+pub const OBS_DIM: usize = 9;
+/// Names of the observation entries, in order.
+pub const OBS_LAYOUT: [&str; OBS_DIM] = [
+    "x_m",
+    "y_m",
+    "z_m",
+    "theta_rad",
+    "dx_goal_m",
+    "dy_goal_m",
+    "sin_theta",
+    "cos_theta",
+    "prev_bank_rad",
+];
+
+/// Dataset errors, naming the file.
+#[derive(Debug, thiserror::Error)]
+pub enum DatasetError {
+    /// File-system error.
+    #[error("{path}: {source}")]
+    Io {
+        /// File.
+        path: PathBuf,
+        /// Cause.
+        source: std::io::Error,
+    },
+    /// Arrow encoding or decoding error.
+    #[error("{path}: {message}")]
+    Format {
+        /// File.
+        path: PathBuf,
+        /// What is wrong.
+        message: String,
+    },
+}
+
+fn io(path: &Path) -> impl FnOnce(std::io::Error) -> DatasetError + '_ {
+    move |source| DatasetError::Io {
+        path: path.to_path_buf(),
+        source,
+    }
+}
+
+fn fmt(path: &Path, e: impl std::fmt::Display) -> DatasetError {
+    DatasetError::Format {
+        path: path.to_path_buf(),
+        message: e.to_string(),
+    }
+}
+
+/// One episode.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Episode {
+    /// Episode id (0-based, contiguous).
+    pub id: u64,
+    /// Which attempt of the generating job it came from (for resuming).
+    pub attempt: u64,
+    /// Seed of the planner for this episode.
+    pub seed: u64,
+    /// Start (x, y, z, θ).
+    pub start: [f32; 4],
+    /// Goal (x, y), m.
+    pub goal: [f32; 2],
+    /// Map name and terrain seed.
+    pub map: (String, u64),
+    /// T + 1 observations.
+    pub observations: Vec<[f32; OBS_DIM]>,
+    /// T actions (bank, rad).
+    pub actions: Vec<f32>,
+    /// T rewards.
+    pub rewards: Vec<f64>,
+    /// T termination flags.
+    pub terminations: Vec<bool>,
+    /// T truncation flags.
+    pub truncations: Vec<bool>,
+}
+
+/// The observation of a state.
+pub fn observation(
+    x: f32,
+    y: f32,
+    z: f32,
+    theta: f32,
+    goal: [f32; 2],
+    prev_bank: f32,
+) -> [f32; OBS_DIM] {
+    [
+        x,
+        y,
+        z,
+        theta,
+        goal[0] - x,
+        goal[1] - y,
+        theta.sin(),
+        theta.cos(),
+        prev_bank,
+    ]
+}
+
+/// Where the data of dataset `name` lives under `root`.
+pub fn data_dir(root: &Path, name: &str) -> PathBuf {
+    root.join("deadstick")
+        .join(format!("{name}-v0"))
+        .join("data")
+}
+
+/// Writes one episode (atomically) into `data`.
+pub fn write_episode(data: &Path, ep: &Episode) -> Result<(), DatasetError> {
+    let dir = data.join(ep.id.to_string());
+    let t = ep.actions.len();
+    let rows = t + 1;
+    let list = |values: Vec<f32>, dim: i32| -> Result<FixedSizeListArray, DatasetError> {
+        let item = Arc::new(Field::new("item", DataType::Float32, true));
+        FixedSizeListArray::try_new(item, dim, Arc::new(Float32Array::from(values)), None)
+            .map_err(|e| fmt(&dir, e))
+    };
+    let obs: Vec<f32> = ep.observations.iter().flatten().copied().collect();
+    let mut act = ep.actions.clone();
+    act.push(0.0);
+    let mut rew = ep.rewards.clone();
+    rew.push(0.0);
+    let mut term = ep.terminations.clone();
+    term.push(false);
+    let mut trunc = ep.truncations.clone();
+    trunc.push(false);
+    if ep.observations.len() != rows {
+        return Err(fmt(
+            &dir,
+            format!(
+                "{} observations for {t} steps (need T + 1)",
+                ep.observations.len()
+            ),
+        ));
+    }
+    let item = |n: &str, d: i32| {
+        Field::new(
+            n,
+            DataType::FixedSizeList(Arc::new(Field::new("item", DataType::Float32, true)), d),
+            true,
+        )
+    };
+    let schema = Arc::new(Schema::new(vec![
+        item("observations", OBS_DIM as i32),
+        item("actions", 1),
+        Field::new("rewards", DataType::Float64, true),
+        Field::new("terminations", DataType::Boolean, true),
+        Field::new("truncations", DataType::Boolean, true),
+    ]));
+    let batch = RecordBatch::try_new(
+        schema.clone(),
+        vec![
+            Arc::new(list(obs, OBS_DIM as i32)?),
+            Arc::new(list(act, 1)?),
+            Arc::new(Float64Array::from(rew)),
+            Arc::new(BooleanArray::from(term)),
+            Arc::new(BooleanArray::from(trunc)),
+        ],
+    )
+    .map_err(|e| fmt(&dir, e))?;
+    let mut bytes = Vec::new();
+    {
+        let mut w = arrow_ipc::writer::FileWriter::try_new(&mut bytes, &schema)
+            .map_err(|e| fmt(&dir, e))?;
+        w.write(&batch).map_err(|e| fmt(&dir, e))?;
+        w.finish().map_err(|e| fmt(&dir, e))?;
+    }
+    let arrow_path = dir.join("part-0.arrow");
+    write_atomic(&arrow_path, &bytes).map_err(io(&arrow_path))?;
+    let meta = serde_json::json!({
+        "id": ep.id,
+        "total_steps": t,
+        "seed": ep.seed,
+        "attempt": ep.attempt,
+        "start": ep.start,
+        "goal": ep.goal,
+        "map": ep.map.0,
+        "map_seed": ep.map.1,
+    });
+    let meta_path = dir.join("metadata.json");
+    write_atomic(&meta_path, meta.to_string().as_bytes()).map_err(io(&meta_path))
+}
+
+/// Reads one episode back (with its metadata).
+pub fn read_episode(data: &Path, id: u64) -> Result<Episode, DatasetError> {
+    let dir = data.join(id.to_string());
+    let meta_path = dir.join("metadata.json");
+    let text = std::fs::read_to_string(&meta_path).map_err(io(&meta_path))?;
+    let m: serde_json::Value = serde_json::from_str(&text).map_err(|e| fmt(&meta_path, e))?;
+    let arrow_path = dir.join("part-0.arrow");
+    let f = std::fs::File::open(&arrow_path).map_err(io(&arrow_path))?;
+    let reader =
+        arrow_ipc::reader::FileReader::try_new(f, None).map_err(|e| fmt(&arrow_path, e))?;
+    let mut ep = Episode {
+        id,
+        attempt: m["attempt"].as_u64().unwrap_or(0),
+        seed: m["seed"].as_u64().unwrap_or(0),
+        start: [0.0; 4],
+        goal: [0.0; 2],
+        map: (
+            m["map"].as_str().unwrap_or("").to_string(),
+            m["map_seed"].as_u64().unwrap_or(0),
+        ),
+        observations: Vec::new(),
+        actions: Vec::new(),
+        rewards: Vec::new(),
+        terminations: Vec::new(),
+        truncations: Vec::new(),
+    };
+    for (i, v) in m["start"]
+        .as_array()
+        .into_iter()
+        .flatten()
+        .take(4)
+        .enumerate()
+    {
+        ep.start[i] = v.as_f64().unwrap_or(0.0) as f32;
+    }
+    for (i, v) in m["goal"]
+        .as_array()
+        .into_iter()
+        .flatten()
+        .take(2)
+        .enumerate()
+    {
+        ep.goal[i] = v.as_f64().unwrap_or(0.0) as f32;
+    }
+    for batch in reader {
+        let b = batch.map_err(|e| fmt(&arrow_path, e))?;
+        let col = |name: &str| {
+            b.column_by_name(name)
+                .cloned()
+                .ok_or_else(|| fmt(&arrow_path, format!("no column `{name}`")))
+        };
+        let floats = |a: Arc<dyn Array>| -> Result<Vec<f32>, DatasetError> {
+            let l = a
+                .as_any()
+                .downcast_ref::<FixedSizeListArray>()
+                .ok_or_else(|| fmt(&arrow_path, "not a fixed-size list"))?;
+            let v = l
+                .values()
+                .as_any()
+                .downcast_ref::<Float32Array>()
+                .ok_or_else(|| fmt(&arrow_path, "not float32"))?;
+            Ok(v.values().to_vec())
+        };
+        let obs = floats(col("observations")?)?;
+        ep.observations.extend(obs.chunks_exact(OBS_DIM).map(|c| {
+            let mut o = [0f32; OBS_DIM];
+            o.copy_from_slice(c);
+            o
+        }));
+        ep.actions.extend(floats(col("actions")?)?);
+        let r = col("rewards")?;
+        let r = r
+            .as_any()
+            .downcast_ref::<Float64Array>()
+            .ok_or_else(|| fmt(&arrow_path, "rewards not float64"))?;
+        ep.rewards.extend(r.values().iter().copied());
+        for (name, out) in [
+            ("terminations", &mut ep.terminations),
+            ("truncations", &mut ep.truncations),
+        ] {
+            let c = col(name)?;
+            let c = c
+                .as_any()
+                .downcast_ref::<BooleanArray>()
+                .ok_or_else(|| fmt(&arrow_path, format!("{name} not bool")))?;
+            out.extend(c.iter().map(|v| v.unwrap_or(false)));
+        }
+    }
+    // Drop the padding row, as the Minari reader does.
+    ep.actions.pop();
+    ep.rewards.pop();
+    ep.terminations.pop();
+    ep.truncations.pop();
+    Ok(ep)
+}
+
+/// Ids 0..k of the whole episodes already in `data` (both files present), in order.
+pub fn existing_episodes(data: &Path) -> u64 {
+    let mut k = 0;
+    while data.join(k.to_string()).join("part-0.arrow").exists()
+        && data.join(k.to_string()).join("metadata.json").exists()
+    {
+        k += 1;
+    }
+    k
+}
+
+/// Statistics of the generating job, kept beside the data (`job.json`).
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct JobStats {
+    /// Attempts (planned and replayed starts).
+    pub tried: u64,
+    /// Kept episodes.
+    pub kept: u64,
+    /// Attempts whose plan predicted a stop in the target field.
+    pub planned_in_field: u64,
+    /// Total environment steps of the kept episodes.
+    pub steps: u64,
+}
+
+/// Writes the dataset metadata (atomically) for `episodes` episodes.
+pub fn write_metadata(
+    data: &Path,
+    name: &str,
+    episodes: u64,
+    steps: u64,
+    bounds: ObsBounds,
+) -> Result<(), DatasetError> {
+    let ns = data
+        .parent()
+        .and_then(|p| p.parent())
+        .map(|p| p.join("namespace_metadata.json"));
+    if let Some(ns) = ns
+        && !ns.exists()
+    {
+        write_atomic(&ns, b"{}").map_err(io(&ns))?;
+    }
+    let obs_space = serde_json::json!({
+        "type": "Box", "dtype": "float32", "shape": [OBS_DIM],
+        "low": bounds.low, "high": bounds.high,
+    });
+    let act_space = serde_json::json!({
+        "type": "Box", "dtype": "float32", "shape": [1],
+        "low": [-bounds.bank_limit], "high": [bounds.bank_limit],
+    });
+    let meta = serde_json::json!({
+        "total_episodes": episodes,
+        "total_steps": steps,
+        "data_format": "arrow",
+        "observation_space": obs_space.to_string(),
+        "action_space": act_space.to_string(),
+        "dataset_id": format!("deadstick/{name}-v0"),
+        "algorithm_name": "IS-MCTS",
+        "minari_version": "0.5.4",
+        "author": "deadstick",
+        "observation_layout": OBS_LAYOUT,
+    });
+    let p = data.join("metadata.json");
+    write_atomic(
+        &p,
+        serde_json::to_string_pretty(&meta)
+            .unwrap_or_default()
+            .as_bytes(),
+    )
+    .map_err(io(&p))
+}
+
+/// Finite observation bounds: the map and altitude limits, ±π, the bank limit.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ObsBounds {
+    /// Lower bounds.
+    pub low: [f32; OBS_DIM],
+    /// Upper bounds.
+    pub high: [f32; OBS_DIM],
+    /// Bank limit, rad.
+    pub bank_limit: f32,
+}
+
+impl ObsBounds {
+    /// Bounds for a map of side `extent` (m), ceiling `z_max` (m) and bank limit (rad).
+    pub fn new(extent: f32, z_max: f32, bank_limit: f32) -> Self {
+        let pi = std::f32::consts::PI;
+        ObsBounds {
+            low: [
+                0.0,
+                0.0,
+                0.0,
+                -pi,
+                -extent,
+                -extent,
+                -1.0,
+                -1.0,
+                -bank_limit,
+            ],
+            high: [
+                extent, extent, z_max, pi, extent, extent, 1.0, 1.0, bank_limit,
+            ],
+            bank_limit,
+        }
+    }
+}
