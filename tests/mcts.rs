@@ -92,3 +92,14 @@ fn the_mcts_controller_lands_in_the_field_in_the_full_simulation() {
     assert!(m.n >= 20);
     assert!(m.success_rate >= 0.8, "MCTS success {}", m.success_rate);
 }
+
+#[test]
+fn fast_exp_matches_std_exp() {
+    use deadstick::plugins::mcts::fast_exp;
+    let mut x = -80.0f32;
+    while x <= 80.0 {
+        let (a, b) = (fast_exp(x), x.exp());
+        assert!(((a - b) / b).abs() < 1e-5, "exp({x}): {a} vs {b}");
+        x += 0.37;
+    }
+}

@@ -120,7 +120,7 @@ struct PrefixSums {
     coarse: Vec<f64>,
 }
 
-const BLOCK: usize = 256;
+const BLOCK: usize = 32;
 
 impl PrefixSums {
     fn with_capacity(n: usize) -> Self {
@@ -144,25 +144,72 @@ impl PrefixSums {
         self.fine.last().copied().unwrap_or(0.0)
     }
 
-    /// The vertex whose weight interval holds `u` (0 ≤ u < total).
+    /// The block whose weight interval holds `u` (0 ≤ u < total).
     #[inline]
-    fn find(&self, u: f64) -> usize {
-        let b = self.coarse.partition_point(|&c| c <= u);
+    fn block(&self, u: f64) -> usize {
+        self.coarse.partition_point(|&c| c <= u)
+    }
+
+    /// The vertex of block `b` whose weight interval holds `u`.
+    #[inline]
+    fn in_block(&self, b: usize, u: f64) -> usize {
         let lo = b * BLOCK;
         let hi = (lo + BLOCK).min(self.fine.len());
         (lo + self.fine[lo..hi].partition_point(|&c| c <= u)).min(self.fine.len() - 1)
     }
 }
 
+/// e^x for |x| ≤ 80 without libm: 2^(x log₂e) split into an exponent and a degree-5
+/// polynomial (relative error < 1e-5). Deterministic everywhere, which is all the selection
+/// weights need.
+#[inline(always)]
+pub fn fast_exp(x: f32) -> f32 {
+    let t = x.clamp(-80.0, 80.0) * std::f32::consts::LOG2_E;
+    // floor without a libm call (truncation, corrected for negatives).
+    let tr = t as i32 as f32;
+    let i = if tr > t { tr - 1.0 } else { tr };
+    let f = t - i;
+    let p = 1.0
+        + f * (std::f32::consts::LN_2
+            + f * (0.240_226_5 + f * (0.055_504_11 + f * (0.009_618_129 + f * 0.001_333_355))));
+    f32::from_bits(((i as i32 + 127) as u32) << 23) * p
+}
+
+thread_local! {
+    /// Each thread's tree and prefix sums, reused from plan to plan (a fresh 80 MB tree per
+    /// demonstration spends its time in page faults).
+    static WORKSPACE: std::cell::RefCell<(Vec<Vertex>, PrefixSums)> =
+        std::cell::RefCell::new((Vec::new(), PrefixSums::with_capacity(0)));
+}
+
 /// Plans from `p.start` (deterministic in `rng`).
 pub fn plan(p: &PlanProblem, cfg: &MctsConfig, rng: &mut impl Rng) -> Plan {
+    WORKSPACE.with(|w| {
+        let mut w = w.borrow_mut();
+        let (tree, sums) = &mut *w;
+        plan_in(p, cfg, rng, tree, sums)
+    })
+}
+
+fn plan_in(
+    p: &PlanProblem,
+    cfg: &MctsConfig,
+    rng: &mut impl Rng,
+    tree: &mut Vec<Vertex>,
+    sums: &mut PrefixSums,
+) -> Plan {
     let cap = 1 + cfg.steps as usize * cfg.samples as usize * cfg.horizon as usize;
-    let mut tree: Vec<Vertex> = Vec::with_capacity(cap);
-    let mut sums = PrefixSums::with_capacity(cap);
+    tree.clear();
+    tree.reserve(cap);
+    sums.fine.clear();
+    sums.coarse.clear();
+    sums.fine.reserve(cap);
     let s0 = p.start;
     let (c0, _, _) = state_cost(p, s0.pos.x, s0.pos.y, s0.pos.z, s0.dir.x, s0.dir.y);
-    let inv_tau = 1.0 / cfg.tau_m as f64;
-    let weight = |c: f32| (-(c - c0) as f64 * inv_tau).exp().min(1e300);
+    let inv_tau = 1.0 / cfg.tau_m;
+    // f32 is enough for the weight itself (cost differences of tens of τ at most); the
+    // prefix sums accumulate in f64.
+    let weight = |c: f32| fast_exp((c0 - c) * inv_tau) as f64;
     tree.push(Vertex {
         x: s0.pos.x,
         y: s0.pos.y,
@@ -180,15 +227,20 @@ pub fn plan(p: &PlanProblem, cfg: &MctsConfig, rng: &mut impl Rng) -> Plan {
     let mut best = (c0, 0usize);
     let mut rollout_steps = 0u64;
     let mut draws: Vec<(usize, Vertex)> = Vec::with_capacity(cfg.samples as usize);
+    let mut us: Vec<(f64, usize)> = Vec::with_capacity(cfg.samples as usize);
     for _ in 0..cfg.steps {
         // Draw all of this iteration's vertices from the tree as it stands (Algorithm 3's
         // multinomial), then fetch them: the searches and loads are independent, so their
         // cache misses overlap instead of queueing one behind the other.
         let total = sums.total();
         draws.clear();
+        us.clear();
         for _ in 0..cfg.samples {
             let u = rng.random::<f64>() * total;
-            draws.push((sums.find(u), tree[0]));
+            us.push((u, sums.block(u)));
+        }
+        for &(u, b) in &us {
+            draws.push((sums.in_block(b, u), tree[0]));
         }
         for d in draws.iter_mut() {
             d.1 = tree[d.0];
