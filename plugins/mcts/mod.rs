@@ -160,7 +160,7 @@ impl PrefixSums {
 }
 
 /// e^x for |x| ≤ 80 without libm: 2^(x log₂e) split into an exponent and a degree-5
-/// polynomial (relative error < 1e-5). Deterministic everywhere, which is all the selection
+/// polynomial (relative error < 3e-5). Deterministic everywhere, which is all the selection
 /// weights need.
 #[inline(always)]
 pub fn fast_exp(x: f32) -> f32 {
