@@ -99,7 +99,7 @@ fn fast_exp_matches_std_exp() {
     let mut x = -80.0f32;
     while x <= 80.0 {
         let (a, b) = (fast_exp(x), x.exp());
-        assert!(((a - b) / b).abs() < 3e-5, "exp({x}): {a} vs {b}");
+        assert!(((a - b) / b).abs() < 1e-5, "exp({x}): {a} vs {b}");
         x += 0.37;
     }
 }

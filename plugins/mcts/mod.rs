@@ -160,14 +160,16 @@ impl PrefixSums {
 }
 
 /// e^x for |x| ≤ 80 without libm: 2^(x log₂e) split into an exponent and a degree-5
-/// polynomial (relative error < 3e-5). Deterministic everywhere, which is all the selection
+/// polynomial on [-½, ½] (relative error < 1e-5). Deterministic everywhere, which is all the selection
 /// weights need.
 #[inline(always)]
 pub fn fast_exp(x: f32) -> f32 {
     let t = x.clamp(-80.0, 80.0) * std::f32::consts::LOG2_E;
-    // floor without a libm call (truncation, corrected for negatives).
-    let tr = t as i32 as f32;
-    let i = if tr > t { tr - 1.0 } else { tr };
+    // Round to the nearest integer without a libm call, so the fraction is in [-0.5, 0.5]
+    // where the polynomial is accurate.
+    let h = t + 0.5;
+    let tr = h as i32 as f32;
+    let i = if tr > h { tr - 1.0 } else { tr };
     let f = t - i;
     let p = 1.0
         + f * (std::f32::consts::LN_2
