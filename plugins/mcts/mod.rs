@@ -87,14 +87,47 @@ fn in_field(p: &PlanProblem, q: Vec2) -> bool {
 /// Cost of a state (see the module docs) and its straight-glide stopping point.
 #[inline(always)]
 pub fn state_cost(p: &PlanProblem, x: f32, y: f32, z: f32, cx: f32, sy: f32) -> (f32, Vec2, bool) {
+    state_cost_within(p, f32::INFINITY, x, y, z, cx, sy)
+}
+
+/// Farthest tile centre of the target field from the goal, plus half a tile diagonal: no
+/// point farther from the goal can be in the field.
+pub fn field_radius(p: &PlanProblem) -> f32 {
+    let g = p.grid;
+    let mut r2 = 0f32;
+    for (cell, (&f, &k)) in g.data.fields.iter().zip(&g.data.kinds).enumerate() {
+        if f == p.field && k == TerrainKind::Grass as u8 {
+            let c = g.tile_centre(cell as u32 % g.size, cell as u32 / g.size);
+            r2 = r2.max(c.distance_squared(p.goal));
+        }
+    }
+    r2.sqrt() + g.tile_m * std::f32::consts::FRAC_1_SQRT_2
+}
+
+/// [`state_cost`] that skips the field look-ups for points farther than `radius` from the goal
+/// (they cannot be in the field), with the same result.
+#[inline(always)]
+fn state_cost_within(
+    p: &PlanProblem,
+    radius: f32,
+    x: f32,
+    y: f32,
+    z: f32,
+    cx: f32,
+    sy: f32,
+) -> (f32, Vec2, bool) {
     let prm = p.params;
     let ground_speed = prm.airspeed + prm.wind.x * cx + prm.wind.y * sy;
     let glide = z.max(0.0) * ground_speed / prm.sink_rate;
     let dir = Vec2::new(cx, sy);
     let touchdown = Vec2::new(x, y) + dir * glide;
     let stop = touchdown + dir * (ground_speed * ground_speed / (2.0 * prm.roll_decel));
-    let ok = in_field(p, touchdown) && in_field(p, stop);
-    let cost = stop.distance(p.goal) + if ok { 0.0 } else { OFF_FIELD_PENALTY_M };
+    let d = stop.distance(p.goal);
+    let ok = d <= radius
+        && touchdown.distance(p.goal) <= radius
+        && in_field(p, stop)
+        && in_field(p, touchdown);
+    let cost = d + if ok { 0.0 } else { OFF_FIELD_PENALTY_M };
     (cost, stop, ok)
 }
 
@@ -207,6 +240,7 @@ fn plan_in(
     sums.coarse.clear();
     sums.fine.reserve(cap);
     let s0 = p.start;
+    let radius = field_radius(p);
     let (c0, _, _) = state_cost(p, s0.pos.x, s0.pos.y, s0.pos.z, s0.dir.x, s0.dir.y);
     let inv_tau = 1.0 / cfg.tau_m;
     // f32 is enough for the weight itself (cost differences of tens of τ at most); the
@@ -266,7 +300,7 @@ fn plan_in(
                 if !(x > 0.0 && x < extent && y > 0.0 && y < extent && z > 0.0 && z < z_max) {
                     break;
                 }
-                let (c, _, _) = state_cost(p, x, y, z, cx, sy);
+                let (c, _, _) = state_cost_within(p, radius, x, y, z, cx, sy);
                 let id = tree.len();
                 tree.push(Vertex {
                     x,
