@@ -170,9 +170,42 @@ impl Drop for RerunRecorder {
     }
 }
 
+/// The viewer layout a recording opens with: the 3D world large on the left with the event
+/// log under it; the map and camera frames (tabs) and the altitude, bank and health series on
+/// the right.
+pub fn layout() -> ::rerun::blueprint::Blueprint {
+    use ::rerun::blueprint::{
+        Blueprint, Horizontal, Spatial2DView, Spatial3DView, Tabs, TextLogView, TimeSeriesView,
+        Vertical,
+    };
+    Blueprint::new(
+        Horizontal::new([
+            Vertical::new([
+                Spatial3DView::new("World").with_origin("/world").into(),
+                TextLogView::new("Events").with_origin("/events").into(),
+            ])
+            .with_row_shares([3.0, 1.0])
+            .into(),
+            Vertical::new([
+                Tabs::new([
+                    Spatial2DView::new("Map").with_origin("/maps").into(),
+                    Spatial2DView::new("Cameras").with_origin("/camera").into(),
+                ])
+                .into(),
+                TimeSeriesView::new("Altitude m, bank °, health")
+                    .with_origin("/aircraft")
+                    .into(),
+            ])
+            .into(),
+        ])
+        .with_column_shares([2.0, 1.0]),
+    )
+}
+
 /// Opens the sink and starts the recorder thread.
 pub fn start_recorder(config: RerunConfig) -> Result<RerunRecorder, String> {
-    let builder = ::rerun::RecordingStreamBuilder::new("deadstick");
+    let builder =
+        ::rerun::RecordingStreamBuilder::new("deadstick").with_default_blueprint(layout());
     let (rec, tmp_file) = match &config.sink {
         RerunSink::File(path) => {
             if let Some(dir) = path.parent().filter(|p| !p.as_os_str().is_empty()) {
