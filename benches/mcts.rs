@@ -3,10 +3,9 @@
 //! with numpy is there (`DEADSTICK_PYTHON`, `DEADSTICK_PEERS`; `DEADSTICK_NO_PEER=1` skips it).
 //! Prints roll-out steps per second and seconds per demonstration on one thread and on all
 //! threads (independent demonstrations in parallel), medians of 6.
-use deadstick::plugins::mcts::{PlanProblem, plan};
+use deadstick::plugins::mcts::{ScenarioProblem, plan};
 use deadstick::prelude::*;
-use deadstick::scenario::{MctsConfig, resolve_goal, spawn_start};
-use deadstick::terrain::generate;
+use deadstick::scenario::{MctsConfig, spawn_start};
 use rand::SeedableRng;
 use rayon::prelude::*;
 use std::time::Instant;
@@ -21,22 +20,11 @@ fn main() {
         return;
     }
     let s = Scenario::load("scenarios/default.ron").expect("scenarios/default.ron");
-    let m = &s.maps[0];
-    let grid = MapGrid::new(&m.name, m.seed, &m.terrain, generate(&m.terrain, m.seed));
-    let goal = resolve_goal(&grid, &s.goal).expect("goal");
-    let params = s.groups[0].aircraft.params();
+    let sp = ScenarioProblem::new(&s, 0).expect("problem");
     let cfg = MctsConfig::default();
     let one = |i: u32| {
-        let start = spawn_start(&s, 0, i, m.terrain.tile_m);
-        let p = PlanProblem {
-            start,
-            params: &params,
-            grid: &grid,
-            goal: goal.pos,
-            field: goal.field,
-            z_max: 1024.0,
-            dt: 1.0,
-        };
+        let start = spawn_start(&s, 0, i, sp.tile_m);
+        let p = sp.from(start);
         let t = Instant::now();
         let r = plan(&p, &cfg, &mut rand_pcg::Pcg64Mcg::seed_from_u64(i as u64));
         (

@@ -1,9 +1,8 @@
 //! Plans IS-MCTS demonstrations for the first starts of a scenario and prints what the planner
 //! predicts: `cargo run --release --example mcts_plan -- scenarios/default.ron 10`.
-use deadstick::plugins::mcts::{PlanProblem, plan};
+use deadstick::plugins::mcts::{ScenarioProblem, plan};
 use deadstick::prelude::*;
-use deadstick::scenario::{MctsConfig, resolve_goal, spawn_start};
-use deadstick::terrain::generate;
+use deadstick::scenario::{MctsConfig, spawn_start};
 use rand::SeedableRng;
 
 fn main() {
@@ -11,25 +10,14 @@ fn main() {
     let s = Scenario::load(&args[1]).expect("scenario");
     let n: u32 = args.get(2).and_then(|a| a.parse().ok()).unwrap_or(10);
     let tau: f32 = args.get(3).and_then(|a| a.parse().ok()).unwrap_or(40.0);
-    let m = &s.maps[0];
-    let grid = MapGrid::new(&m.name, m.seed, &m.terrain, generate(&m.terrain, m.seed));
-    let goal = resolve_goal(&grid, &s.goal).expect("goal");
-    let params = s.groups[0].aircraft.params();
+    let sp = ScenarioProblem::new(&s, 0).expect("problem");
     let cfg = MctsConfig {
         tau_m: tau,
         ..Default::default()
     };
     for i in 0..n {
-        let start = spawn_start(&s, 0, i, m.terrain.tile_m);
-        let p = PlanProblem {
-            start,
-            params: &params,
-            grid: &grid,
-            goal: goal.pos,
-            field: goal.field,
-            z_max: 1024.0,
-            dt: 1.0,
-        };
+        let start = spawn_start(&s, 0, i, sp.tile_m);
+        let p = sp.from(start);
         let mut rng = rand_pcg::Pcg64Mcg::seed_from_u64(i as u64);
         let t = std::time::Instant::now();
         let r = plan(&p, &cfg, &mut rng);

@@ -1,38 +1,27 @@
 //! The IS-MCTS planner: deterministic, inside f_constr, consistent with the kernel, and it
 //! reaches a safe touchdown in the target field from the paper's start cube.
 use deadstick::aircraft::dynamics::fly;
-use deadstick::plugins::mcts::{PlanProblem, plan};
+use deadstick::plugins::mcts::{ScenarioProblem, plan};
 use deadstick::prelude::*;
-use deadstick::scenario::{MctsConfig, resolve_goal, spawn_start};
-use deadstick::terrain::generate;
+use deadstick::scenario::{MctsConfig, spawn_start};
 use rand::SeedableRng;
 
-fn problem_parts() -> (Scenario, MapGrid) {
+fn problem_parts() -> (Scenario, ScenarioProblem) {
     let s = Scenario::load("scenarios/default.ron").expect("default.ron");
-    let m = &s.maps[0];
-    let grid = MapGrid::new(&m.name, m.seed, &m.terrain, generate(&m.terrain, m.seed));
-    (s, grid)
+    let sp = ScenarioProblem::new(&s, 0).expect("problem");
+    (s, sp)
 }
 
 #[test]
 fn plans_are_deterministic_feasible_and_follow_the_kernel() {
-    let (s, grid) = problem_parts();
-    let goal = resolve_goal(&grid, &s.goal).expect("goal");
-    let params = s.groups[0].aircraft.params();
+    let (s, sp) = problem_parts();
+    let (grid, params) = (&sp.grid, sp.params);
     let cfg = MctsConfig {
         steps: 300,
         ..Default::default()
     };
     let start = spawn_start(&s, 0, 0, 16.0);
-    let p = PlanProblem {
-        start,
-        params: &params,
-        grid: &grid,
-        goal: goal.pos,
-        field: goal.field,
-        z_max: 1024.0,
-        dt: 1.0,
-    };
+    let p = sp.from(start);
     let a = plan(&p, &cfg, &mut rand_pcg::Pcg64Mcg::seed_from_u64(9));
     let b = plan(&p, &cfg, &mut rand_pcg::Pcg64Mcg::seed_from_u64(9));
     let c = plan(&p, &cfg, &mut rand_pcg::Pcg64Mcg::seed_from_u64(10));
@@ -55,23 +44,13 @@ fn plans_are_deterministic_feasible_and_follow_the_kernel() {
 
 #[test]
 fn planning_reaches_the_target_field_from_most_paper_starts() {
-    let (s, grid) = problem_parts();
-    let goal = resolve_goal(&grid, &s.goal).expect("goal");
-    let params = s.groups[0].aircraft.params();
+    let (s, sp) = problem_parts();
     let cfg = MctsConfig::default();
     let n = 10;
     let ok = (0..n)
         .filter(|&i| {
             let start = spawn_start(&s, 0, i, 16.0);
-            let p = PlanProblem {
-                start,
-                params: &params,
-                grid: &grid,
-                goal: goal.pos,
-                field: goal.field,
-                z_max: 1024.0,
-                dt: 1.0,
-            };
+            let p = sp.from(start);
             let r = plan(&p, &cfg, &mut rand_pcg::Pcg64Mcg::seed_from_u64(i as u64));
             r.predicted_in_field && r.cost < 100.0
         })

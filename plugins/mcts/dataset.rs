@@ -9,7 +9,7 @@
 //! batch the whole episodes and `job.json` are on disk: an interrupted job resumes where it
 //! stopped, without duplicating or losing episodes.
 
-use super::{PlanProblem, ReplayBanks, TrajectoryLog, plan};
+use super::{ReplayBanks, TrajectoryLog, plan};
 use crate::aircraft::{AircraftId, AircraftSpawn, AircraftTable, spawn_aircraft};
 use crate::app::{DeadstickPlugins, RunOptions};
 use crate::dataset::{
@@ -18,9 +18,9 @@ use crate::dataset::{
 };
 use crate::fsutil::write_atomic;
 use crate::prelude::*;
-use crate::scenario::{MctsConfig, mix, resolve_goal, spawn_start};
+use crate::scenario::{MctsConfig, mix, spawn_start};
 use crate::sim::SimStatus;
-use crate::terrain::{generate, spawn_map};
+use crate::terrain::spawn_map;
 use rand::SeedableRng;
 use rayon::prelude::*;
 use std::path::{Path, PathBuf};
@@ -98,15 +98,8 @@ pub fn generate_dataset(
     };
     let mi = s.map_index(group).unwrap_or(0);
     let m = &s.maps[mi];
-    let grid = MapGrid::new(&m.name, m.seed, &m.terrain, generate(&m.terrain, m.seed));
-    let goal_spec = group.goal.clone().unwrap_or_else(|| s.goal.clone());
-    let field = if group.goal.is_some() {
-        format!("groups[{gi}].goal")
-    } else {
-        "goal".to_string()
-    };
-    let goal = resolve_goal(&grid, &goal_spec).map_err(|msg| s.invalid(&field, msg))?;
-    let params = group.aircraft.params();
+    let sp = super::ScenarioProblem::new(s, gi)?;
+    let (grid, goal, params) = (&sp.grid, sp.goal, sp.params);
     let data = data_dir(&job.root, &job.name);
     std::fs::create_dir_all(&data)
         .map_err(|e| DatasetJobError::Other(format!("{}: {e}", data.display())))?;
@@ -155,17 +148,8 @@ pub fn generate_dataset(
                 .map(|i| {
                     let start = spawn_start(s, gi, i as u32, tile_m);
                     let seed = mix(s.seed ^ SALT_PLAN, i);
-                    let problem = PlanProblem {
-                        start,
-                        params: &params,
-                        grid: &grid,
-                        goal: goal.pos,
-                        field: goal.field,
-                        z_max: s.limits.z_max_m,
-                        dt: s.limits.dt_s,
-                    };
                     let p = plan(
-                        &problem,
+                        &sp.from(start),
                         &mcfg,
                         &mut rand_pcg::Pcg64Mcg::seed_from_u64(seed),
                     );
@@ -173,7 +157,7 @@ pub fn generate_dataset(
                 })
                 .collect()
         });
-        let attempts = replay(s, &grid, mi, &params, goal.pos, goal.field, plans, threads);
+        let attempts = replay(s, grid, mi, &params, goal.pos, goal.field, plans, threads);
         for a in attempts {
             stats.tried = a.index + 1;
             stats.planned_in_field += a.in_field_plan as u64;

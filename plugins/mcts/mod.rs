@@ -55,6 +55,65 @@ pub struct PlanProblem<'a> {
     pub dt: f32,
 }
 
+/// A scenario group's planning problem without its start: the map, goal and aircraft.
+#[derive(Clone, Debug)]
+pub struct ScenarioProblem {
+    /// The group's map.
+    pub grid: MapGrid,
+    /// Its goal.
+    pub goal: crate::scenario::ResolvedGoal,
+    /// Its aircraft.
+    pub params: GlideParams,
+    /// Tile size of the map, m (start boxes are in tiles).
+    pub tile_m: f32,
+    /// Ceiling of f_constr, m.
+    pub z_max: f32,
+    /// Step length, s.
+    pub dt: f32,
+}
+
+impl ScenarioProblem {
+    /// Generates the group's map and resolves its goal (the error names the goal field).
+    pub fn new(s: &Scenario, group: usize) -> Result<Self, crate::scenario::ScenarioError> {
+        let g = &s.groups[group];
+        let mi = s.map_index(g).unwrap_or(0);
+        let m = &s.maps[mi];
+        let grid = MapGrid::new(
+            &m.name,
+            m.seed,
+            &m.terrain,
+            crate::terrain::generate(&m.terrain, m.seed),
+        );
+        let (spec, field) = match &g.goal {
+            Some(goal) => (goal.clone(), format!("groups[{group}].goal")),
+            None => (s.goal.clone(), "goal".to_string()),
+        };
+        let goal =
+            crate::scenario::resolve_goal(&grid, &spec).map_err(|msg| s.invalid(&field, msg))?;
+        Ok(ScenarioProblem {
+            grid,
+            goal,
+            params: g.aircraft.params(),
+            tile_m: m.terrain.tile_m,
+            z_max: s.limits.z_max_m,
+            dt: s.limits.dt_s,
+        })
+    }
+
+    /// The problem from `start`.
+    pub fn from(&self, start: GliderState) -> PlanProblem<'_> {
+        PlanProblem {
+            start,
+            params: &self.params,
+            grid: &self.grid,
+            goal: self.goal.pos,
+            field: self.goal.field,
+            z_max: self.z_max,
+            dt: self.dt,
+        }
+    }
+}
+
 /// A planned trajectory.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Plan {

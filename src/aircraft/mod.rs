@@ -208,14 +208,7 @@ pub fn integrate_glide(
     maps: Query<(&MapId, &MapGrid)>,
     mut q: Query<DynamicsQuery, With<Active>>,
 ) {
-    let mut grids: Vec<Option<&MapGrid>> = Vec::new();
-    for (id, g) in &maps {
-        let i = id.0 as usize;
-        if grids.len() <= i {
-            grids.resize(i + 1, None);
-        }
-        grids[i] = Some(g);
-    }
+    let grids = crate::terrain::grids_by_id(&maps);
     let (dt, z_max, table) = (clock.dt, cfg.z_max, &table.0[..]);
     summary.clear();
     let summary = &*summary;

@@ -202,14 +202,7 @@ pub fn detect_collisions(
     if summary.get() & LOW == 0 {
         return;
     }
-    let mut grids: Vec<Option<&MapGrid>> = Vec::new();
-    for (id, g) in &maps {
-        let i = id.0 as usize;
-        if grids.len() <= i {
-            grids.resize(i + 1, None);
-        }
-        grids[i] = Some(g);
-    }
+    let grids = crate::terrain::grids_by_id(&maps);
     let Ok(it) = aircraft.contiguous_iter_mut() else {
         unreachable!("aircraft components are table-stored, so the query is dense")
     };

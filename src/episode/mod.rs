@@ -132,14 +132,7 @@ pub fn terminate_trials(
     if !timed_out && summary.get() & (DEAD | OUT | STOPPED) == 0 {
         return;
     }
-    let mut grids: Vec<Option<&MapGrid>> = Vec::new();
-    for (id, g) in &maps {
-        let i = id.0 as usize;
-        if grids.len() <= i {
-            grids.resize(i + 1, None);
-        }
-        grids[i] = Some(g);
-    }
+    let grids = crate::terrain::grids_by_id(&maps);
     let mut ended = 0usize;
     let mut end = |e: Entity, flags: u8, p: Vec3, h: &Health, map: &MapId, goal: &Goal| {
         let grid = grids.get(map.0 as usize).copied().flatten();

@@ -398,6 +398,20 @@ impl MapGrid {
     }
 }
 
+/// The maps of a world indexed by their [`MapId`] (what every per-aircraft system looks its
+/// aircraft's map up in).
+pub fn grids_by_id<'a>(maps: &'a Query<(&MapId, &MapGrid)>) -> Vec<Option<&'a MapGrid>> {
+    let mut grids: Vec<Option<&MapGrid>> = Vec::new();
+    for (id, g) in maps {
+        let i = id.0 as usize;
+        if grids.len() <= i {
+            grids.resize(i + 1, None);
+        }
+        grids[i] = Some(g);
+    }
+    grids
+}
+
 /// Spawns a generated map into the world: the map entity with its [`MapGrid`] and [`MapId`],
 /// then one entity per obstacle and (if enabled) per tile, all linked by [`OnMap`].
 pub fn spawn_map(world: &mut World, id: MapId, grid: MapGrid, tile_entities: bool) -> Entity {
