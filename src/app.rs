@@ -115,10 +115,7 @@ pub fn build_app(s: &Scenario, opts: &RunOptions) -> Result<App, ScenarioError> 
     #[cfg(feature = "rerun")]
     if let Some(cfg) = &opts.recording {
         let rec =
-            crate::plugins::rerun::start_recorder(cfg.clone()).map_err(|m| ScenarioError::Io {
-                file: s.source.clone().unwrap_or_default(),
-                source: std::io::Error::other(m),
-            })?;
+            crate::plugins::rerun::start_recorder(cfg.clone()).map_err(ScenarioError::Recording)?;
         app.insert_resource(rec);
         app.add_systems(
             crate::sim::SimSchedule,

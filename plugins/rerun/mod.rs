@@ -135,6 +135,7 @@ struct StepMsg {
 pub struct RerunRecorder {
     tx: Mutex<Option<Sender<Msg>>>,
     handle: Mutex<Option<JoinHandle<()>>>,
+    done: Mutex<Option<std::sync::mpsc::Receiver<()>>>,
     config: RerunConfig,
     started: bool,
 }
@@ -146,6 +147,27 @@ impl RerunRecorder {
             && let Some(tx) = tx.take()
         {
             let _ = tx.send(Msg::Finish);
+        }
+        // A file is always written to the end. A live viewer that does not take the data
+        // (gone, or never there) must not hold the run: after a bounded wait the recorder is
+        // left behind and ends with the process.
+        let waited = match (
+            &self.config.sink,
+            self.done.lock().ok().and_then(|mut d| d.take()),
+        ) {
+            (RerunSink::File(_), _) | (_, None) => true,
+            (_, Some(done)) => done
+                .recv_timeout(std::time::Duration::from_secs(30))
+                .is_ok(),
+        };
+        if !waited {
+            log::warn!(
+                "the Rerun viewer did not take the recording within 30 s; leaving it behind"
+            );
+            if let Ok(mut h) = self.handle.lock() {
+                h.take();
+            }
+            return;
         }
         if let Ok(mut h) = self.handle.lock()
             && let Some(h) = h.take()
@@ -239,6 +261,7 @@ pub fn start_recorder(config: RerunConfig) -> Result<RerunRecorder, String> {
         }
     };
     let (tx, rx) = channel::<Msg>();
+    let (done_tx, done_rx) = channel::<()>();
     let cfg = config.clone();
     let handle = std::thread::Builder::new()
         .name("rerun-recorder".into())
@@ -252,6 +275,8 @@ pub fn start_recorder(config: RerunConfig) -> Result<RerunRecorder, String> {
                 }
             }
             w.close();
+            drop(w);
+            let _ = done_tx.send(());
             if let Some((tmp, path)) = tmp_file
                 && let Err(e) = std::fs::rename(&tmp, &path)
             {
@@ -262,6 +287,7 @@ pub fn start_recorder(config: RerunConfig) -> Result<RerunRecorder, String> {
     Ok(RerunRecorder {
         tx: Mutex::new(Some(tx)),
         handle: Mutex::new(Some(handle)),
+        done: Mutex::new(Some(done_rx)),
         config,
         started: false,
     })
@@ -710,7 +736,14 @@ impl Writer {
                 }
             }
         }
-        let r = self.rec.flush_blocking();
+        // A file is flushed to the end; a viewer that went away (or never answered) must not
+        // hold the run hostage, so streams get a bounded wait.
+        let r = match self.cfg.sink {
+            RerunSink::File(_) => self.rec.flush_blocking(),
+            _ => self
+                .rec
+                .flush_with_timeout(std::time::Duration::from_secs(10)),
+        };
         self.check(r);
     }
 }

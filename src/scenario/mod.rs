@@ -54,6 +54,9 @@ pub enum ScenarioError {
         /// What ron said (it names the offending field).
         message: String,
     },
+    /// The run's recording could not be opened.
+    #[error("cannot record: {0}")]
+    Recording(String),
     /// A value that parses but is not allowed.
     #[error("{file}:{line}:{col}: field `{field}`: {message}")]
     Invalid {
