@@ -3,17 +3,13 @@
 //! with numpy is there (`DEADSTICK_PYTHON`, `DEADSTICK_PEERS`; `DEADSTICK_NO_PEER=1` skips it).
 //! Prints roll-out steps per second and seconds per demonstration on one thread and on all
 //! threads (independent demonstrations in parallel), medians of 6.
+use deadstick::bench_support::median;
 use deadstick::plugins::mcts::{ScenarioProblem, plan};
 use deadstick::prelude::*;
 use deadstick::scenario::{MctsConfig, spawn_start};
 use rand::SeedableRng;
 use rayon::prelude::*;
 use std::time::Instant;
-
-fn median(mut v: Vec<f64>) -> f64 {
-    v.sort_by(|a, b| a.total_cmp(b));
-    v[v.len() / 2]
-}
 
 fn main() {
     if std::env::args().any(|a| a == "--list") {

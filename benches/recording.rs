@@ -3,14 +3,10 @@
 //! median wall time of 5 runs each, including writing and closing the `.rrd` file.
 //! `cargo bench --bench recording`.
 use deadstick::app::{RunOptions, run_scenario_with};
+use deadstick::bench_support::median;
 use deadstick::plugins::rerun::{RerunConfig, RerunSink};
 use deadstick::scenario::Scenario;
 use std::time::Instant;
-
-fn median(mut v: Vec<f64>) -> f64 {
-    v.sort_by(|a, b| a.total_cmp(b));
-    v[v.len() / 2]
-}
 
 fn main() {
     if std::env::args().any(|a| a == "--list") {

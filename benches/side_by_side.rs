@@ -6,17 +6,13 @@
 //! `cargo bench --bench side_by_side` (each thread count runs in a child process, because the
 //! compute task pool is process-global). Set `DEADSTICK_PEERS` to the peers folder if it is not
 //! at `../shared/peers`, or `DEADSTICK_NO_PEER=1` to skip it.
+use deadstick::bench_support::median;
 use deadstick::bench_support::{SoaFleet, bench_map, bench_params, ecs_steps, ecs_world};
 use deadstick::terrain::{TerrainParams, generate};
 use std::process::Command;
 use std::time::Instant;
 
 const SIZES: [usize; 3] = [100, 10_000, 100_000];
-
-fn median(mut v: Vec<f64>) -> f64 {
-    v.sort_by(|a, b| a.total_cmp(b));
-    v[v.len() / 2]
-}
 
 /// Agent-steps/s of `step(k)` (k steps of n aircraft): calibrate to ~0.2 s a repeat, median of 5.
 fn rate(n: usize, mut step: impl FnMut(usize)) -> f64 {

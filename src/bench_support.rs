@@ -145,16 +145,7 @@ impl SoaFleet {
 
     /// One step of the whole fleet.
     pub fn step(&mut self, grid: &MapGrid, p: &GlideParams, dt: f32, z_max: f32) {
-        let ctx = LaneCtx {
-            params: p,
-            dt,
-            ceiling: grid.data.max_obstacle_height,
-            extent: grid.extent,
-            z_max,
-            kinds: &grid.kinds_wide,
-            size: grid.size,
-            inv_tile: grid.inv_tile,
-        };
+        let ctx = LaneCtx::for_map(grid, p, dt, z_max);
         lanes::advance(
             &ctx,
             Lanes {
@@ -171,4 +162,10 @@ impl SoaFleet {
             },
         );
     }
+}
+
+/// Median of a sample (the benches quote medians: the machines are shared and noisy).
+pub fn median(mut v: Vec<f64>) -> f64 {
+    v.sort_by(|a, b| a.total_cmp(b));
+    v[v.len() / 2]
 }

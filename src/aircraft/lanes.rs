@@ -49,7 +49,26 @@ pub struct LaneCtx<'a> {
     pub inv_tile: f32,
 }
 
-impl LaneCtx<'_> {
+impl<'a> LaneCtx<'a> {
+    /// The context of aircraft with parameters `params` on `grid`.
+    pub fn for_map(
+        grid: &'a crate::terrain::MapGrid,
+        params: &'a GlideParams,
+        dt: f32,
+        z_max: f32,
+    ) -> Self {
+        LaneCtx {
+            params,
+            dt,
+            ceiling: grid.data.max_obstacle_height,
+            extent: grid.extent,
+            z_max,
+            kinds: &grid.kinds_wide,
+            size: grid.size,
+            inv_tile: grid.inv_tile,
+        }
+    }
+
     #[inline(always)]
     fn kind_at(&self, x: f32, y: f32) -> u8 {
         let last = self.size as i32 - 1;

@@ -351,16 +351,7 @@ fn advance_runs(
         (x, y, z, dx, dy, phase, aux, cmd, surface, flags) =
             (x1, y1, z1, dx1, dy1, p1, a1, c1, s1, f1);
         if let Some(Some(grid)) = grids.get(m.0 as usize) {
-            let ctx = lanes::LaneCtx {
-                params: &table[t.0 as usize],
-                dt,
-                ceiling: grid.data.max_obstacle_height,
-                extent: grid.extent,
-                z_max,
-                kinds: &grid.kinds_wide,
-                size: grid.size,
-                inv_tile: grid.inv_tile,
-            };
+            let ctx = lanes::LaneCtx::for_map(grid, &table[t.0 as usize], dt, z_max);
             any |= lanes::advance(
                 &ctx,
                 lanes::Lanes {
