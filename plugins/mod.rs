@@ -7,6 +7,7 @@
 //! controller plugins are registered together, so many policies fly in one world.
 
 pub mod constant;
+pub mod learned;
 pub mod mcts;
 #[cfg(feature = "rerun")]
 pub mod rerun;
@@ -21,6 +22,7 @@ impl PluginGroup for ControllerPlugins {
     fn build(self) -> PluginGroupBuilder {
         PluginGroupBuilder::start::<Self>()
             .add(constant::ConstantPlugin)
+            .add(learned::LearnedPlugin)
             .add(mcts::MctsPlugin)
             .add(scripted::ScriptedPlugin)
     }

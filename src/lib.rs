@@ -18,6 +18,8 @@
 //!   downward camera frames.
 //! * [`plugins`] holds the swappable controllers (constant bank, scripted glide) and the Rerun
 //!   recorder.
+//! * [`learn`] trains the behaviour-cloning policy, dynamics and value networks (candle) and
+//!   runs MBOP-TrajOpt; [`plot`] draws loss curves and success-rate charts.
 //! * [`app`] assembles all of it into a headless [`bevy_app::App`] and runs it to completion.
 //!
 //! A minimal run:
@@ -36,6 +38,8 @@ pub mod dataset;
 pub mod episode;
 pub mod fsutil;
 pub mod health;
+pub mod learn;
+pub mod plot;
 pub mod results;
 pub mod scenario;
 pub mod sim;

@@ -85,6 +85,36 @@ enum Cmd {
         #[arg(long)]
         quiet: bool,
     },
+    /// Train the BC policy, dynamics and value networks on a dataset (resumes a stopped run).
+    Train {
+        /// Training file (RON): dataset, output folder, network sizes, optimiser settings.
+        file: PathBuf,
+        /// Log the losses to this Rerun file (.rrd) as well.
+        #[cfg(feature = "rerun")]
+        #[arg(long, value_name = "PATH")]
+        rrd: Option<PathBuf>,
+        /// No progress bar.
+        #[arg(long)]
+        quiet: bool,
+    },
+    /// Scenario → IS-MCTS dataset → trained models → evaluation table, in one command.
+    Pipeline {
+        /// Scenario file (RON) with an Mcts group (the demonstrations) to learn from.
+        file: PathBuf,
+        /// Work folder (dataset/, models/, eval/).
+        #[arg(long, default_value = "runs/pipeline")]
+        out: PathBuf,
+        /// `small` (about 10 minutes on 2 cores) or `paper` (500 episodes, 2 × 500 networks,
+        /// long training).
+        #[arg(long, default_value = "small")]
+        preset: String,
+        /// Aircraft per controller in the evaluation.
+        #[arg(long, default_value_t = 100)]
+        eval: u32,
+        /// No progress bars.
+        #[arg(long)]
+        quiet: bool,
+    },
     /// Summarise a dataset and draw all its trajectories over the map (PNG).
     DatasetInfo {
         /// Dataset folder (<root>/deadstick/<name>-v0).
@@ -271,6 +301,30 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             Ok(())
         }
         Cmd::DatasetInfo { dir, png } => dataset_info(&dir, png),
+        Cmd::Train {
+            file,
+            #[cfg(feature = "rerun")]
+            rrd,
+            quiet,
+        } => {
+            let cfg = deadstick::learn::TrainConfig::load(&file)?;
+            let base = file
+                .parent()
+                .unwrap_or(std::path::Path::new(""))
+                .to_path_buf();
+            #[cfg(feature = "rerun")]
+            let rrd = rrd.as_deref();
+            #[cfg(not(feature = "rerun"))]
+            let rrd: Option<&std::path::Path> = None;
+            train_cmd(&cfg, &base, rrd, quiet)
+        }
+        Cmd::Pipeline {
+            file,
+            out,
+            preset,
+            eval,
+            quiet,
+        } => pipeline(&file, &out, &preset, eval, quiet),
         Cmd::Map {
             file,
             png,
@@ -493,5 +547,181 @@ fn dataset_info(dir: &std::path::Path, png_out: Option<PathBuf>) -> anyhow::Resu
     write_atomic(&out, &png::encode_png(&img)?)
         .with_context(|| format!("writing {}", out.display()))?;
     println!("trajectories drawn in {}", out.display());
+    Ok(())
+}
+
+/// Runs a training configuration with a progress bar (and optional Rerun loss log).
+fn train_cmd(
+    cfg: &deadstick::learn::TrainConfig,
+    base: &std::path::Path,
+    rrd: Option<&std::path::Path>,
+    quiet: bool,
+) -> anyhow::Result<()> {
+    use deadstick::learn::train::TrainEvent;
+    #[cfg(feature = "rerun")]
+    let rec = match rrd {
+        Some(p) => Some(
+            rerun::RecordingStreamBuilder::new("deadstick_train")
+                .save(p)
+                .with_context(|| format!("cannot record: {}", p.display()))?,
+        ),
+        None => None,
+    };
+    #[cfg(not(feature = "rerun"))]
+    let _ = rrd;
+    let bar = if quiet {
+        ProgressBar::hidden()
+    } else {
+        ProgressBar::new(cfg.max_steps)
+    };
+    bar.set_style(
+        ProgressStyle::with_template("{spinner} [{elapsed_precise}] {prefix:>8} {bar:30} {pos}/{len} steps {msg} ({eta} left)")
+            .expect("static template"),
+    );
+    let t0 = Instant::now();
+    let mut last = std::collections::HashMap::new();
+    let states = deadstick::learn::train(cfg, base, &mut |ev| match ev {
+        TrainEvent::Start {
+            kind,
+            step,
+            max_steps,
+            train,
+            val,
+        } => {
+            bar.set_prefix(kind.stem());
+            bar.set_length(max_steps);
+            bar.set_position(step);
+            bar.set_message(format!("({train} train / {val} validation tuples)"));
+            true
+        }
+        TrainEvent::Step { step, .. } => {
+            bar.set_position(step);
+            true
+        }
+        TrainEvent::Eval {
+            kind,
+            step,
+            train,
+            val,
+        } => {
+            bar.set_message(format!("train {train:.4} val {val:.4}"));
+            last.insert(kind, (step, train, val));
+            #[cfg(feature = "rerun")]
+            if let Some(rec) = &rec {
+                rec.set_time_sequence("step", step as i64);
+                let _ = rec.log(
+                    format!("losses/{}/train", kind.stem()),
+                    &rerun::Scalars::single(train as f64),
+                );
+                let _ = rec.log(
+                    format!("losses/{}/validation", kind.stem()),
+                    &rerun::Scalars::single(val as f64),
+                );
+            }
+            true
+        }
+        TrainEvent::Done { .. } => true,
+    });
+    bar.finish_and_clear();
+    let states = states?;
+    let out = base.join(&cfg.out);
+    for (kind, st) in &states {
+        println!(
+            "{:<9} {} steps, best validation loss {:.5} at step {}{}",
+            kind.stem(),
+            st.step,
+            st.best_val,
+            st.best_step,
+            if st.step < cfg.max_steps {
+                " (stopped early)"
+            } else {
+                ""
+            }
+        );
+    }
+    println!(
+        "models in {} (losses.csv, losses.png), {:.1} s",
+        out.display(),
+        t0.elapsed().as_secs_f64()
+    );
+    Ok(())
+}
+
+/// `engine pipeline`: dataset → training → evaluation of MCTS, BC and MBOP on the same starts.
+fn pipeline(
+    file: &std::path::Path,
+    out: &std::path::Path,
+    preset: &str,
+    eval: u32,
+    quiet: bool,
+) -> anyhow::Result<()> {
+    use deadstick::plugins::mcts::dataset::{DatasetJob, generate_dataset};
+    use deadstick::scenario::{BcConfig, ControllerSpec, MbopConfig};
+    let s = Scenario::load(file)?;
+    let (episodes, hidden, steps) = match preset {
+        "small" => (200u64, vec![64usize, 64], 3000u64),
+        "paper" => (500, vec![500, 500], 100_000),
+        other => anyhow::bail!("--preset: `{other}` is not a preset (small, paper)"),
+    };
+    std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
+    let out = std::fs::canonicalize(out)?;
+    let gi = s
+        .groups
+        .iter()
+        .position(|g| matches!(g.controller, ControllerSpec::Mcts(_)))
+        .context(
+            "the scenario needs an Mcts group (the demonstrations and their start distribution)",
+        )?;
+    println!("[1/3] dataset: {episodes} IS-MCTS demonstrations");
+    let job = DatasetJob {
+        root: out.join("dataset"),
+        name: s.name.clone(),
+        episodes,
+        max_attempts: 10 * episodes + 100,
+        batch: 64,
+        group: Some(s.groups[gi].name.clone()),
+    };
+    let threads = std::thread::available_parallelism().map_or(1, |n| n.get());
+    let st = generate_dataset(&s, &job, threads, |_| {})?;
+    println!("      kept {} of {} attempts", st.kept, st.tried);
+    println!(
+        "[2/3] training policy, dynamics and value ({hidden:?} hidden, up to {steps} steps each)"
+    );
+    let mut cfg = deadstick::learn::TrainConfig::new("dataset", "models");
+    cfg.net.hidden = hidden;
+    cfg.max_steps = steps;
+    train_cmd(&cfg, &out, None, quiet)?;
+    println!("[3/3] evaluation: {eval} aircraft per controller on the same starts");
+    let mut e = s.clone();
+    let base = e.groups[gi].clone();
+    let models = out.join("models").to_string_lossy().into_owned();
+    e.groups = vec![
+        deadstick::scenario::GroupSpec {
+            name: "mcts".into(),
+            count: eval,
+            ..base.clone()
+        },
+        deadstick::scenario::GroupSpec {
+            name: "bc".into(),
+            count: eval,
+            controller: ControllerSpec::Bc(BcConfig {
+                model: models.clone(),
+            }),
+            ..base.clone()
+        },
+        deadstick::scenario::GroupSpec {
+            name: "mbop".into(),
+            count: eval,
+            controller: ControllerSpec::Mbop(MbopConfig::new(models)),
+            ..base
+        },
+    ];
+    e.validate()
+        .map_err(|(f, m)| anyhow::anyhow!("evaluation scenario: {f}: {m}"))?;
+    let report = run_scenario_with(&e, &RunOptions::default(), |_, _| {})?;
+    let dir = out.join("eval");
+    write_atomic(&dir.join("results.json"), report.to_json().as_bytes())?;
+    print!("{}", report.table());
+    println!("results in {}", dir.display());
     Ok(())
 }

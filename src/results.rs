@@ -69,6 +69,9 @@ pub struct GroupSummary {
     pub out_of_bounds: usize,
     /// Hit the step limit.
     pub timed_out: usize,
+    /// The controller failed (e.g. a model produced NaN).
+    #[serde(default)]
+    pub controller_failure: usize,
     /// Mean distance from the stopping point to the goal over all aircraft, m.
     pub mean_distance_m: f64,
 }
@@ -170,6 +173,7 @@ pub fn summarise<'a>(
             Outcome::Crashed(CrashCause::Damage) => s.crash_damage += 1,
             Outcome::OutOfBounds => s.out_of_bounds += 1,
             Outcome::TimedOut => s.timed_out += 1,
+            Outcome::ControllerFailure => s.controller_failure += 1,
         }
         if a.success {
             s.success += 1;
@@ -186,7 +190,7 @@ impl RunReport {
     /// The summary as a fixed-width table.
     pub fn table(&self) -> String {
         let mut out = format!(
-            "{:<16} {:<16} {:>6} {:>7} {:>8} {:>8} {:>6} {:>6} {:>7} {:>5} {:>8} {:>10}\n",
+            "{:<16} {:<16} {:>6} {:>7} {:>8} {:>8} {:>6} {:>6} {:>7} {:>5} {:>8} {:>5} {:>10}\n",
             "group",
             "controller",
             "n",
@@ -198,11 +202,12 @@ impl RunReport {
             "damage",
             "oob",
             "timeout",
+            "fail",
             "mean_d_m"
         );
         for s in &self.summary {
             out += &format!(
-                "{:<16} {:<16} {:>6} {:>7} {:>8} {:>7.1}% {:>6} {:>6} {:>7} {:>5} {:>8} {:>10.1}\n",
+                "{:<16} {:<16} {:>6} {:>7} {:>8} {:>7.1}% {:>6} {:>6} {:>7} {:>5} {:>8} {:>5} {:>10.1}\n",
                 s.group,
                 s.controller,
                 s.n,
@@ -214,6 +219,7 @@ impl RunReport {
                 s.crash_damage,
                 s.out_of_bounds,
                 s.timed_out,
+                s.controller_failure,
                 s.mean_distance_m
             );
         }

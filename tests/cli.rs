@@ -64,7 +64,7 @@ fn run_writes_results_and_prints_a_table() {
         serde_json::from_slice(&std::fs::read(dir.join("results.json")).expect("json"))
             .expect("valid json");
     assert_eq!(v["scenario"]["seed"], 3);
-    assert_eq!(v["aircraft"].as_array().expect("aircraft").len(), 440);
+    assert_eq!(v["aircraft"].as_array().expect("aircraft").len(), 660);
     assert!(v["summary"][0]["success_rate"].as_f64().is_some());
     assert!(dir.join("scenario.ron").exists());
 }

@@ -41,6 +41,8 @@ pub enum Outcome {
     OutOfBounds,
     /// Still active at the step limit.
     TimedOut,
+    /// The controller could not give a command (e.g. a model produced NaN).
+    ControllerFailure,
 }
 
 impl Outcome {
@@ -53,6 +55,7 @@ impl Outcome {
             Outcome::Crashed(CrashCause::Damage) => "crash:damage",
             Outcome::OutOfBounds => "out_of_bounds",
             Outcome::TimedOut => "timed_out",
+            Outcome::ControllerFailure => "controller_failure",
         }
     }
 }
@@ -95,7 +98,9 @@ impl Plugin for EpisodePlugin {
         app.init_resource::<EndedThisStep>();
         app.add_systems(
             crate::sim::SimSchedule,
-            terminate_trials.in_set(SimSystems::Termination),
+            (terminate_trials, end_controller_failures)
+                .chain()
+                .in_set(SimSystems::Termination),
         );
     }
 }
@@ -189,4 +194,39 @@ pub fn terminate_trials(
     }
     status.active -= ended.min(status.active);
     status.ended += ended;
+}
+
+/// Marks an aircraft whose controller failed this step; [`end_controller_failures`] ends its
+/// trial as [`Outcome::ControllerFailure`]. The message says why.
+#[derive(Component, Clone, Debug, PartialEq)]
+pub struct ControllerFault(pub String);
+
+/// Ends the trials of aircraft marked with [`ControllerFault`] (unless the termination pass
+/// ended them this step for another reason).
+#[allow(clippy::type_complexity)]
+pub fn end_controller_failures(
+    mut commands: Commands,
+    clock: Res<SimClock>,
+    mut status: ResMut<SimStatus>,
+    mut ended_now: ResMut<EndedThisStep>,
+    q: Query<(Entity, &ControllerFault, &PosX, &PosY, &PosZ, &Goal), With<Active>>,
+) {
+    for (e, fault, x, y, z, goal) in &q {
+        if ended_now.0.contains(&e) {
+            continue;
+        }
+        log::warn!("aircraft {e}: controller failure: {}", fault.0);
+        let p = Vec3::new(x.0, y.0, z.0);
+        commands.entity(e).remove::<Active>().insert(OutcomeRecord {
+            outcome: Outcome::ControllerFailure,
+            steps: clock.step + 1,
+            stop: p,
+            distance_to_goal: p.truncate().distance(goal.pos),
+            in_target_field: false,
+            reward: 0.0,
+        });
+        ended_now.0.push(e);
+        status.active -= 1.min(status.active);
+        status.ended += 1;
+    }
 }

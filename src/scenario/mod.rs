@@ -309,6 +309,90 @@ pub enum ControllerSpec {
     Scripted(ScriptedConfig),
     /// The IS-MCTS planner: plans at the start (optionally re-plans) and flies the plan.
     Mcts(MctsConfig),
+    /// Behaviour cloning: the learned policy π(s, a_prev) flies the aircraft.
+    Bc(BcConfig),
+    /// MBOP-TrajOpt over the learned policy, dynamics and value (PAPER §6).
+    Mbop(MbopConfig),
+}
+
+/// A behaviour-cloning controller: the model folder (made by `engine train`).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct BcConfig {
+    /// Model folder (relative paths: to the working directory).
+    pub model: String,
+}
+
+/// An MBOP controller: the model folder and the TrajOpt settings (PAPER §6 names).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct MbopConfig {
+    /// Model folder holding policy, dynamics and value (relative paths: to the working
+    /// directory).
+    pub model: String,
+    /// Trajectories per decision N.
+    #[serde(default = "d_mbop_n")]
+    pub n: usize,
+    /// Horizon H, steps.
+    #[serde(default = "d_mbop_h")]
+    pub horizon: usize,
+    /// Action noise σ (normalised actions).
+    #[serde(default = "d_mbop_sigma")]
+    pub sigma: f32,
+    /// Mixing weight β of the previous plan.
+    #[serde(default = "d_mbop_beta")]
+    pub beta: f32,
+    /// Return temperature κ.
+    #[serde(default = "d_mbop_kappa")]
+    pub kappa: f32,
+    /// Decide every this many steps, flying the plan in between (1: every step).
+    #[serde(default = "d_mbop_every")]
+    pub replan_every: u32,
+}
+
+fn d_mbop_n() -> usize {
+    crate::learn::MbopParams::default().n
+}
+fn d_mbop_h() -> usize {
+    crate::learn::MbopParams::default().horizon
+}
+fn d_mbop_sigma() -> f32 {
+    crate::learn::MbopParams::default().sigma
+}
+fn d_mbop_beta() -> f32 {
+    crate::learn::MbopParams::default().beta
+}
+fn d_mbop_kappa() -> f32 {
+    crate::learn::MbopParams::default().kappa
+}
+fn d_mbop_every() -> u32 {
+    1
+}
+
+impl MbopConfig {
+    /// Default settings for the models in `model`.
+    pub fn new(model: impl Into<String>) -> Self {
+        MbopConfig {
+            model: model.into(),
+            n: d_mbop_n(),
+            horizon: d_mbop_h(),
+            sigma: d_mbop_sigma(),
+            beta: d_mbop_beta(),
+            kappa: d_mbop_kappa(),
+            replan_every: d_mbop_every(),
+        }
+    }
+
+    /// The TrajOpt parameters.
+    pub fn params(&self) -> crate::learn::MbopParams {
+        crate::learn::MbopParams {
+            n: self.n,
+            horizon: self.horizon,
+            sigma: self.sigma,
+            beta: self.beta,
+            kappa: self.kappa,
+        }
+    }
 }
 
 impl ControllerSpec {
@@ -318,6 +402,8 @@ impl ControllerSpec {
             ControllerSpec::Constant(b) => format!("constant({b}°)"),
             ControllerSpec::Scripted(_) => "scripted".into(),
             ControllerSpec::Mcts(_) => "mcts".into(),
+            ControllerSpec::Bc(_) => "bc".into(),
+            ControllerSpec::Mbop(_) => "mbop".into(),
         }
     }
 }
@@ -412,6 +498,19 @@ impl Scenario {
                 })?;
         s.source = Some(file.to_path_buf());
         s.text = Some(text.to_string());
+        // Model folders are relative to the working directory, like every other path of a
+        // run; they are made absolute when they exist, so the resolved scenario written
+        // beside results still finds them.
+        for g in &mut s.groups {
+            let model = match &mut g.controller {
+                ControllerSpec::Bc(c) => &mut c.model,
+                ControllerSpec::Mbop(c) => &mut c.model,
+                _ => continue,
+            };
+            if let Ok(abs) = std::fs::canonicalize(model.as_str()) {
+                *model = abs.to_string_lossy().into_owned();
+            }
+        }
         s.validate().map_err(|(field, message)| {
             let (line, col) = locate::locate(text, &field);
             ScenarioError::Invalid {
@@ -633,6 +732,41 @@ impl Scenario {
                         && c.tau_m.is_finite())
                     {
                         return err(f("controller"), "needs sigma_rad ≥ 0 and tau_m > 0");
+                    }
+                }
+                ControllerSpec::Bc(c) => {
+                    if let Err(e) = crate::learn::ModelSet::load(Path::new(&c.model)) {
+                        return err(f("controller"), format!("cannot load the BC model: {e}"));
+                    }
+                }
+                ControllerSpec::Mbop(c) => {
+                    if c.n == 0 || c.horizon == 0 || c.replan_every == 0 {
+                        return err(
+                            f("controller"),
+                            "n, horizon and replan_every must be at least 1",
+                        );
+                    }
+                    if !(c.sigma >= 0.0 && c.sigma.is_finite())
+                        || !(0.0..=1.0).contains(&c.beta)
+                        || !(c.kappa >= 0.0 && c.kappa.is_finite())
+                    {
+                        return err(
+                            f("controller"),
+                            "needs sigma ≥ 0, 0 ≤ beta ≤ 1 and kappa ≥ 0",
+                        );
+                    }
+                    match crate::learn::ModelSet::load(Path::new(&c.model)) {
+                        Err(e) => {
+                            return err(
+                                f("controller"),
+                                format!("cannot load the MBOP models: {e}"),
+                            );
+                        }
+                        Ok(m) => {
+                            if let Err(e) = m.mbop() {
+                                return err(f("controller"), e.to_string());
+                            }
+                        }
                     }
                 }
                 _ => {}

@@ -1,0 +1,269 @@
+//! `Bc` and `Mbop`: aircraft flown by learned models (PAPER §6).
+//!
+//! [`LearnedPlugin`] loads each model folder once ([`ModelCache`]) when the first aircraft that
+//! names it spawns, and adds [`fly_learned`] to `SimSystems::Control`. Every step it gathers
+//! the observations of all airborne learned aircraft (the same features as the dataset:
+//! [`crate::dataset::observation`]) and evaluates them in one batch per model:
+//!
+//! * **BC**: one policy forward pass for every aircraft of the model; the bank is the
+//!   normalised action times the bank limit, clipped to it.
+//! * **MBOP**: the aircraft due for a decision go into one [`trajopt`] call per (model,
+//!   settings), i.e. one policy and one dynamics pass over all N × aircraft trajectories per
+//!   horizon step. Each aircraft draws its trajectory noise from its own random stream, so the
+//!   result does not depend on batching or threads. Between decisions (`replan_every` > 1) the
+//!   aircraft flies its plan.
+//!
+//! A model output that is not finite ends that aircraft's trial as a controller failure
+//! ([`ControllerFault`]) with a message; the other aircraft of the batch fly on.
+
+use crate::aircraft::dynamics::clamp_bank;
+use crate::aircraft::{Active, AircraftRng, KinematicsQuery, glider_state};
+use crate::dataset::observation;
+use crate::episode::ControllerFault;
+use crate::learn::{LearnError, MbopParams, ModelSet, trajopt};
+use crate::prelude::*;
+use rand_distr::{Distribution, StandardNormal};
+use std::collections::HashMap;
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+
+/// Model folders loaded so far, by path.
+#[derive(Resource, Default)]
+pub struct ModelCache(pub HashMap<PathBuf, Arc<ModelSet>>);
+
+impl ModelCache {
+    /// The models of `dir`, loaded on first use.
+    pub fn get(&mut self, dir: &Path) -> Result<Arc<ModelSet>, LearnError> {
+        if let Some(m) = self.0.get(dir) {
+            return Ok(m.clone());
+        }
+        let m = Arc::new(ModelSet::load(dir)?);
+        self.0.insert(dir.to_path_buf(), m.clone());
+        Ok(m)
+    }
+}
+
+/// Per-aircraft state of a learned controller.
+#[derive(Component, Clone, Debug)]
+pub struct LearnedPilot {
+    /// The models.
+    pub models: Arc<ModelSet>,
+    /// MBOP settings (None: BC).
+    pub mbop: Option<(MbopParams, u32)>,
+    /// MBOP's current plan (normalised actions).
+    pub plan: Vec<f32>,
+    /// Step of the last MBOP decision.
+    pub decided_at: Option<u64>,
+}
+
+/// Registers the set-up observer and [`fly_learned`].
+pub struct LearnedPlugin;
+
+impl Plugin for LearnedPlugin {
+    fn build(&self, app: &mut App) {
+        app.init_resource::<ModelCache>();
+        app.add_observer(setup_learned);
+        app.add_systems(SimSchedule, fly_learned.in_set(SimSystems::Control));
+    }
+}
+
+fn setup_learned(
+    add: On<Add<ControllerSpec>>,
+    q: Query<&ControllerSpec>,
+    mut cache: ResMut<ModelCache>,
+    mut commands: Commands,
+) {
+    let Ok(spec) = q.get(add.entity) else {
+        return;
+    };
+    let (dir, mbop) = match spec {
+        ControllerSpec::Bc(c) => (&c.model, None),
+        ControllerSpec::Mbop(c) => (&c.model, Some((c.params(), c.replan_every))),
+        _ => return,
+    };
+    match cache.get(Path::new(dir)) {
+        Ok(models) => {
+            let plan = mbop.map_or(Vec::new(), |(p, _)| vec![0.0; p.horizon]);
+            commands.entity(add.entity).insert(LearnedPilot {
+                models,
+                mbop,
+                plan,
+                decided_at: None,
+            });
+        }
+        Err(e) => {
+            commands
+                .entity(add.entity)
+                .insert(ControllerFault(format!("cannot load models: {e}")));
+        }
+    }
+}
+
+/// The columns [`fly_learned`] reads and writes.
+pub type LearnedQuery = (
+    Entity,
+    KinematicsQuery,
+    &'static AircraftType,
+    &'static Goal,
+    &'static mut LearnedPilot,
+    &'static mut ControlInput,
+    &'static mut AircraftRng,
+);
+
+/// A batch key: the model folder (by identity) and, for MBOP, its settings.
+type BatchKey = (usize, Option<[u32; 6]>);
+
+/// Writes every learned aircraft's bank for this step (see the module docs).
+#[allow(clippy::type_complexity)]
+pub fn fly_learned(
+    clock: Res<SimClock>,
+    table: Res<AircraftTable>,
+    mut q: Query<LearnedQuery, (With<Active>, Without<ControllerFault>)>,
+    mut commands: Commands,
+) {
+    let step = clock.step;
+    // Gather: batch key → (entities, observations).
+    let mut batches: Vec<(BatchKey, Vec<Entity>, Vec<f32>)> = Vec::new();
+    for (e, k, ty, goal, pilot, mut input, _) in &mut q {
+        let s = glider_state(k);
+        if s.phase != Phase::Flying {
+            input.bank = 0.0;
+            continue;
+        }
+        let key: BatchKey = (
+            Arc::as_ptr(&pilot.models) as usize,
+            pilot.mbop.map(|(p, every)| {
+                [
+                    p.n as u32,
+                    p.horizon as u32,
+                    p.sigma.to_bits(),
+                    p.beta.to_bits(),
+                    p.kappa.to_bits(),
+                    every,
+                ]
+            }),
+        );
+        if let Some((p, every)) = pilot.mbop
+            && let Some(t0) = pilot.decided_at
+            && step < t0 + every as u64
+        {
+            // Between decisions: fly the plan.
+            let i = ((step - t0) as usize).min(p.horizon - 1);
+            let scale = pilot.models.policy.meta.action_scale;
+            input.bank = (pilot.plan[i] * scale).clamp(-scale, scale);
+            continue;
+        }
+        // The previous bank is the last command (clamped as the dynamics applied it): the
+        // vectorised kernel does not keep `GlideAux::bank` up to date in flight.
+        let limit = table.0[ty.0 as usize].bank_limit;
+        let prev = clamp_bank(input.bank, limit);
+        let o = observation(
+            s.pos.x,
+            s.pos.y,
+            s.pos.z,
+            s.heading(),
+            goal.pos.into(),
+            prev,
+        );
+        match batches.iter_mut().find(|b| b.0 == key) {
+            Some(b) => {
+                b.1.push(e);
+                b.2.extend_from_slice(&o);
+            }
+            None => batches.push((key, vec![e], o.to_vec())),
+        }
+    }
+    for (key, ents, obs) in batches {
+        let Ok(first) = q.get(ents[0]) else {
+            continue;
+        };
+        let models = first.4.models.clone();
+        let scale = models.policy.meta.action_scale;
+        match key.1 {
+            None => {
+                let out = models.policy.predict_rows(&obs);
+                for (i, &e) in ents.iter().enumerate() {
+                    let Ok((_, _, ty, _, _, mut input, _)) = q.get_mut(e) else {
+                        continue;
+                    };
+                    let limit = table.0[ty.0 as usize].bank_limit;
+                    match &out {
+                        Ok(a) if a[i].is_finite() => {
+                            input.bank = (a[i] * scale).clamp(-limit, limit);
+                        }
+                        Ok(a) => fault(
+                            &mut commands,
+                            e,
+                            &mut input,
+                            format!("BC policy gave {}", a[i]),
+                        ),
+                        Err(err) => {
+                            fault(&mut commands, e, &mut input, format!("BC policy: {err}"))
+                        }
+                    }
+                }
+            }
+            Some(_) => {
+                let (p, every) = first.4.mbop.expect("an MBOP batch");
+                let Ok((dynamics, value)) = models.mbop() else {
+                    for &e in &ents {
+                        if let Ok((_, _, _, _, _, mut input, _)) = q.get_mut(e) {
+                            fault(&mut commands, e, &mut input, "MBOP models missing".into());
+                        }
+                    }
+                    continue;
+                };
+                let h = p.horizon;
+                let mut plans = Vec::with_capacity(ents.len() * h);
+                let mut noise = Vec::with_capacity(ents.len() * p.n * h);
+                for &e in &ents {
+                    let Ok((_, _, _, _, pilot, _, mut rng)) = q.get_mut(e) else {
+                        continue;
+                    };
+                    // The previous plan, shifted so that its step 1 is the next decision's
+                    // (trajopt shifts by one more).
+                    let shift = pilot.decided_at.map_or(0, |_| every as usize - 1);
+                    plans.extend((0..h).map(|t| pilot.plan[(t + shift).min(h - 1)]));
+                    noise.extend((0..p.n * h).map(|_| {
+                        <StandardNormal as Distribution<f32>>::sample(&StandardNormal, &mut rng.0)
+                    }));
+                }
+                let ok = trajopt(
+                    &models.policy,
+                    dynamics,
+                    value,
+                    &p,
+                    scale,
+                    &obs,
+                    &mut plans,
+                    &noise,
+                );
+                for (i, &e) in ents.iter().enumerate() {
+                    let Ok((_, _, ty, _, mut pilot, mut input, _)) = q.get_mut(e) else {
+                        continue;
+                    };
+                    let limit = table.0[ty.0 as usize].bank_limit;
+                    match &ok {
+                        Ok(flags) if flags[i] => {
+                            pilot.plan.copy_from_slice(&plans[i * h..(i + 1) * h]);
+                            pilot.decided_at = Some(step);
+                            input.bank = (pilot.plan[0] * scale).clamp(-limit, limit);
+                        }
+                        Ok(_) => fault(
+                            &mut commands,
+                            e,
+                            &mut input,
+                            "MBOP returns or actions not finite".into(),
+                        ),
+                        Err(err) => fault(&mut commands, e, &mut input, format!("MBOP: {err}")),
+                    }
+                }
+            }
+        }
+    }
+}
+
+fn fault(commands: &mut Commands, e: Entity, input: &mut ControlInput, msg: String) {
+    input.bank = 0.0;
+    commands.entity(e).insert(ControllerFault(msg));
+}

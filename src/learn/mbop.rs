@@ -1,0 +1,177 @@
+//! MBOP-TrajOpt (PAPER §6, Algorithm 4) for many aircraft at once.
+//!
+//! For B aircraft, N trajectories each, horizon H: at every horizon step the policy and the
+//! dynamics run once on all B · N trajectories as one batch. With normalised actions
+//! (bank / bank limit):
+//!
+//! ```text
+//! a_t = clip((1 − β) (π(s_t, a_{t−1}) + σ ε) + β τ'_t, −1, 1),  τ'_t = τ_{min(t+1, H−1)}
+//! (Δs, r) = f(s_t, a_t);  s_{t+1} = s_t + Δs (its previous-bank entry set to a_t exactly)
+//! R_n = Σ_t r_t + V(s_H, a_{H−1})
+//! τ_new = Σ_n e^{κ (R_n − max R)} A_n / Σ_n e^{κ (R_n − max R)}     (per aircraft)
+//! ```
+//!
+//! The caller executes `τ_new[0]` and keeps τ_new for the next decision. The noise ε comes
+//! from the caller (each aircraft's own random stream), so a decision does not depend on how
+//! aircraft are batched or on the thread count. An aircraft whose returns or actions are not
+//! finite gets no plan (`false` in the result) and the others are unaffected.
+
+use super::{LearnError, Net};
+use crate::dataset::OBS_DIM;
+use candle_core::{Device, Tensor};
+use serde::{Deserialize, Serialize};
+
+/// TrajOpt parameters (PAPER §6 names).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct MbopParams {
+    /// Trajectories per aircraft, N.
+    #[serde(default = "d_n")]
+    pub n: usize,
+    /// Horizon, H steps.
+    #[serde(default = "d_h")]
+    pub horizon: usize,
+    /// Action noise σ (normalised actions).
+    #[serde(default = "d_sigma")]
+    pub sigma: f32,
+    /// Mixing weight β of the previous plan.
+    #[serde(default = "d_beta")]
+    pub beta: f32,
+    /// Return temperature κ.
+    #[serde(default = "d_kappa")]
+    pub kappa: f32,
+}
+
+fn d_n() -> usize {
+    100
+}
+fn d_h() -> usize {
+    10
+}
+fn d_sigma() -> f32 {
+    0.1
+}
+fn d_beta() -> f32 {
+    0.6
+}
+fn d_kappa() -> f32 {
+    0.9
+}
+
+impl Default for MbopParams {
+    fn default() -> Self {
+        MbopParams {
+            n: d_n(),
+            horizon: d_h(),
+            sigma: d_sigma(),
+            beta: d_beta(),
+            kappa: d_kappa(),
+        }
+    }
+}
+
+impl MbopParams {
+    /// FLOPs of one decision for `b` aircraft with these models.
+    pub fn flops(&self, b: usize, policy: &Net, dynamics: &Net, value: &Net) -> u64 {
+        (b * self.n) as u64
+            * (self.horizon as u64 * (policy.flops_per_row() + dynamics.flops_per_row())
+                + value.flops_per_row())
+    }
+}
+
+/// One decision for B aircraft (see the module docs).
+///
+/// * `obs`: B observations, row-major (`OBS_DIM` each);
+/// * `plans`: B plans of H normalised actions, updated in place;
+/// * `noise`: B · N · H standard normals (aircraft-major, then trajectory, then step);
+/// * `scale`: bank limit of a normalised action, rad.
+///
+/// Returns, per aircraft, whether it got a finite plan.
+#[allow(clippy::too_many_arguments)]
+pub fn trajopt(
+    policy: &Net,
+    dynamics: &Net,
+    value: &Net,
+    p: &MbopParams,
+    scale: f32,
+    obs: &[f32],
+    plans: &mut [f32],
+    noise: &[f32],
+) -> Result<Vec<bool>, LearnError> {
+    let (n, h) = (p.n, p.horizon);
+    let b = obs.len() / OBS_DIM;
+    if b == 0 {
+        return Ok(Vec::new());
+    }
+    assert_eq!(plans.len(), b * h, "plans: B x H");
+    assert_eq!(noise.len(), b * n * h, "noise: B x N x H");
+    let rows = b * n;
+    let dev = Device::Cpu;
+    let mut s0 = Vec::with_capacity(rows * OBS_DIM);
+    for o in obs.chunks_exact(OBS_DIM) {
+        for _ in 0..n {
+            s0.extend_from_slice(o);
+        }
+    }
+    let mut s = Tensor::from_vec(s0, (rows, OBS_DIM), &dev)?;
+    // Per step t: σ ε (rows) and β τ'_t (rows), laid out (H, rows) so each step is a row.
+    let mut noise_t = vec![0f32; h * rows];
+    let mut mix_t = vec![0f32; h * rows];
+    for a in 0..b {
+        let plan = &plans[a * h..(a + 1) * h];
+        for j in 0..n {
+            let r = a * n + j;
+            for t in 0..h {
+                noise_t[t * rows + r] = p.sigma * noise[r * h + t];
+                mix_t[t * rows + r] = p.beta * plan[(t + 1).min(h - 1)];
+            }
+        }
+    }
+    let noise_t = Tensor::from_vec(noise_t, (h, rows, 1), &dev)?;
+    let mix_t = Tensor::from_vec(mix_t, (h, rows, 1), &dev)?;
+    let mut actions = vec![0f32; rows * h];
+    let mut ret = Tensor::zeros((rows, 1), candle_core::DType::F32, &dev)?;
+    for t in 0..h {
+        let pi = policy.predict(&s)?;
+        let a = ((pi + noise_t.get(t)?)? * (1.0 - p.beta) as f64)?
+            .add(&mix_t.get(t)?)?
+            .clamp(-1f32, 1f32)?;
+        for (r, v) in a.flatten_all()?.to_vec1::<f32>()?.into_iter().enumerate() {
+            actions[r * h + t] = v;
+        }
+        let out = dynamics.predict(&Tensor::cat(&[&s, &a], 1)?)?;
+        let ds = out.narrow(1, 0, OBS_DIM)?;
+        ret = (ret + out.narrow(1, OBS_DIM, 1)?)?;
+        let next = (s + ds)?;
+        s = Tensor::cat(
+            &[&next.narrow(1, 0, OBS_DIM - 1)?, &(&a * scale as f64)?],
+            1,
+        )?;
+    }
+    let ret = (ret + value.predict(&s)?)?
+        .flatten_all()?
+        .to_vec1::<f32>()?;
+    let mut ok = vec![true; b];
+    for ai in 0..b {
+        let rs = &ret[ai * n..(ai + 1) * n];
+        let acts = &actions[ai * n * h..(ai + 1) * n * h];
+        if !rs.iter().chain(acts).all(|v| v.is_finite()) {
+            ok[ai] = false;
+            continue;
+        }
+        let m = rs.iter().copied().fold(f32::NEG_INFINITY, f32::max);
+        let mut wsum = 0f64;
+        let mut acc = vec![0f64; h];
+        for (j, &r) in rs.iter().enumerate() {
+            let w = ((p.kappa * (r - m)) as f64).exp();
+            wsum += w;
+            for (t, acc_t) in acc.iter_mut().enumerate() {
+                *acc_t += w * acts[j * h + t] as f64;
+            }
+        }
+        for (t, v) in acc.iter().enumerate() {
+            plans[ai * h + t] = (v / wsum) as f32;
+        }
+    }
+    Ok(ok)
+}

@@ -1,0 +1,273 @@
+//! Learned controllers: the shipped models load and fly, model files fail clearly, training
+//! writes its outputs and resumes, MBOP decisions do not depend on batching, and a model that
+//! produces NaN ends only its own aircraft.
+use deadstick::app::{RunOptions, run_scenario};
+use deadstick::learn::train::{TrainEvent, random_net};
+use deadstick::learn::{MbopParams, ModelKind, ModelSet, NetConfig, TrainConfig, trajopt};
+use deadstick::prelude::*;
+use std::path::{Path, PathBuf};
+
+const SHIPPED: &str = "models/default";
+
+fn tmp(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("deadstick-learn-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).expect("tmp dir");
+    d
+}
+
+fn copy_models(to: &Path) {
+    std::fs::create_dir_all(to).expect("dir");
+    for k in ModelKind::ALL {
+        for ext in ["json", "safetensors"] {
+            let f = format!("{}.{ext}", k.stem());
+            std::fs::copy(Path::new(SHIPPED).join(&f), to.join(&f)).expect("copy model");
+        }
+    }
+}
+
+/// default.ron's start cube and goal with only the given groups.
+fn scenario_with(groups: &str) -> Scenario {
+    let text = format!(
+        r#"Scenario(
+    name: "learned",
+    seed: 3,
+    maps: [MapSpec(name: "main", seed: 7)],
+    goal: Poi,
+    groups: [{groups}],
+    limits: Limits(dt_s: 1.0, max_steps: 1000, z_max_m: 1024.0),
+)"#
+    );
+    Scenario::from_str_named(&text, Path::new("learned.ron")).expect("valid scenario")
+}
+
+#[test]
+fn shipped_models_load_and_bc_lands_in_the_target_field_on_most_starts() {
+    let set = ModelSet::load(Path::new(SHIPPED)).expect("shipped models load");
+    assert!(
+        set.mbop().is_ok(),
+        "the shipped folder has dynamics and value"
+    );
+    let s = scenario_with(&format!(
+        r#"GroupSpec(name: "bc", count: 100, controller: Bc(BcConfig(model: "{SHIPPED}"))),
+           GroupSpec(name: "mbop", count: 8, controller: Mbop(MbopConfig(model: "{SHIPPED}")))"#
+    ));
+    let r = run_scenario(&s, &RunOptions::default()).expect("run");
+    let bc = r
+        .summary
+        .iter()
+        .find(|g| g.group == "bc")
+        .expect("bc group");
+    assert!(
+        bc.success_rate > 0.5,
+        "BC lands safely in the target field on {:.0}% of in-distribution starts",
+        100.0 * bc.success_rate
+    );
+    let mbop = r
+        .summary
+        .iter()
+        .find(|g| g.group == "mbop")
+        .expect("mbop group");
+    assert_eq!(mbop.n, 8);
+    assert_eq!(mbop.controller_failure, 0, "MBOP decisions stay finite");
+}
+
+#[test]
+fn corrupt_truncated_and_mismatched_model_files_are_clear_errors() {
+    let dir = tmp("corrupt");
+    // Missing folder.
+    let e = ModelSet::load(&dir.join("nope")).expect_err("missing");
+    assert!(e.to_string().contains("nope"), "{e}");
+    // Truncated weights.
+    let t = dir.join("truncated");
+    copy_models(&t);
+    let w = t.join("policy.safetensors");
+    let bytes = std::fs::read(&w).expect("read");
+    std::fs::write(&w, &bytes[..bytes.len() / 2]).expect("truncate");
+    let e = ModelSet::load(&t).expect_err("truncated");
+    assert!(
+        e.to_string().contains("policy.safetensors") && e.to_string().contains("safetensors"),
+        "{e}"
+    );
+    // Garbage.
+    std::fs::write(&w, b"not a model").expect("garbage");
+    let e = ModelSet::load(&t).expect_err("garbage");
+    assert!(e.to_string().contains("policy.safetensors"), "{e}");
+    // Metadata that does not match the weights.
+    let m = dir.join("mismatch");
+    copy_models(&m);
+    let meta = m.join("dynamics.json");
+    let mut v: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&meta).expect("read")).expect("json");
+    v["net"]["hidden"] = serde_json::json!([7, 7]);
+    std::fs::write(&meta, v.to_string()).expect("write");
+    let e = ModelSet::load(&m).expect_err("mismatch");
+    assert!(
+        e.to_string().contains("dynamics.safetensors") && e.to_string().contains("shape"),
+        "{e}"
+    );
+    // A scenario naming a broken folder is refused before flying, naming the field.
+    let text = format!(
+        r#"Scenario(name: "x", groups: [GroupSpec(name: "bc", count: 1, controller: Bc(BcConfig(model: "{}")))])"#,
+        m.join("missing").display()
+    );
+    let e = Scenario::from_str_named(&text, Path::new("x.ron")).expect_err("refused");
+    assert!(e.to_string().contains("groups[0].controller"), "{e}");
+}
+
+#[test]
+fn a_model_that_gives_nan_ends_only_its_own_aircraft() {
+    let dir = tmp("nan");
+    let bad = dir.join("bad");
+    copy_models(&bad);
+    let meta = bad.join("policy.json");
+    let mut v: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&meta).expect("read")).expect("json");
+    // Tiny input scales overflow the first layer: the policy's output is not finite.
+    v["input"]["std"] = serde_json::json!(vec![1e-38f32; 9]);
+    std::fs::write(&meta, v.to_string()).expect("write");
+    let s = scenario_with(&format!(
+        r#"GroupSpec(name: "bad", count: 5, controller: Bc(BcConfig(model: "{}"))),
+           GroupSpec(name: "good", count: 20, controller: Bc(BcConfig(model: "{SHIPPED}")))"#,
+        bad.display()
+    ));
+    let r = run_scenario(&s, &RunOptions::default()).expect("run");
+    let badg = r.summary.iter().find(|g| g.group == "bad").expect("bad");
+    let good = r.summary.iter().find(|g| g.group == "good").expect("good");
+    assert_eq!(
+        badg.controller_failure, 5,
+        "every aircraft of the NaN model fails"
+    );
+    assert_eq!(good.controller_failure, 0);
+    assert!(good.success > 0, "the others fly on and land");
+}
+
+#[test]
+fn mbop_decisions_do_not_depend_on_batching() {
+    let net = NetConfig {
+        hidden: vec![32, 32],
+        ensemble: 2,
+    };
+    let pi = random_net(ModelKind::Policy, &net, 1).expect("pi");
+    let f = random_net(ModelKind::Dynamics, &net, 2).expect("f");
+    let v = random_net(ModelKind::Value, &net, 3).expect("v");
+    let p = MbopParams {
+        n: 16,
+        horizon: 5,
+        ..Default::default()
+    };
+    let obs: Vec<f32> = (0..3 * 9).map(|i| (i as f32 * 0.37).sin()).collect();
+    let noise: Vec<f32> = (0..3 * p.n * p.horizon)
+        .map(|i| (i as f32 * 1.3).cos())
+        .collect();
+    let mut together = vec![0.1f32; 3 * p.horizon];
+    let ok = trajopt(&pi, &f, &v, &p, 0.5, &obs, &mut together, &noise).expect("batch");
+    assert_eq!(ok, vec![true; 3]);
+    assert!(
+        together.iter().all(|a| (-1.0..=1.0).contains(a)),
+        "actions are clipped"
+    );
+    for b in 0..3 {
+        let mut alone = vec![0.1f32; p.horizon];
+        let nb = &noise[b * p.n * p.horizon..(b + 1) * p.n * p.horizon];
+        trajopt(
+            &pi,
+            &f,
+            &v,
+            &p,
+            0.5,
+            &obs[b * 9..(b + 1) * 9],
+            &mut alone,
+            nb,
+        )
+        .expect("one");
+        for (x, y) in alone
+            .iter()
+            .zip(&together[b * p.horizon..(b + 1) * p.horizon])
+        {
+            assert!(
+                (x - y).abs() < 1e-5,
+                "aircraft {b}: {x} alone vs {y} in the batch"
+            );
+        }
+    }
+}
+
+#[test]
+fn training_writes_models_and_curves_and_resumes_where_it_stopped() {
+    let dir = tmp("train");
+    // A small dataset: a few demonstrations from a light planner.
+    let text = std::fs::read_to_string("scenarios/default.ron")
+        .expect("default")
+        .replace(
+            "controller: Mcts(MctsConfig()),",
+            "controller: Mcts(MctsConfig(steps: 200)),",
+        )
+        .replace("name: \"default\"", "name: \"tiny\"");
+    let file = dir.join("tiny.ron");
+    std::fs::write(&file, text).expect("write");
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_engine"))
+        .args(["dataset", "--quiet", "--episodes", "6", "--out"])
+        .arg(dir.join("ds"))
+        .arg(&file)
+        .output()
+        .expect("engine runs");
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let mut cfg = TrainConfig::new("ds", "models");
+    cfg.net = NetConfig {
+        hidden: vec![16, 16],
+        ensemble: 2,
+    };
+    cfg.max_steps = 60;
+    cfg.eval_every = 10;
+    cfg.batch = 64;
+    cfg.patience = 100;
+    cfg.models = vec![ModelKind::Policy];
+    // Stop after the second evaluation, as an interrupted run would.
+    let mut evals = 0;
+    let first = deadstick::learn::train(&cfg, &dir, &mut |ev| match ev {
+        TrainEvent::Eval { .. } => {
+            evals += 1;
+            evals < 2
+        }
+        _ => true,
+    })
+    .expect("first run");
+    assert_eq!(first[0].1.step, 20);
+    assert!(!first[0].1.done);
+    let mut start = None;
+    let second = deadstick::learn::train(&cfg, &dir, &mut |ev| {
+        if let TrainEvent::Start { step, .. } = ev {
+            start = Some(step);
+        }
+        true
+    })
+    .expect("resumed run");
+    assert_eq!(start, Some(20), "resumes at the checkpoint");
+    let st = &second[0].1;
+    assert!(st.done && st.step == 60);
+    let steps: Vec<u64> = st.history.iter().map(|h| h.0).collect();
+    assert_eq!(
+        steps,
+        vec![10, 20, 30, 40, 50, 60],
+        "no evaluation lost or repeated"
+    );
+    let models = dir.join("models");
+    let csv = std::fs::read_to_string(models.join("losses.csv")).expect("csv");
+    assert_eq!(csv.lines().count(), 1 + 6);
+    let png = image::open(models.join("losses.png")).expect("png");
+    assert!(png.width() > 100 && png.height() > 100);
+    let net =
+        deadstick::learn::Net::load(&models, ModelKind::Policy).expect("trained policy loads");
+    assert_eq!(net.meta.step, st.best_step);
+    // A finished model is not trained again; another configuration in the folder is refused.
+    let again = deadstick::learn::train(&cfg, &dir, &mut |_| true).expect("again");
+    assert_eq!(again[0].1, *st);
+    cfg.lr = 0.5;
+    let e = deadstick::learn::train(&cfg, &dir, &mut |_| true).expect_err("other config");
+    assert!(e.to_string().contains("another configuration"), "{e}");
+}
