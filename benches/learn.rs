@@ -110,7 +110,7 @@ fn main() {
             ceiling / 1e9,
             100.0 * flops / sec / ceiling
         );
-        ours.push((b, sec));
+        ours.push((b, sec, ceiling));
     }
     if std::env::var_os("DEADSTICK_NO_PEER").is_some() {
         return;
@@ -133,11 +133,13 @@ fn main() {
         let Some(ms) = f.get(2).and_then(|v| v.parse::<f64>().ok()) else {
             continue;
         };
-        if let Some(&(_, sec)) = ours.iter().find(|o| o.0 == b) {
+        let peer_mm = f.get(7).and_then(|v| v.parse::<f64>().ok()).unwrap_or(f64::NAN);
+        if let Some(&(_, sec, mm)) = ours.iter().find(|o| o.0 == b) {
             any = true;
             println!(
-                "  numpy peer B = {b:>4}: {ms:>9.2} ms/decision -> engine is {:.2}x the peer's speed",
-                ms / 1e3 / sec
+                "  numpy peer B = {b:>4}: {ms:>9.2} ms/decision -> engine is {:.2}x the peer's speed; matmul ceiling numpy {peer_mm:.1} vs candle {:.1} GFLOP/s",
+                ms / 1e3 / sec,
+                mm / 1e9
             );
         }
     }

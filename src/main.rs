@@ -104,8 +104,9 @@ enum Cmd {
         /// Work folder (dataset/, models/, eval/).
         #[arg(long, default_value = "runs/pipeline")]
         out: PathBuf,
-        /// `small` (about 10 minutes on 2 cores) or `paper` (500 episodes, 2 × 500 networks,
-        /// long training).
+        /// `small` (the shipped models' recipe: 500 episodes, 2 × 256 networks, 8 000 steps;
+        /// about 4 minutes on 2 cores) or `paper` (500 episodes, 2 × 500 networks, up to
+        /// 100 000 steps with early stopping).
         #[arg(long, default_value = "small")]
         preset: String,
         /// Aircraft per controller in the evaluation.
@@ -659,7 +660,8 @@ fn pipeline(
     use deadstick::scenario::{BcConfig, ControllerSpec, MbopConfig};
     let s = Scenario::load(file)?;
     let (episodes, hidden, steps) = match preset {
-        "small" => (200u64, vec![64usize, 64], 3000u64),
+        // The shipped models' recipe (models/default.train.ron).
+        "small" => (500u64, vec![256usize, 256], 8000u64),
         "paper" => (500, vec![500, 500], 100_000),
         other => anyhow::bail!("--preset: `{other}` is not a preset (small, paper)"),
     };
@@ -690,6 +692,7 @@ fn pipeline(
     let mut cfg = deadstick::learn::TrainConfig::new("dataset", "models");
     cfg.net.hidden = hidden;
     cfg.max_steps = steps;
+    cfg.patience = 8;
     train_cmd(&cfg, &out, None, quiet)?;
     println!("[3/3] evaluation: {eval} aircraft per controller on the same starts");
     let mut e = s.clone();

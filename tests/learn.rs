@@ -106,6 +106,19 @@ fn corrupt_truncated_and_mismatched_model_files_are_clear_errors() {
         e.to_string().contains("dynamics.safetensors") && e.to_string().contains("shape"),
         "{e}"
     );
+    // Normalisation in the metadata that disagrees with the one stored beside the weights.
+    let n = dir.join("norm");
+    copy_models(&n);
+    let meta = n.join("value.json");
+    let mut v: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&meta).expect("read")).expect("json");
+    v["output"]["mean"] = serde_json::json!([12.5]);
+    std::fs::write(&meta, v.to_string()).expect("write");
+    let e = ModelSet::load(&n).expect_err("normalisation mismatch");
+    assert!(
+        e.to_string().contains("value.safetensors") && e.to_string().contains("norm.out_mean"),
+        "{e}"
+    );
     // A scenario naming a broken folder is refused before flying, naming the field.
     let text = format!(
         r#"Scenario(name: "x", groups: [GroupSpec(name: "bc", count: 1, controller: Bc(BcConfig(model: "{}")))])"#,
@@ -123,9 +136,17 @@ fn a_model_that_gives_nan_ends_only_its_own_aircraft() {
     let meta = bad.join("policy.json");
     let mut v: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(&meta).expect("read")).expect("json");
-    // Tiny input scales overflow the first layer: the policy's output is not finite.
+    // Tiny input scales overflow the first layer: the policy's output is not finite. The
+    // normalisation is stored twice (metadata and weights file) and must agree.
     v["input"]["std"] = serde_json::json!(vec![1e-38f32; 9]);
     std::fs::write(&meta, v.to_string()).expect("write");
+    let wpath = bad.join("policy.safetensors");
+    let mut t = candle_core::safetensors::load(&wpath, &candle_core::Device::Cpu).expect("load");
+    t.insert(
+        "norm.in_std".into(),
+        candle_core::Tensor::from_slice(&[1e-38f32; 9], 9, &candle_core::Device::Cpu).expect("t"),
+    );
+    candle_core::safetensors::save(&t, &wpath).expect("save");
     let s = scenario_with(&format!(
         r#"GroupSpec(name: "bad", count: 5, controller: Bc(BcConfig(model: "{}"))),
            GroupSpec(name: "good", count: 20, controller: Bc(BcConfig(model: "{SHIPPED}")))"#,

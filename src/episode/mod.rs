@@ -98,8 +98,10 @@ impl Plugin for EpisodePlugin {
         app.init_resource::<EndedThisStep>();
         app.add_systems(
             crate::sim::SimSchedule,
+            // No sync point between them: the trials ended this step keep `Active` until the
+            // step's end, so the Log set still sees their final state.
             (terminate_trials, end_controller_failures)
-                .chain()
+                .chain_ignore_deferred()
                 .in_set(SimSystems::Termination),
         );
     }

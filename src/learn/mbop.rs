@@ -1,8 +1,11 @@
 //! MBOP-TrajOpt (PAPER §6, Algorithm 4) for many aircraft at once.
 //!
-//! For B aircraft, N trajectories each, horizon H: at every horizon step the policy and the
-//! dynamics run once on all B · N trajectories as one batch. With normalised actions
-//! (bank / bank limit):
+//! For B aircraft, N trajectories each, horizon H: the B · N trajectories are rolled out in
+//! chunks of about [`CHUNK`] rows (whole chunks through all H steps, so the activations stay a
+//! few MB and are reused from cache), and at every horizon step the policy and the dynamics
+//! run once on the whole chunk: one `gemm` per layer. The small per-row work (noise, mixing,
+//! clipping, the state update) is plain Rust between the batched layers. With normalised
+//! actions (bank / bank limit):
 //!
 //! ```text
 //! a_t = clip((1 − β) (π(s_t, a_{t−1}) + σ ε) + β τ'_t, −1, 1),  τ'_t = τ_{min(t+1, H−1)}
@@ -19,6 +22,9 @@
 use super::{LearnError, Net};
 use crate::dataset::OBS_DIM;
 use candle_core::{Device, Tensor};
+
+/// Trajectories rolled out together (see [`trajopt`]).
+pub const CHUNK: usize = 4096;
 use serde::{Deserialize, Serialize};
 
 /// TrajOpt parameters (PAPER §6 names).
@@ -107,50 +113,70 @@ pub fn trajopt(
     assert_eq!(noise.len(), b * n * h, "noise: B x N x H");
     let rows = b * n;
     let dev = Device::Cpu;
-    let mut s0 = Vec::with_capacity(rows * OBS_DIM);
-    for o in obs.chunks_exact(OBS_DIM) {
-        for _ in 0..n {
-            s0.extend_from_slice(o);
+    let mut actions = vec![0f32; rows * h];
+    let mut ret = vec![0f32; rows];
+    // Trajectories are independent: roll them out in chunks of about CHUNK rows, each
+    // through all H steps, so the activations stay small and are reused from cache.
+    let chunks = rows.div_ceil(CHUNK);
+    let per = rows.div_ceil(chunks);
+    let (d_pi, d_f) = (OBS_DIM + 1, OBS_DIM + 2);
+    for c0 in (0..rows).step_by(per) {
+        let c1 = (c0 + per).min(rows);
+        let m = c1 - c0;
+        // State rows [s, 1] for the policy, [s, a, 1] for the dynamics.
+        let mut s_rows = vec![0f32; m * OBS_DIM];
+        for (k, r) in (c0..c1).enumerate() {
+            let o = &obs[(r / n) * OBS_DIM..(r / n + 1) * OBS_DIM];
+            s_rows[k * OBS_DIM..(k + 1) * OBS_DIM].copy_from_slice(o);
         }
-    }
-    let mut s = Tensor::from_vec(s0, (rows, OBS_DIM), &dev)?;
-    // Per step t: σ ε (rows) and β τ'_t (rows), laid out (H, rows) so each step is a row.
-    let mut noise_t = vec![0f32; h * rows];
-    let mut mix_t = vec![0f32; h * rows];
-    for a in 0..b {
-        let plan = &plans[a * h..(a + 1) * h];
-        for j in 0..n {
-            let r = a * n + j;
-            for t in 0..h {
-                noise_t[t * rows + r] = p.sigma * noise[r * h + t];
-                mix_t[t * rows + r] = p.beta * plan[(t + 1).min(h - 1)];
+        let mut x_pi = vec![1f32; m * d_pi];
+        let mut x_f = vec![1f32; m * d_f];
+        for t in 0..h {
+            for k in 0..m {
+                x_pi[k * d_pi..k * d_pi + OBS_DIM]
+                    .copy_from_slice(&s_rows[k * OBS_DIM..(k + 1) * OBS_DIM]);
+            }
+            let pi = policy
+                .predict_aug(&Tensor::from_slice(&x_pi, (m, d_pi), &dev)?)?
+                .flatten_all()?
+                .to_vec1::<f32>()?;
+            for (k, r) in (c0..c1).enumerate() {
+                let plan = &plans[(r / n) * h..(r / n + 1) * h];
+                let mix = p.beta * plan[(t + 1).min(h - 1)];
+                let a =
+                    ((pi[k] + p.sigma * noise[r * h + t]) * (1.0 - p.beta) + mix).clamp(-1.0, 1.0);
+                actions[r * h + t] = a;
+                x_f[k * d_f..k * d_f + OBS_DIM]
+                    .copy_from_slice(&s_rows[k * OBS_DIM..(k + 1) * OBS_DIM]);
+                x_f[k * d_f + OBS_DIM] = a;
+            }
+            let out = dynamics
+                .predict_aug(&Tensor::from_slice(&x_f, (m, d_f), &dev)?)?
+                .flatten_all()?
+                .to_vec1::<f32>()?;
+            for (k, r) in (c0..c1).enumerate() {
+                let o = &out[k * (OBS_DIM + 1)..(k + 1) * (OBS_DIM + 1)];
+                let st = &mut s_rows[k * OBS_DIM..(k + 1) * OBS_DIM];
+                for (v, d) in st.iter_mut().zip(&o[..OBS_DIM]) {
+                    *v += d;
+                }
+                // The previous-bank entry is known exactly.
+                st[OBS_DIM - 1] = actions[r * h + t] * scale;
+                ret[r] += o[OBS_DIM];
             }
         }
-    }
-    let noise_t = Tensor::from_vec(noise_t, (h, rows, 1), &dev)?;
-    let mix_t = Tensor::from_vec(mix_t, (h, rows, 1), &dev)?;
-    let mut actions = vec![0f32; rows * h];
-    let mut ret = Tensor::zeros((rows, 1), candle_core::DType::F32, &dev)?;
-    for t in 0..h {
-        let pi = policy.predict(&s)?;
-        let a = ((pi + noise_t.get(t)?)? * (1.0 - p.beta) as f64)?
-            .add(&mix_t.get(t)?)?
-            .clamp(-1f32, 1f32)?;
-        for (r, v) in a.flatten_all()?.to_vec1::<f32>()?.into_iter().enumerate() {
-            actions[r * h + t] = v;
+        for k in 0..m {
+            x_pi[k * d_pi..k * d_pi + OBS_DIM]
+                .copy_from_slice(&s_rows[k * OBS_DIM..(k + 1) * OBS_DIM]);
         }
-        let out = dynamics.predict(&Tensor::cat(&[&s, &a], 1)?)?;
-        let ds = out.narrow(1, 0, OBS_DIM)?;
-        ret = (ret + out.narrow(1, OBS_DIM, 1)?)?;
-        let next = (s + ds)?;
-        s = Tensor::cat(
-            &[&next.narrow(1, 0, OBS_DIM - 1)?, &(&a * scale as f64)?],
-            1,
-        )?;
+        let v = value
+            .predict_aug(&Tensor::from_slice(&x_pi, (m, d_pi), &dev)?)?
+            .flatten_all()?
+            .to_vec1::<f32>()?;
+        for (k, r) in (c0..c1).enumerate() {
+            ret[r] += v[k];
+        }
     }
-    let ret = (ret + value.predict(&s)?)?
-        .flatten_all()?
-        .to_vec1::<f32>()?;
     let mut ok = vec![true; b];
     for ai in 0..b {
         let rs = &ret[ai * n..(ai + 1) * n];

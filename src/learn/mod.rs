@@ -200,23 +200,66 @@ pub struct ModelMeta {
     pub config: serde_json::Value,
 }
 
-/// One dense layer for inference: weights transposed to (in, out), contiguous.
-#[derive(Clone, Debug)]
-struct Dense {
-    w_t: Tensor,
-    b: Tensor,
-}
-
 /// A trained ensemble with its normalisation, ready for batched inference.
+///
+/// For inference every layer is folded into one augmented matrix: the input standardisation
+/// goes into the first layer, the output de-standardisation (and the ensemble mean's 1/K)
+/// into the last, and each bias into an extra input row fed by a constant-one column. Hidden
+/// layers also carry that constant column through to their output (ReLU keeps it at 1), so a
+/// layer is a single `gemm` call plus an in-place ReLU, with no bias or normalisation passes.
 #[derive(Clone, Debug)]
 pub struct Net {
     /// Its metadata.
     pub meta: ModelMeta,
-    members: Vec<Vec<Dense>>,
-    in_mean: Tensor,
-    in_inv_std: Tensor,
-    out_mean: Tensor,
-    out_std: Tensor,
+    /// Per member, per layer: the augmented (in + 1) × (out [+ 1]) matrix.
+    members: Vec<Vec<Tensor>>,
+}
+
+/// ReLU on a contiguous f32 tensor, in place.
+struct ReluInPlace;
+
+impl candle_core::InplaceOp1 for ReluInPlace {
+    fn name(&self) -> &'static str {
+        "relu_in_place"
+    }
+
+    fn cpu_fwd(
+        &self,
+        storage: &mut candle_core::CpuStorage,
+        layout: &candle_core::Layout,
+    ) -> candle_core::Result<()> {
+        let (a, b) = layout
+            .contiguous_offsets()
+            .ok_or_else(|| candle_core::Error::Msg("relu_in_place: not contiguous".into()))?;
+        match storage {
+            candle_core::CpuStorage::F32(v) => {
+                // NaN stays NaN (f32::max would hide it), so a broken model is caught.
+                for x in &mut v[a..b] {
+                    if *x < 0.0 {
+                        *x = 0.0;
+                    }
+                }
+                Ok(())
+            }
+            _ => Err(candle_core::Error::Msg("relu_in_place: not f32".into())),
+        }
+    }
+}
+
+/// The augmented matrix of one layer (see [`Net`]): `w` is (out, in) row-major, `b` (out).
+fn augment(w: &[f32], b: &[f32], i: usize, o: usize, carry_one: bool) -> Vec<f32> {
+    let cols = o + carry_one as usize;
+    let mut m = vec![0f32; (i + 1) * cols];
+    for r in 0..i {
+        for c in 0..o {
+            m[r * cols + c] = w[c * i + r];
+        }
+    }
+    m[i * cols..i * cols + o].copy_from_slice(b);
+    if carry_one {
+        m[i * cols + o] = 1.0;
+    }
+    m
 }
 
 /// The tensor names of member `m`, layer `l`.
@@ -262,12 +305,14 @@ impl Net {
             ));
         }
         let dims = layer_dims(meta.kind, &meta.net);
+        let k = meta.net.ensemble as f32;
+        let last = dims.len() - 1;
         let mut members = Vec::with_capacity(meta.net.ensemble);
         for m in 0..meta.net.ensemble {
             let mut layers = Vec::with_capacity(dims.len());
             for (l, &(i, o)) in dims.iter().enumerate() {
                 let (wn, bn) = layer_names(m, l);
-                let get = |name: &str, shape: &[usize]| -> Result<Tensor, LearnError> {
+                let get = |name: &str, shape: &[usize]| -> Result<Vec<f32>, LearnError> {
                     let t = tensors
                         .get(name)
                         .ok_or_else(|| model_err(origin, format!("tensor {name} is missing")))?;
@@ -283,39 +328,62 @@ impl Net {
                     if t.dtype() != DType::F32 {
                         return Err(model_err(origin, format!("tensor {name} is not f32")));
                     }
-                    Ok(t.clone())
+                    let v = t.detach().flatten_all()?.to_vec1::<f32>()?;
+                    if !v.iter().all(|x| x.is_finite()) {
+                        return Err(model_err(
+                            origin,
+                            format!("tensor {name} holds NaN or infinity"),
+                        ));
+                    }
+                    Ok(v)
                 };
-                let w = get(&wn, &[o, i])?;
-                let b = get(&bn, &[o])?;
-                let finite = w
-                    .flatten_all()?
-                    .to_vec1::<f32>()?
-                    .iter()
-                    .chain(b.to_vec1::<f32>()?.iter())
-                    .all(|v| v.is_finite());
-                if !finite {
-                    return Err(model_err(
-                        origin,
-                        format!("layer {l} holds NaN or infinity"),
-                    ));
+                let mut w = get(&wn, &[o, i])?;
+                let mut b = get(&bn, &[o])?;
+                if l == 0 {
+                    // (x − μ) / σ folded in: W' = W / σ, b' = b − W' μ.
+                    for c in 0..o {
+                        for r in 0..i {
+                            w[c * i + r] /= meta.input.std[r];
+                            b[c] -= w[c * i + r] * meta.input.mean[r];
+                        }
+                    }
                 }
-                layers.push(Dense {
-                    w_t: w.t()?.contiguous()?,
-                    b: b.reshape((1, o))?,
-                });
+                if l == last {
+                    // y · std + mean (and the ensemble's 1 / K) folded in.
+                    for c in 0..o {
+                        let sd = meta.output.std[c] / k;
+                        for r in 0..i {
+                            w[c * i + r] *= sd;
+                        }
+                        b[c] = b[c] * sd + meta.output.mean[c] / k;
+                    }
+                }
+                let carry = l < last;
+                let cols = o + carry as usize;
+                let aug = augment(&w, &b, i, o, carry);
+                layers.push(Tensor::from_vec(aug, (i + 1, cols), &dev)?);
             }
             members.push(layers);
         }
-        let row = |v: &[f32]| Tensor::from_slice(v, (1, v.len()), &dev);
-        let inv: Vec<f32> = meta.input.std.iter().map(|s| 1.0 / s).collect();
-        Ok(Net {
-            in_mean: row(&meta.input.mean)?,
-            in_inv_std: row(&inv)?,
-            out_mean: row(&meta.output.mean)?,
-            out_std: row(&meta.output.std)?,
-            members,
-            meta,
-        })
+        for (name, v, want) in [
+            ("norm.in_mean", &meta.input.mean, ki),
+            ("norm.in_std", &meta.input.std, ki),
+            ("norm.out_mean", &meta.output.mean, ko),
+            ("norm.out_std", &meta.output.std, ko),
+        ] {
+            // Files written by `engine train` carry the normalisation beside the weights too;
+            // it must agree with the metadata.
+            if let Some(t) = tensors.get(name) {
+                let stored = t.flatten_all()?.to_vec1::<f32>()?;
+                if stored.len() != want || stored.iter().zip(v.iter()).any(|(a, b)| a != b) {
+                    return Err(model_err(
+                        origin,
+                        format!("{name} differs from the metadata's normalisation"),
+                    ));
+                }
+            }
+        }
+        Ok(Net { members, meta })
     }
 
     /// Loads `<dir>/<kind>.json` and `<dir>/<kind>.safetensors`.
@@ -360,30 +428,25 @@ impl Net {
 
     /// Predicts raw outputs for raw inputs `x` of shape (n, in_dim).
     pub fn predict(&self, x: &Tensor) -> Result<Tensor, LearnError> {
-        let xn = x
-            .broadcast_sub(&self.in_mean)?
-            .broadcast_mul(&self.in_inv_std)?;
+        let ones = Tensor::ones((x.dim(0)?, 1), DType::F32, x.device())?;
+        self.predict_aug(&Tensor::cat(&[x, &ones], 1)?)
+    }
+
+    /// [`Net::predict`] for inputs that already end with a column of ones, (n, in_dim + 1).
+    pub fn predict_aug(&self, x1: &Tensor) -> Result<Tensor, LearnError> {
         let mut sum: Option<Tensor> = None;
         for layers in &self.members {
-            let mut h = xn.clone();
-            let last = layers.len() - 1;
-            for (l, d) in layers.iter().enumerate() {
-                h = h.matmul(&d.w_t)?.broadcast_add(&d.b)?;
-                if l < last {
-                    h = h.relu()?;
-                }
+            let mut h = x1.matmul(&layers[0])?;
+            for w in &layers[1..] {
+                h.inplace_op1(&ReluInPlace)?;
+                h = h.matmul(w)?;
             }
             sum = Some(match sum {
                 None => h,
                 Some(s) => (s + h)?,
             });
         }
-        let mut y = sum.expect("at least one member");
-        if self.members.len() > 1 {
-            y = (y / self.members.len() as f64)?;
-        }
-        Ok(y.broadcast_mul(&self.out_std)?
-            .broadcast_add(&self.out_mean)?)
+        Ok(sum.expect("at least one member"))
     }
 
     /// [`Net::predict`] on rows of plain floats (row-major, `in_dim` wide).
