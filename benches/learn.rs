@@ -82,7 +82,12 @@ fn main() {
         p.n, p.horizon
     );
     let mut ours = Vec::new();
-    for &b in &[1usize, 64, 1000] {
+    // DEADSTICK_BENCH_SIZES=1,64 picks the aircraft counts (default 1, 64, 1000).
+    let sizes: Vec<usize> = std::env::var("DEADSTICK_BENCH_SIZES")
+        .ok()
+        .map(|v| v.split(',').filter_map(|x| x.trim().parse().ok()).collect())
+        .unwrap_or_else(|| vec![1, 64, 1000]);
+    for &b in &sizes {
         let obs: Vec<f32> = (0..b * 9).map(|i| (i % 7) as f32 * 0.1).collect();
         let mut plans = vec![0f32; b * p.horizon];
         let noise: Vec<f32> = (0..b * p.n * p.horizon)
@@ -133,7 +138,10 @@ fn main() {
         let Some(ms) = f.get(2).and_then(|v| v.parse::<f64>().ok()) else {
             continue;
         };
-        let peer_mm = f.get(7).and_then(|v| v.parse::<f64>().ok()).unwrap_or(f64::NAN);
+        let peer_mm = f
+            .get(7)
+            .and_then(|v| v.parse::<f64>().ok())
+            .unwrap_or(f64::NAN);
         if let Some(&(_, sec, mm)) = ours.iter().find(|o| o.0 == b) {
             any = true;
             println!(

@@ -40,6 +40,7 @@ pub mod fsutil;
 pub mod health;
 pub mod learn;
 pub mod plot;
+pub mod report;
 pub mod results;
 pub mod scenario;
 pub mod sim;

@@ -56,6 +56,18 @@ enum Cmd {
         #[cfg(feature = "rerun")]
         #[arg(long, value_name = "URL", num_args = 0..=1, default_missing_value = "", conflicts_with = "rrd")]
         connect: Option<String>,
+        /// Fly only slice I of N of the groups (group k when k mod N = I), for job arrays;
+        /// `engine merge` combines the slices into the report of a single run.
+        #[arg(long, value_name = "I/N")]
+        shard: Option<String>,
+    },
+    /// Combine the results of `engine run --shard I/N` runs into one report.
+    Merge {
+        /// Run folders (each with results.json), one per shard.
+        dirs: Vec<PathBuf>,
+        /// Output folder for the merged results.json, summary.csv and success.png.
+        #[arg(long)]
+        out: PathBuf,
     },
     /// Generate IS-MCTS demonstrations as a Minari dataset (resumes an interrupted run).
     Dataset {
@@ -181,10 +193,20 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             spawn,
             #[cfg(feature = "rerun")]
             connect,
+            shard,
         } => {
             let mut s = Scenario::load(&file)?;
             if let Some(seed) = seed {
                 s.seed = seed;
+            }
+            let shard = shard.as_deref().map(parse_shard).transpose()?;
+            if let Some((_, n)) = shard {
+                anyhow::ensure!(
+                    n as usize <= s.groups.len(),
+                    "--shard: {n} shards for {} groups (cells); use at most {}",
+                    s.groups.len(),
+                    s.groups.len()
+                );
             }
             let mut opts = RunOptions::default();
             if let Some(t) = threads {
@@ -207,7 +229,17 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             let dir = out
                 .or_else(|| s.outputs.dir.clone())
                 .unwrap_or_else(|| PathBuf::from("runs").join(&s.name));
-            let total: u64 = s.groups.iter().map(|g| g.count as u64).sum();
+            // A shard flies only its groups; the others stay in the scenario with no aircraft,
+            // so group indices, starts and random streams are those of the single run.
+            let mut flown = s.clone();
+            if let Some((i, n)) = shard {
+                for (k, g) in flown.groups.iter_mut().enumerate() {
+                    if k as u32 % n != i {
+                        g.count = 0;
+                    }
+                }
+            }
+            let total: u64 = flown.groups.iter().map(|g| g.count as u64).sum();
             let bar = if quiet {
                 ProgressBar::hidden()
             } else {
@@ -218,17 +250,23 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                     .expect("static template"),
             );
             let t0 = Instant::now();
-            let report = run_scenario_with(&s, &opts, |ended, _| bar.set_position(ended as u64))?;
+            let flown_report =
+                run_scenario_with(&flown, &opts, |ended, _| bar.set_position(ended as u64))?;
             bar.finish_and_clear();
             let wall = t0.elapsed().as_secs_f64();
-            write_atomic(&dir.join("results.json"), report.to_json().as_bytes())
-                .with_context(|| format!("writing {}", dir.join("results.json").display()))?;
+            let report =
+                deadstick::results::RunReport::new(s.clone(), flown_report.aircraft, shard);
             write_atomic(&dir.join("scenario.ron"), s.to_ron().as_bytes())
                 .with_context(|| format!("writing {}", dir.join("scenario.ron").display()))?;
             if s.outputs.map_png {
                 write_map_png(&s, None, 4, &dir.join("map.png"))?;
             }
-            print!("{}", report.table());
+            write_report(&report, &dir)?;
+            if s.evaluation.is_some() {
+                print!("{}", deadstick::report::table(&report.evaluation));
+            } else {
+                print!("{}", report.table());
+            }
             println!(
                 "{} aircraft in {:.2} s on {} thread(s); results in {}",
                 total,
@@ -302,6 +340,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             Ok(())
         }
         Cmd::DatasetInfo { dir, png } => dataset_info(&dir, png),
+        Cmd::Merge { dirs, out } => merge(&dirs, &out),
         Cmd::Train {
             file,
             #[cfg(feature = "rerun")]
@@ -726,5 +765,111 @@ fn pipeline(
     write_atomic(&dir.join("results.json"), report.to_json().as_bytes())?;
     print!("{}", report.table());
     println!("results in {}", dir.display());
+    Ok(())
+}
+
+/// Parses `I/N` (0 ≤ I < N).
+fn parse_shard(v: &str) -> anyhow::Result<(u32, u32)> {
+    let (i, n) = v
+        .split_once('/')
+        .with_context(|| format!("--shard `{v}`: expected I/N, e.g. 0/4"))?;
+    let i: u32 = i
+        .trim()
+        .parse()
+        .with_context(|| format!("--shard `{v}`: I is not a number"))?;
+    let n: u32 = n
+        .trim()
+        .parse()
+        .with_context(|| format!("--shard `{v}`: N is not a number"))?;
+    anyhow::ensure!(n >= 1, "--shard `{v}`: N must be at least 1");
+    anyhow::ensure!(i < n, "--shard `{v}`: index {i} is out of range 0..{n}");
+    Ok((i, n))
+}
+
+/// Writes results.json, summary.csv and success.png of a report into `dir`.
+fn write_report(
+    report: &deadstick::results::RunReport,
+    dir: &std::path::Path,
+) -> anyhow::Result<()> {
+    write_atomic(&dir.join("results.json"), report.to_json().as_bytes())
+        .with_context(|| format!("writing {}", dir.join("results.json").display()))?;
+    let csv = deadstick::report::summary_csv(&report.evaluation);
+    write_atomic(&dir.join("summary.csv"), csv.as_bytes())
+        .with_context(|| format!("writing {}", dir.join("summary.csv").display()))?;
+    let png = deadstick::report::chart(&report.scenario.name, &report.evaluation)
+        .map_err(|e| anyhow::anyhow!("drawing success.png: {e}"))?;
+    write_atomic(&dir.join("success.png"), &png)
+        .with_context(|| format!("writing {}", dir.join("success.png").display()))?;
+    Ok(())
+}
+
+/// `engine merge`: the shards' aircraft, re-summarised as one run.
+fn merge(dirs: &[PathBuf], out: &std::path::Path) -> anyhow::Result<()> {
+    use deadstick::results::RunReport;
+    anyhow::ensure!(!dirs.is_empty(), "merge: name the shard run folders");
+    let mut parts: Vec<RunReport> = Vec::new();
+    for d in dirs {
+        let p = d.join("results.json");
+        let text =
+            std::fs::read_to_string(&p).with_context(|| format!("reading {}", p.display()))?;
+        let r: RunReport = serde_json::from_str(&text)
+            .with_context(|| format!("{}: not a results.json", p.display()))?;
+        parts.push(r);
+    }
+    let n = parts[0]
+        .shard
+        .map(|s| s.1)
+        .with_context(|| format!("{}: not a shard (run with --shard I/N)", dirs[0].display()))?;
+    let mut seen = vec![false; n as usize];
+    for (d, r) in dirs.iter().zip(&parts) {
+        let (i, m) = r
+            .shard
+            .with_context(|| format!("{}: not a shard", d.display()))?;
+        anyhow::ensure!(
+            m == n,
+            "{}: shard of {m}, the others are of {n}",
+            d.display()
+        );
+        anyhow::ensure!(
+            !seen[i as usize],
+            "{}: shard {i}/{n} given twice",
+            d.display()
+        );
+        seen[i as usize] = true;
+        anyhow::ensure!(
+            r.scenario.to_ron() == parts[0].scenario.to_ron(),
+            "{}: ran another scenario (or seed) than {}",
+            d.display(),
+            dirs[0].display()
+        );
+    }
+    if let Some(i) = seen.iter().position(|s| !s) {
+        anyhow::bail!("shard {i}/{n} is missing");
+    }
+    let scenario = parts[0].scenario.clone();
+    let order: std::collections::HashMap<&str, usize> = scenario
+        .groups
+        .iter()
+        .enumerate()
+        .map(|(k, g)| (g.name.as_str(), k))
+        .collect();
+    let mut aircraft: Vec<_> = parts
+        .iter()
+        .flat_map(|r| r.aircraft.iter().cloned())
+        .collect();
+    aircraft.sort_by_key(|a| {
+        (
+            order.get(a.group.as_str()).copied().unwrap_or(usize::MAX),
+            a.index,
+        )
+    });
+    let report = RunReport::new(scenario.clone(), aircraft, None);
+    write_report(&report, out)?;
+    print!("{}", deadstick::report::table(&report.evaluation));
+    println!(
+        "merged {} shards into {}",
+        n,
+        out.join("results.json").display()
+    );
     Ok(())
 }

@@ -85,6 +85,12 @@ pub struct RunReport {
     pub summary: Vec<GroupSummary>,
     /// Per aircraft, by group then index.
     pub aircraft: Vec<AircraftResult>,
+    /// The evaluation report (per condition × controller; see [`crate::report`]).
+    #[serde(default)]
+    pub evaluation: Vec<crate::report::EvalRow>,
+    /// The slice of the groups this run flew (`--shard I/N`), if any.
+    #[serde(default)]
+    pub shard: Option<(u32, u32)>,
 }
 
 /// Gathers the outcome of every aircraft in the world.
@@ -133,21 +139,38 @@ pub fn collect_report(world: &mut World, s: &Scenario) -> RunReport {
         .collect();
     rows.sort_by_key(|(id, _)| *id);
     let aircraft: Vec<AircraftResult> = rows.into_iter().map(|(_, r)| r).collect();
-    let summary = s
-        .groups
-        .iter()
-        .map(|g| {
-            summarise(
-                &g.name,
-                &g.controller.label(),
-                aircraft.iter().filter(|a| a.group == g.name),
-            )
-        })
-        .collect();
-    RunReport {
-        scenario: s.clone(),
-        summary,
-        aircraft,
+    RunReport::new(s.clone(), aircraft, None)
+}
+
+impl RunReport {
+    /// A report of `aircraft` (sorted by group, then index) flown under `scenario`: the
+    /// group summaries (groups that flew) and the evaluation rows.
+    pub fn new(
+        scenario: Scenario,
+        aircraft: Vec<AircraftResult>,
+        shard: Option<(u32, u32)>,
+    ) -> Self {
+        let summary = scenario
+            .groups
+            .iter()
+            .map(|g| {
+                summarise(
+                    &g.name,
+                    &g.controller.label(),
+                    aircraft.iter().filter(|a| a.group == g.name),
+                )
+            })
+            .filter(|g| g.n > 0)
+            .collect();
+        let mut r = RunReport {
+            scenario,
+            summary,
+            aircraft,
+            evaluation: Vec::new(),
+            shard,
+        };
+        r.evaluation = crate::report::evaluate(&r);
+        r
     }
 }
 

@@ -14,13 +14,27 @@ fn tmp(name: &str) -> PathBuf {
 
 #[test]
 fn same_scenario_and_seed_give_the_same_results_with_1_and_2_threads() {
+    // forest_oob.ron's matrix with 2 trials per cell (every controller, map and condition),
+    // plus a crowd of 40 000 scripted aircraft so the dynamics pass runs in parallel.
+    let text = std::fs::read_to_string("scenarios/forest_oob.ron")
+        .expect("forest_oob.ron")
+        .replace("per_cell: 20", "per_cell: 2")
+        .replace("seeds: 3", "seeds: 1")
+        .replace(
+            "    evaluation: Some(",
+            "    groups: [GroupSpec(name: \"crowd\", count: 40000, controller: Scripted(ScriptedConfig()), map: Some(\"forest_b\"))],\n    evaluation: Some(",
+        );
+    let dir = tmp("det");
+    std::fs::create_dir_all(&dir).expect("tmp dir");
+    let file = dir.join("det.ron");
+    std::fs::write(&file, text).expect("write");
     let mut outs = Vec::new();
     for threads in ["1", "2"] {
         let dir = tmp(&format!("det{threads}"));
         let st = engine()
             .args([
                 "run",
-                "scenarios/forest_oob.ron",
+                file.to_str().expect("utf-8 path"),
                 "--quiet",
                 "--threads",
                 threads,

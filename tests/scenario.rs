@@ -148,14 +148,19 @@ fn a_goal_in_water_is_refused_before_flying() {
 }
 
 #[test]
-fn every_shipped_scenario_loads_and_runs() {
+fn every_shipped_scenario_loads_and_flies() {
     let mut n = 0;
     for entry in std::fs::read_dir("scenarios").expect("scenarios/") {
         let path = entry.expect("entry").path();
         if path.extension().is_none_or(|e| e != "ron") {
             continue;
         }
-        let s = Scenario::load(&path).unwrap_or_else(|e| panic!("{e}"));
+        let mut s = Scenario::load(&path).unwrap_or_else(|e| panic!("{e}"));
+        // Every map, goal and controller of the file flies, with a few aircraft per group
+        // (the full files take minutes: their results are in the README).
+        for g in &mut s.groups {
+            g.count = g.count.min(3);
+        }
         let r = run_scenario(
             &s,
             &RunOptions {

@@ -75,7 +75,8 @@ const SALT_AIRCRAFT: u64 = 0x4149_5243_5246_0002;
 pub fn sample_start(s: &Scenario, group: usize, index: u32, tile_m: f32) -> GliderState {
     let g = &s.groups[group];
     let st = &g.start;
-    let mut r = Pcg64Mcg::seed_from_u64(mix(s.seed ^ SALT_START, index as u64));
+    let base = g.start_seed.unwrap_or(s.seed);
+    let mut r = Pcg64Mcg::seed_from_u64(mix(base ^ SALT_START, index as u64));
     let (cx, cy, cz) = st.centre_tiles;
     let (hx, hy) = st.half_xy_tiles;
     let x = (cx + hx * (2.0 * r.random::<f32>() - 1.0)) * tile_m;

@@ -1,0 +1,307 @@
+//! The evaluation report: success per controller × condition with confidence intervals (the
+//! paper's Figure 9 and beyond), from a run's per-aircraft results.
+//!
+//! Groups made by a scenario's `evaluation` matrix carry their cell (condition, controller,
+//! seed); any other group counts as its own condition (its name) with its controller label
+//! and one seed. Per (condition, controller) [`EvalRow`] holds:
+//!
+//! * the success rate (safe landing in the target field) over all trials with a 95% Wilson
+//!   score interval, and the mean ± standard deviation of the per-seed rates;
+//! * the safe-landing rate anywhere;
+//! * crash causes: tree, water, damage, out of bounds, timeout, controller failure;
+//! * the distance from the stopping point to the goal of the aircraft that landed safely
+//!   (median and 90th percentile).
+//!
+//! [`summary_csv`], [`table`] and [`chart`] present it; `engine run` writes them as
+//! `summary.csv` and `success.png` beside `results.json`, which also holds the rows.
+
+use crate::episode::{CrashCause, Outcome};
+use crate::plot::Bar;
+use crate::results::RunReport;
+use serde::{Deserialize, Serialize};
+
+/// One (condition, controller) cell of the report, pooled over seeds.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct EvalRow {
+    /// Condition.
+    pub condition: String,
+    /// Controller.
+    pub controller: String,
+    /// Seeds.
+    pub seeds: usize,
+    /// Trials.
+    pub n: usize,
+    /// Safe landings in the target field.
+    pub success: usize,
+    /// Success rate.
+    pub rate: f64,
+    /// 95% Wilson interval, low end.
+    pub wilson_lo: f64,
+    /// 95% Wilson interval, high end.
+    pub wilson_hi: f64,
+    /// Mean of the per-seed success rates.
+    pub seed_mean: f64,
+    /// Standard deviation of the per-seed success rates (sample SD; 0 for one seed).
+    pub seed_sd: f64,
+    /// Safe landings anywhere, rate.
+    pub landed_rate: f64,
+    /// Crashes into trees.
+    pub tree: usize,
+    /// Touchdowns or roll-outs into water.
+    pub water: usize,
+    /// Health exhausted by rocks, stumps or crops.
+    pub damage: usize,
+    /// Left the map or climbed above the ceiling.
+    pub out_of_bounds: usize,
+    /// Still flying at the step limit.
+    pub timeout: usize,
+    /// Controller failures.
+    pub controller_failure: usize,
+    /// Median distance to the goal of the safe landings, m (none without landings).
+    pub dist_median_m: Option<f64>,
+    /// 90th percentile of that distance, m (none without landings).
+    pub dist_p90_m: Option<f64>,
+}
+
+/// The 95% Wilson score interval of `k` successes in `n` trials.
+pub fn wilson(k: usize, n: usize) -> (f64, f64) {
+    if n == 0 {
+        return (0.0, 1.0);
+    }
+    let z = 1.959_963_984_540_054_f64;
+    let (n, p) = (n as f64, k as f64 / n as f64);
+    let d = 1.0 + z * z / n;
+    let c = (p + z * z / (2.0 * n)) / d;
+    let h = z * (p * (1.0 - p) / n + z * z / (4.0 * n * n)).sqrt() / d;
+    ((c - h).max(0.0), (c + h).min(1.0))
+}
+
+/// Linear-interpolated quantile of sorted values (none for no values).
+fn quantile(sorted: &[f64], q: f64) -> Option<f64> {
+    if sorted.is_empty() {
+        return None;
+    }
+    let pos = q * (sorted.len() - 1) as f64;
+    let (i, f) = (pos.floor() as usize, pos - pos.floor());
+    let j = (i + 1).min(sorted.len() - 1);
+    Some(sorted[i] + f * (sorted[j] - sorted[i]))
+}
+
+fn opt(v: Option<f64>, width: usize) -> String {
+    match v {
+        Some(x) => format!("{x:>width$.0}"),
+        None => format!("{:>width$}", "-"),
+    }
+}
+
+/// The report rows of a run, conditions in scenario order, controllers in order within.
+pub fn evaluate(r: &RunReport) -> Vec<EvalRow> {
+    // Cell of every group, by name.
+    let cells: Vec<(String, String, String, u32)> = r
+        .scenario
+        .groups
+        .iter()
+        .map(|g| match &g.cell {
+            Some(c) => (
+                g.name.clone(),
+                c.condition.clone(),
+                c.controller.clone(),
+                c.seed,
+            ),
+            None => (g.name.clone(), g.name.clone(), g.controller.label(), 0),
+        })
+        .collect();
+    let mut keys: Vec<(String, String)> = Vec::new();
+    for (_, cond, ctrl, _) in &cells {
+        let k = (cond.clone(), ctrl.clone());
+        if !keys.contains(&k) {
+            keys.push(k);
+        }
+    }
+    let cell_of: std::collections::HashMap<&str, (&str, &str, u32)> = cells
+        .iter()
+        .map(|(g, c, k, s)| (g.as_str(), (c.as_str(), k.as_str(), *s)))
+        .collect();
+    keys.into_iter()
+        .filter_map(|(cond, ctrl)| {
+            let rows: Vec<(u32, &crate::results::AircraftResult)> = r
+                .aircraft
+                .iter()
+                .filter_map(|a| {
+                    let &(c, k, s) = cell_of.get(a.group.as_str())?;
+                    (c == cond && k == ctrl).then_some((s, a))
+                })
+                .collect();
+            if rows.is_empty() {
+                return None;
+            }
+            let n = rows.len();
+            let success = rows.iter().filter(|(_, a)| a.success).count();
+            let mut seeds: Vec<u32> = rows.iter().map(|(s, _)| *s).collect();
+            seeds.sort_unstable();
+            seeds.dedup();
+            let per_seed: Vec<f64> = seeds
+                .iter()
+                .map(|s| {
+                    let of: Vec<_> = rows.iter().filter(|(k, _)| k == s).collect();
+                    of.iter().filter(|(_, a)| a.success).count() as f64 / of.len() as f64
+                })
+                .collect();
+            let mean = per_seed.iter().sum::<f64>() / per_seed.len() as f64;
+            let sd = if per_seed.len() > 1 {
+                (per_seed.iter().map(|v| (v - mean).powi(2)).sum::<f64>()
+                    / (per_seed.len() - 1) as f64)
+                    .sqrt()
+            } else {
+                0.0
+            };
+            let count = |o: Outcome| rows.iter().filter(|(_, a)| a.outcome_kind == o).count();
+            let mut dist: Vec<f64> = rows
+                .iter()
+                .filter(|(_, a)| a.outcome_kind == Outcome::Landed)
+                .map(|(_, a)| a.distance_to_goal as f64)
+                .collect();
+            dist.sort_by(|a, b| a.total_cmp(b));
+            let (lo, hi) = wilson(success, n);
+            Some(EvalRow {
+                condition: cond,
+                controller: ctrl,
+                seeds: seeds.len(),
+                n,
+                success,
+                rate: success as f64 / n as f64,
+                wilson_lo: lo,
+                wilson_hi: hi,
+                seed_mean: mean,
+                seed_sd: sd,
+                landed_rate: count(Outcome::Landed) as f64 / n as f64,
+                tree: count(Outcome::Crashed(CrashCause::Tree)),
+                water: count(Outcome::Crashed(CrashCause::Water)),
+                damage: count(Outcome::Crashed(CrashCause::Damage)),
+                out_of_bounds: count(Outcome::OutOfBounds),
+                timeout: count(Outcome::TimedOut),
+                controller_failure: count(Outcome::ControllerFailure),
+                dist_median_m: quantile(&dist, 0.5),
+                dist_p90_m: quantile(&dist, 0.9),
+            })
+        })
+        .collect()
+}
+
+/// The rows as CSV (`summary.csv`).
+pub fn summary_csv(rows: &[EvalRow]) -> String {
+    let mut s = String::from(
+        "condition,controller,seeds,n,success,rate,wilson_lo,wilson_hi,seed_mean,seed_sd,landed_rate,tree,water,damage,out_of_bounds,timeout,controller_failure,dist_median_m,dist_p90_m\n",
+    );
+    for r in rows {
+        s += &format!(
+            "{},{},{},{},{},{:.4},{:.4},{:.4},{:.4},{:.4},{:.4},{},{},{},{},{},{},{},{}\n",
+            r.condition,
+            r.controller,
+            r.seeds,
+            r.n,
+            r.success,
+            r.rate,
+            r.wilson_lo,
+            r.wilson_hi,
+            r.seed_mean,
+            r.seed_sd,
+            r.landed_rate,
+            r.tree,
+            r.water,
+            r.damage,
+            r.out_of_bounds,
+            r.timeout,
+            r.controller_failure,
+            r.dist_median_m.map_or(String::new(), |v| format!("{v:.1}")),
+            r.dist_p90_m.map_or(String::new(), |v| format!("{v:.1}"))
+        );
+    }
+    s
+}
+
+/// The rows as a fixed-width table.
+pub fn table(rows: &[EvalRow]) -> String {
+    let mut s = format!(
+        "{:<14} {:<10} {:>5} {:>7} {:>15} {:>13} {:>7} {:>5} {:>5} {:>6} {:>4} {:>5} {:>4} {:>8} {:>8}\n",
+        "condition",
+        "controller",
+        "n",
+        "success",
+        "95% Wilson",
+        "seeds m±sd",
+        "landed",
+        "tree",
+        "water",
+        "damage",
+        "oob",
+        "tmout",
+        "fail",
+        "d_med_m",
+        "d_p90_m"
+    );
+    for r in rows {
+        s += &format!(
+            "{:<14} {:<10} {:>5} {:>6.1}% {:>6.1}–{:>5.1}% {:>6.1}±{:>4.1}% {:>6.1}% {:>5} {:>5} {:>6} {:>4} {:>5} {:>4} {} {}\n",
+            r.condition,
+            r.controller,
+            r.n,
+            100.0 * r.rate,
+            100.0 * r.wilson_lo,
+            100.0 * r.wilson_hi,
+            100.0 * r.seed_mean,
+            100.0 * r.seed_sd,
+            100.0 * r.landed_rate,
+            r.tree,
+            r.water,
+            r.damage,
+            r.out_of_bounds,
+            r.timeout,
+            r.controller_failure,
+            opt(r.dist_median_m, 8),
+            opt(r.dist_p90_m, 8)
+        );
+    }
+    s
+}
+
+/// Success rates as grouped bars (condition groups, controller colours) with the Wilson
+/// interval as error bars, PNG bytes.
+pub fn chart(title: &str, rows: &[EvalRow]) -> Result<Vec<u8>, String> {
+    let bars: Vec<Bar> = rows
+        .iter()
+        .map(|r| Bar {
+            group: r.condition.clone(),
+            series: r.controller.clone(),
+            value: r.rate,
+            lo: r.wilson_lo,
+            hi: r.wilson_hi,
+        })
+        .collect();
+    crate::plot::bar_chart(title, "success rate (95% Wilson interval)", &bars)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn wilson_matches_the_textbook_values() {
+        // 8 of 10: (0.4902, 0.9433); 0 of 20: (0, 0.1611).
+        let (lo, hi) = wilson(8, 10);
+        assert!(
+            (lo - 0.4902).abs() < 1e-3 && (hi - 0.9433).abs() < 1e-3,
+            "{lo} {hi}"
+        );
+        let (lo, hi) = wilson(0, 20);
+        assert!(lo == 0.0 && (hi - 0.1611).abs() < 1e-3, "{hi}");
+    }
+
+    #[test]
+    fn quantiles_interpolate() {
+        let v = [1.0, 2.0, 3.0, 4.0, 5.0];
+        assert_eq!(quantile(&v, 0.5), Some(3.0));
+        assert!((quantile(&v, 0.9).expect("q") - 4.6).abs() < 1e-12);
+        assert_eq!(quantile(&[], 0.5), None);
+    }
+}

@@ -1,0 +1,210 @@
+//! Evaluation matrices: same starts per cell, a report with intervals, shards that merge into
+//! the single run's report, and clear errors before flying.
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+fn engine() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_engine"))
+}
+
+fn tmp(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("deadstick-eval-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).expect("tmp dir");
+    d
+}
+
+const MATRIX: &str = r#"Scenario(
+    name: "matrix",
+    seed: 5,
+    maps: [MapSpec(name: "main", seed: 7)],
+    goal: Poi,
+    evaluation: Some(Evaluation(
+        conditions: [
+            Condition(name: "cube"),
+            Condition(name: "wind", aircraft: Some(AircraftSpec(wind_mps: (5.0, 0.0)))),
+        ],
+        controllers: [
+            EvalController(name: "scripted", controller: Scripted(ScriptedConfig())),
+            EvalController(name: "bc", controller: Bc(BcConfig(model: "models/default"))),
+            EvalController(name: "mcts", controller: Mcts(MctsConfig(steps: 100))),
+        ],
+        seeds: 2,
+        per_cell: 4,
+    )),
+)"#;
+
+fn write(dir: &Path, text: &str) -> PathBuf {
+    let p = dir.join("matrix.ron");
+    std::fs::write(&p, text).expect("write scenario");
+    p
+}
+
+fn run(file: &Path, out: &Path, extra: &[&str]) -> std::process::Output {
+    engine()
+        .args(["run", "--quiet", "--out"])
+        .arg(out)
+        .args(extra)
+        .arg(file)
+        .output()
+        .expect("engine runs")
+}
+
+fn json(path: &Path) -> serde_json::Value {
+    serde_json::from_slice(&std::fs::read(path).expect("read")).expect("json")
+}
+
+#[test]
+fn shards_merge_into_the_report_of_a_single_run() {
+    let dir = tmp("shards");
+    let file = write(&dir, MATRIX);
+    let single = dir.join("single");
+    let out = run(&file, &single, &[]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        stdout.contains("Wilson") && stdout.contains("wind"),
+        "{stdout}"
+    );
+    let mut shards = Vec::new();
+    for i in 0..3 {
+        let d = dir.join(format!("shard{i}"));
+        let o = run(&file, &d, &["--shard", &format!("{i}/3")]);
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        shards.push(d);
+    }
+    let merged = dir.join("merged");
+    let o = engine()
+        .arg("merge")
+        .args(&shards)
+        .arg("--out")
+        .arg(&merged)
+        .output()
+        .expect("merge runs");
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert_eq!(
+        std::fs::read_to_string(single.join("summary.csv")).expect("single csv"),
+        std::fs::read_to_string(merged.join("summary.csv")).expect("merged csv"),
+        "merged summary equals the single run's"
+    );
+    let (a, b) = (
+        json(&single.join("results.json")),
+        json(&merged.join("results.json")),
+    );
+    assert_eq!(a["aircraft"], b["aircraft"]);
+    assert_eq!(a["evaluation"], b["evaluation"]);
+    assert_eq!(
+        a["aircraft"].as_array().expect("aircraft").len(),
+        2 * 3 * 2 * 4
+    );
+    // The report: 2 conditions × 3 controllers, each over 2 seeds × 4 trials.
+    let rows = a["evaluation"].as_array().expect("rows");
+    assert_eq!(rows.len(), 6);
+    for r in rows {
+        assert_eq!(r["n"], 8);
+        assert_eq!(r["seeds"], 2);
+        let (lo, hi, rate) = (
+            r["wilson_lo"].as_f64().expect("lo"),
+            r["wilson_hi"].as_f64().expect("hi"),
+            r["rate"].as_f64().expect("rate"),
+        );
+        assert!(lo <= rate && rate <= hi, "{r}");
+    }
+    let png = image::open(single.join("success.png")).expect("chart");
+    assert!(png.width() >= 640);
+    // An incomplete set of shards is refused.
+    let o = engine()
+        .arg("merge")
+        .args(&shards[..2])
+        .arg("--out")
+        .arg(dir.join("partial"))
+        .output()
+        .expect("merge runs");
+    assert!(!o.status.success());
+    assert!(String::from_utf8_lossy(&o.stderr).contains("shard 2/3 is missing"));
+}
+
+#[test]
+fn every_controller_of_a_cell_flies_the_same_starts() {
+    let dir = tmp("starts");
+    let file = write(&dir, &MATRIX.replace("per_cell: 4", "per_cell: 3"));
+    let out_dir = dir.join("run");
+    let out = run(&file, &out_dir, &["--shard", "0/1"]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let v = json(&out_dir.join("results.json"));
+    let starts = |group: &str| -> Vec<serde_json::Value> {
+        v["aircraft"]
+            .as_array()
+            .expect("aircraft")
+            .iter()
+            .filter(|a| a["group"] == group)
+            .map(|a| a["start"].clone())
+            .collect()
+    };
+    let s0 = starts("cube/scripted/0");
+    assert_eq!(s0.len(), 3);
+    assert_eq!(s0, starts("cube/bc/0"));
+    assert_eq!(s0, starts("cube/mcts/0"));
+    assert_ne!(s0, starts("cube/scripted/1"), "seeds draw other starts");
+    assert_ne!(
+        s0,
+        starts("wind/scripted/0"),
+        "conditions draw their own starts"
+    );
+}
+
+#[test]
+fn bad_matrices_and_shards_are_refused_before_flying() {
+    let dir = tmp("bad");
+    let cases = [
+        (
+            MATRIX.replace(
+                r#"            Condition(name: "cube"),
+            Condition(name: "wind", aircraft: Some(AircraftSpec(wind_mps: (5.0, 0.0)))),"#,
+                "",
+            ),
+            "evaluation.conditions",
+        ),
+        (
+            MATRIX.replace(r#"model: "models/default""#, r#"model: "models/none""#),
+            "evaluation.controllers[1].controller",
+        ),
+        (
+            MATRIX.replace("per_cell: 4", "per_cell: 0"),
+            "evaluation.per_cell",
+        ),
+    ];
+    for (text, field) in cases {
+        let file = write(&dir, &text);
+        let o = run(&file, &dir.join("out"), &[]);
+        assert!(!o.status.success());
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert!(
+            err.contains(field) && err.contains("matrix.ron:"),
+            "{field}: {err}"
+        );
+    }
+    let file = write(&dir, MATRIX);
+    for (shard, msg) in [
+        ("3/3", "out of range"),
+        ("x/2", "not a number"),
+        ("0/99", "99 shards"),
+    ] {
+        let o = run(&file, &dir.join("out"), &["--shard", shard]);
+        assert!(!o.status.success());
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert!(err.contains(msg), "{shard}: {err}");
+    }
+    assert!(
+        !dir.join("out").join("results.json").exists(),
+        "nothing flew"
+    );
+}
