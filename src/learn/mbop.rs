@@ -1,9 +1,11 @@
 //! MBOP-TrajOpt (PAPER §6, Algorithm 4) for many aircraft at once.
 //!
 //! For B aircraft, N trajectories each, horizon H: the B · N trajectories are rolled out in
-//! chunks of about [`CHUNK`] rows (whole chunks through all H steps, so the activations stay a
-//! few MB and are reused from cache), and at every horizon step the policy and the dynamics
-//! run once on the whole chunk: one `gemm` per layer. The small per-row work (noise, mixing,
+//! chunks of about [`CHUNK`] rows (at least two), each through all H steps, so the activations
+//! stay a few MB and are reused from cache. Chunks run in parallel on the rayon pool, and at
+//! every horizon step the policy and the dynamics run once on the whole chunk: one `gemm` per
+//! layer (which splits over the pool as well, so both cores stay busy between the layers'
+//! synchronisation points). The small per-row work (noise, mixing,
 //! clipping, the state update) is plain Rust between the batched layers. With normalised
 //! actions (bank / bank limit):
 //!
@@ -117,10 +119,15 @@ pub fn trajopt(
     let mut ret = vec![0f32; rows];
     // Trajectories are independent: roll them out in chunks of about CHUNK rows, each
     // through all H steps, so the activations stay small and are reused from cache.
-    let chunks = rows.div_ceil(CHUNK);
+    // At least two chunks when there are enough rows (one decision for one aircraft is only
+    // N = 100 rows), so both cores work. The layout never depends on the thread count.
+    let chunks = rows.div_ceil(CHUNK).max((rows / 48).clamp(1, 2));
     let per = rows.div_ceil(chunks);
     let (d_pi, d_f) = (OBS_DIM + 1, OBS_DIM + 2);
-    for c0 in (0..rows).step_by(per) {
+    // Chunks run in parallel too (each gemm also splits over the pool), so both cores stay
+    // busy between the layers' synchronisation points.
+    let roll = |ci: usize, acts: &mut [f32], rets: &mut [f32]| -> Result<(), LearnError> {
+        let c0 = ci * per;
         let c1 = (c0 + per).min(rows);
         let m = c1 - c0;
         // State rows [s, 1] for the policy, [s, a, 1] for the dynamics.
@@ -145,7 +152,7 @@ pub fn trajopt(
                 let mix = p.beta * plan[(t + 1).min(h - 1)];
                 let a =
                     ((pi[k] + p.sigma * noise[r * h + t]) * (1.0 - p.beta) + mix).clamp(-1.0, 1.0);
-                actions[r * h + t] = a;
+                acts[(r - c0) * h + t] = a;
                 x_f[k * d_f..k * d_f + OBS_DIM]
                     .copy_from_slice(&s_rows[k * OBS_DIM..(k + 1) * OBS_DIM]);
                 x_f[k * d_f + OBS_DIM] = a;
@@ -161,8 +168,8 @@ pub fn trajopt(
                     *v += d;
                 }
                 // The previous-bank entry is known exactly.
-                st[OBS_DIM - 1] = actions[r * h + t] * scale;
-                ret[r] += o[OBS_DIM];
+                st[OBS_DIM - 1] = acts[(r - c0) * h + t] * scale;
+                rets[r - c0] += o[OBS_DIM];
             }
         }
         for k in 0..m {
@@ -174,9 +181,16 @@ pub fn trajopt(
             .flatten_all()?
             .to_vec1::<f32>()?;
         for (k, r) in (c0..c1).enumerate() {
-            ret[r] += v[k];
+            rets[r - c0] += v[k];
         }
-    }
+        Ok(())
+    };
+    use rayon::prelude::*;
+    actions
+        .par_chunks_mut(per * h)
+        .zip(ret.par_chunks_mut(per))
+        .enumerate()
+        .try_for_each(|(ci, (acts, rets))| roll(ci, acts, rets))?;
     let mut ok = vec![true; b];
     for ai in 0..b {
         let rs = &ret[ai * n..(ai + 1) * n];
