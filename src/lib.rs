@@ -16,10 +16,12 @@
 //!   line, column and field, and spawns their maps and aircraft.
 //! * [`vision`] renders a map's base image from procedural textures and the aircraft's
 //!   downward camera frames.
-//! * [`plugins`] holds the swappable controllers (constant bank, scripted glide) and the Rerun
-//!   recorder.
+//! * [`plugins`] holds the swappable controllers (constant bank, scripted glide, IS-MCTS,
+//!   behaviour cloning, MBOP) and the Rerun recorder.
 //! * [`learn`] trains the behaviour-cloning policy, dynamics and value networks (candle) and
 //!   runs MBOP-TrajOpt; [`plot`] draws loss curves and success-rate charts.
+//! * [`report`] turns a run's results into the evaluation report (Wilson intervals, seed
+//!   statistics, crash causes).
 //! * [`app`] assembles all of it into a headless [`bevy_app::App`] and runs it to completion.
 //!
 //! A minimal run:
