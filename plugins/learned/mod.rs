@@ -76,10 +76,12 @@ fn setup_learned(
     let Ok(spec) = q.get(add.entity) else {
         return;
     };
-    let (dir, mbop) = match spec {
-        ControllerSpec::Bc(c) => (&c.model, None),
-        ControllerSpec::Mbop(c) => (&c.model, Some((c.params(), c.replan_every))),
-        _ => return,
+    let Some(dir) = spec.model() else {
+        return;
+    };
+    let mbop = match spec {
+        ControllerSpec::Mbop(c) => Some((c.params(), c.replan_every)),
+        _ => None,
     };
     match cache.get(Path::new(dir)) {
         Ok(models) => {

@@ -228,7 +228,7 @@ pub fn end_controller_failures(
             reward: 0.0,
         });
         ended_now.0.push(e);
-        status.active -= 1.min(status.active);
+        status.active = status.active.saturating_sub(1);
         status.ended += 1;
     }
 }

@@ -130,19 +130,14 @@ pub fn trajopt(
         let c0 = ci * per;
         let c1 = (c0 + per).min(rows);
         let m = c1 - c0;
-        // State rows [s, 1] for the policy, [s, a, 1] for the dynamics.
-        let mut s_rows = vec![0f32; m * OBS_DIM];
+        // The state lives in the policy's input rows [s, 1]; the dynamics' rows are [s, a, 1].
+        let mut x_pi = vec![1f32; m * d_pi];
         for (k, r) in (c0..c1).enumerate() {
             let o = &obs[(r / n) * OBS_DIM..(r / n + 1) * OBS_DIM];
-            s_rows[k * OBS_DIM..(k + 1) * OBS_DIM].copy_from_slice(o);
+            x_pi[k * d_pi..k * d_pi + OBS_DIM].copy_from_slice(o);
         }
-        let mut x_pi = vec![1f32; m * d_pi];
         let mut x_f = vec![1f32; m * d_f];
         for t in 0..h {
-            for k in 0..m {
-                x_pi[k * d_pi..k * d_pi + OBS_DIM]
-                    .copy_from_slice(&s_rows[k * OBS_DIM..(k + 1) * OBS_DIM]);
-            }
             let pi = policy
                 .predict_aug(&Tensor::from_slice(&x_pi, (m, d_pi), &dev)?)?
                 .flatten_all()?
@@ -154,7 +149,7 @@ pub fn trajopt(
                     ((pi[k] + p.sigma * noise[r * h + t]) * (1.0 - p.beta) + mix).clamp(-1.0, 1.0);
                 acts[(r - c0) * h + t] = a;
                 x_f[k * d_f..k * d_f + OBS_DIM]
-                    .copy_from_slice(&s_rows[k * OBS_DIM..(k + 1) * OBS_DIM]);
+                    .copy_from_slice(&x_pi[k * d_pi..k * d_pi + OBS_DIM]);
                 x_f[k * d_f + OBS_DIM] = a;
             }
             let out = dynamics
@@ -163,7 +158,7 @@ pub fn trajopt(
                 .to_vec1::<f32>()?;
             for (k, r) in (c0..c1).enumerate() {
                 let o = &out[k * (OBS_DIM + 1)..(k + 1) * (OBS_DIM + 1)];
-                let st = &mut s_rows[k * OBS_DIM..(k + 1) * OBS_DIM];
+                let st = &mut x_pi[k * d_pi..k * d_pi + OBS_DIM];
                 for (v, d) in st.iter_mut().zip(&o[..OBS_DIM]) {
                     *v += d;
                 }
@@ -171,10 +166,6 @@ pub fn trajopt(
                 st[OBS_DIM - 1] = acts[(r - c0) * h + t] * scale;
                 rets[r - c0] += o[OBS_DIM];
             }
-        }
-        for k in 0..m {
-            x_pi[k * d_pi..k * d_pi + OBS_DIM]
-                .copy_from_slice(&s_rows[k * OBS_DIM..(k + 1) * OBS_DIM]);
         }
         let v = value
             .predict_aug(&Tensor::from_slice(&x_pi, (m, d_pi), &dev)?)?

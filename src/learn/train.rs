@@ -24,7 +24,7 @@
 //! * dynamics: (s_{t+1} − s_t, with the heading difference wrapped to (−π, π], r_t);
 //! * value: Σ r_k for k = t … min(t + H, T) − 1, never past the episode's end.
 
-use super::{LearnError, ModelKind, ModelMeta, NetConfig, Normaliser, layer_dims, layer_names};
+use super::{LearnError, ModelKind, ModelMeta, NetConfig, Normaliser, layer_dims};
 use crate::dataset::{OBS_DIM, read_episode};
 use candle_core::{DType, Device, Tensor};
 use candle_nn::{Module, Optimizer, VarBuilder, VarMap};
@@ -577,11 +577,12 @@ pub fn train(
             });
         }
         results.push((kind, state));
-        write_loss_outputs(&out, cfg)?;
         if !done {
             break;
         }
     }
+    // Written after every evaluation too; once more for models an earlier run finished.
+    write_loss_outputs(&out, cfg)?;
     Ok(results)
 }
 
@@ -803,19 +804,6 @@ fn write_json_bytes(path: &Path, bytes: &[u8]) -> Result<(), LearnError> {
         path: path.to_path_buf(),
         source,
     })
-}
-
-/// The layer names of a network, for tests and tools.
-pub fn tensor_names(kind: ModelKind, net: &NetConfig) -> Vec<String> {
-    let mut v = Vec::new();
-    for m in 0..net.ensemble {
-        for l in 0..layer_dims(kind, net).len() {
-            let (w, b) = layer_names(m, l);
-            v.push(w);
-            v.push(b);
-        }
-    }
-    v
 }
 
 /// A network of `kind` with seeded random weights and identity normalisation (benchmarks,

@@ -410,6 +410,38 @@ impl ControllerSpec {
             ControllerSpec::Mbop(_) => "mbop".into(),
         }
     }
+
+    /// The model folder of a learned controller.
+    pub fn model(&self) -> Option<&str> {
+        match self {
+            ControllerSpec::Bc(c) => Some(&c.model),
+            ControllerSpec::Mbop(c) => Some(&c.model),
+            _ => None,
+        }
+    }
+
+    /// Checks that a learned controller's models load (and, for MBOP, that the dynamics and
+    /// value are there). `checked` holds the folders already found good, so each folder of a
+    /// scenario is read once however many groups name it.
+    pub fn check_model(
+        &self,
+        checked: &mut std::collections::HashSet<String>,
+    ) -> Result<(), String> {
+        let Some(dir) = self.model() else {
+            return Ok(());
+        };
+        let key = format!("{}:{}", matches!(self, ControllerSpec::Mbop(_)), dir);
+        if checked.contains(&key) {
+            return Ok(());
+        }
+        let set = crate::learn::ModelSet::load(Path::new(dir))
+            .map_err(|e| format!("cannot load the model: {e}"))?;
+        if matches!(self, ControllerSpec::Mbop(_)) {
+            set.mbop().map_err(|e| e.to_string())?;
+        }
+        checked.insert(key);
+        Ok(())
+    }
 }
 
 /// A group of aircraft sharing a start distribution, controller and parameters.
@@ -576,6 +608,7 @@ impl Evaluation {
                 ));
             }
         }
+        let mut checked = std::collections::HashSet::new();
         for (i, c) in self.controllers.iter().enumerate() {
             if self.controllers[..i].iter().any(|o| o.name == c.name) || c.name.contains('/') {
                 return Err((
@@ -583,19 +616,9 @@ impl Evaluation {
                     "controller names must be unique and contain no '/'".into(),
                 ));
             }
-            let model = match &c.controller {
-                ControllerSpec::Bc(b) => Some(&b.model),
-                ControllerSpec::Mbop(m) => Some(&m.model),
-                _ => None,
-            };
-            if let Some(m) = model
-                && let Err(e) = crate::learn::ModelSet::load(Path::new(m))
-            {
-                return Err((
-                    format!("evaluation.controllers[{i}].controller"),
-                    format!("cannot load the model: {e}"),
-                ));
-            }
+            c.controller
+                .check_model(&mut checked)
+                .map_err(|m| (format!("evaluation.controllers[{i}].controller"), m))?;
         }
         Ok(())
     }
@@ -688,7 +711,7 @@ impl Scenario {
                 ControllerSpec::Mbop(c) => &mut c.model,
                 _ => continue,
             };
-            if let Ok(abs) = std::fs::canonicalize(model.as_str()) {
+            if let Ok(abs) = std::fs::canonicalize(&*model) {
                 *model = abs.to_string_lossy().into_owned();
             }
         }
@@ -821,6 +844,7 @@ impl Scenario {
         if self.groups.is_empty() {
             return err("groups", "at least one aircraft group is needed");
         }
+        let mut checked_models = std::collections::HashSet::new();
         for (i, g) in self.groups.iter().enumerate() {
             let f = |n: &str| format!("groups[{i}].{n}");
             if self.groups[..i].iter().any(|o| o.name == g.name) {
@@ -915,11 +939,6 @@ impl Scenario {
                         return err(f("controller"), "needs sigma_rad ≥ 0 and tau_m > 0");
                     }
                 }
-                ControllerSpec::Bc(c) => {
-                    if let Err(e) = crate::learn::ModelSet::load(Path::new(&c.model)) {
-                        return err(f("controller"), format!("cannot load the BC model: {e}"));
-                    }
-                }
                 ControllerSpec::Mbop(c) => {
                     if c.n == 0 || c.horizon == 0 || c.replan_every == 0 {
                         return err(
@@ -936,21 +955,11 @@ impl Scenario {
                             "needs sigma ≥ 0, 0 ≤ beta ≤ 1 and kappa ≥ 0",
                         );
                     }
-                    match crate::learn::ModelSet::load(Path::new(&c.model)) {
-                        Err(e) => {
-                            return err(
-                                f("controller"),
-                                format!("cannot load the MBOP models: {e}"),
-                            );
-                        }
-                        Ok(m) => {
-                            if let Err(e) = m.mbop() {
-                                return err(f("controller"), e.to_string());
-                            }
-                        }
-                    }
                 }
                 _ => {}
+            }
+            if let Err(m) = g.controller.check_model(&mut checked_models) {
+                return err(f("controller"), m);
             }
             let t = &self.maps[mi].terrain;
             let n = t.size as f32;
