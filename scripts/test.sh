@@ -1,6 +1,10 @@
 #!/usr/bin/env bash
 # The test command: installs what the tests need (the Rerun CLI and the minari package, from
-# PyPI, in a venv under ~/.cache) and runs the whole suite in release mode.
+# PyPI, in a venv under ~/.cache), runs the whole Rust suite in release mode, then builds the
+# Python package (`python/`, PyO3 + maturin) into a fresh venv with Gymnasium and runs its
+# tests (Gymnasium's env checker, the vector environment against Gymnasium's SyncVectorEnv, a
+# dataset of the engine read with minari and replayed). Arguments go to `cargo test`;
+# DEADSTICK_SKIP_PYTHON=1 skips the Python part.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 VENV="${DEADSTICK_VENV:-$HOME/.cache/deadstick-venv}"
@@ -13,3 +17,14 @@ export DEADSTICK_PYTHON="$VENV/bin/python"
 "$DEADSTICK_RERUN" analytics disable >/dev/null 2>&1 || true
 export CARGO_TARGET_DIR="${CARGO_TARGET_DIR:-$HOME/.cache/deadstick-target}"
 cargo test --release "$@"
+
+if [ "${DEADSTICK_SKIP_PYTHON:-0}" = 1 ]; then
+    exit 0
+fi
+# The Python package, installed the way a user installs it (`pip install ./python`), in a
+# venv made for this run.
+PYVENV="$(mktemp -d "${TMPDIR:-/tmp}/deadstick-pytest.XXXXXX")"
+trap 'rm -rf "$PYVENV"' EXIT
+python3 -m venv "$PYVENV"
+"$PYVENV/bin/pip" install --quiet --disable-pip-version-check "./python[test]"
+DEADSTICK_ENGINE="$CARGO_TARGET_DIR/release/engine" "$PYVENV/bin/python" -m pytest -q python/tests

@@ -17,6 +17,7 @@ use bevy_app::{
     App, AppExit, PluginGroup, PluginGroupBuilder, TaskPoolOptions, TaskPoolPlugin,
     TaskPoolThreadAssignmentPolicy,
 };
+#[cfg(feature = "rerun")]
 use bevy_ecs::schedule::IntoScheduleConfigs;
 
 /// The whole engine as a plugin group.
@@ -89,7 +90,8 @@ impl RunOptions {
         RunOptions {
             threads: 1,
             steps_per_update,
-            ..Default::default()
+            #[cfg(feature = "rerun")]
+            recording: None,
         }
     }
 }

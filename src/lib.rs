@@ -47,6 +47,7 @@ pub mod results;
 pub mod scenario;
 pub mod sim;
 pub mod terrain;
+pub mod vecenv;
 pub mod vision;
 
 #[path = "../plugins/mod.rs"]

@@ -235,11 +235,8 @@ fn replay(
     plans: Vec<(u64, u64, GliderState, super::Plan)>,
     threads: usize,
 ) -> Vec<Attempt> {
-    let opts = RunOptions {
-        threads,
-        steps_per_update: 64,
-        ..Default::default()
-    };
+    let mut opts = RunOptions::single(64);
+    opts.threads = threads;
     let mut app = App::new();
     app.add_plugins(DeadstickPlugins {
         sim: crate::app::sim_config(s, &opts),

@@ -436,7 +436,14 @@ impl Plugin for MctsPlugin {
             SimSchedule,
             (fly_mcts, fly_replay).in_set(SimSystems::Control),
         );
-        app.add_systems(SimSchedule, log_trajectories.in_set(SimSystems::Log));
+        // Before the termination pass: the schedule applies its removal of `Active` before
+        // the Log set, which would miss the step in which a trial ends.
+        app.add_systems(
+            SimSchedule,
+            log_trajectories
+                .in_set(SimSystems::Termination)
+                .before(crate::episode::terminate_trials),
+        );
     }
 }
 

@@ -98,8 +98,9 @@ impl Plugin for EpisodePlugin {
         app.init_resource::<EndedThisStep>();
         app.add_systems(
             crate::sim::SimSchedule,
-            // No sync point between them: the trials ended this step keep `Active` until the
-            // step's end, so the Log set still sees their final state.
+            // No sync point between them (the failure pass skips the trials the first one
+            // ended). Their commands, the removal of `Active`, apply before the Log set, whose
+            // systems find the trials that ended this step in `EndedThisStep`.
             (terminate_trials, end_controller_failures)
                 .chain_ignore_deferred()
                 .in_set(SimSystems::Termination),

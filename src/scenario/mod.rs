@@ -21,7 +21,8 @@ pub mod locate;
 mod spawn;
 
 pub use spawn::{
-    ResolvedGoal, Spawned, mix, resolve_goal, sample_start as spawn_start, spawn_scenario,
+    ResolvedGoal, Spawned, mix, resolve_goal, sample_start as spawn_start, sample_start_in,
+    spawn_scenario,
 };
 
 use crate::aircraft::dynamics::{GlideParams, SinkModel};
@@ -317,6 +318,10 @@ pub enum ControllerSpec {
     Bc(BcConfig),
     /// MBOP-TrajOpt over the learned policy, dynamics and value (PAPER §6).
     Mbop(MbopConfig),
+    /// The bank is written from outside the engine each step (the Python environment,
+    /// [`crate::vecenv`]); no controller plugin touches it. Not available in scenario files.
+    #[serde(skip)]
+    External,
 }
 
 /// A behaviour-cloning controller: the model folder (made by `engine train`).
@@ -408,6 +413,7 @@ impl ControllerSpec {
             ControllerSpec::Mcts(_) => "mcts".into(),
             ControllerSpec::Bc(_) => "bc".into(),
             ControllerSpec::Mbop(_) => "mbop".into(),
+            ControllerSpec::External => "external".into(),
         }
     }
 

@@ -74,9 +74,19 @@ const SALT_AIRCRAFT: u64 = 0x4149_5243_5246_0002;
 /// The start state of aircraft `index` of a group with this start distribution.
 pub fn sample_start(s: &Scenario, group: usize, index: u32, tile_m: f32) -> GliderState {
     let g = &s.groups[group];
-    let st = &g.start;
-    let base = g.start_seed.unwrap_or(s.seed);
-    let mut r = Pcg64Mcg::seed_from_u64(mix(base ^ SALT_START, index as u64));
+    sample_start_in(
+        &g.start,
+        g.start_seed.unwrap_or(s.seed),
+        index as u64,
+        tile_m,
+    )
+}
+
+/// Start `index` of the stream `base` from the start distribution `st`: the draws of
+/// [`sample_start`], for callers that keep their own streams (the vector environment keys one
+/// per environment).
+pub fn sample_start_in(st: &super::StartSpec, base: u64, index: u64, tile_m: f32) -> GliderState {
+    let mut r = Pcg64Mcg::seed_from_u64(mix(base ^ SALT_START, index));
     let (cx, cy, cz) = st.centre_tiles;
     let (hx, hy) = st.half_xy_tiles;
     let x = (cx + hx * (2.0 * r.random::<f32>() - 1.0)) * tile_m;

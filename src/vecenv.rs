@@ -1,0 +1,955 @@
+//! A vector environment over one engine world: the core of the Python package (`python/`).
+//!
+//! [`VecEnv`] holds `n` environments. Each is one aircraft of a scenario group, flying in a
+//! single bevy world with the group's map, goal, aircraft and health; its controller is
+//! [`ControllerSpec::External`], so the bank comes from the caller. [`VecEnv::step`] writes
+//! every running environment's bank into its `ControlInput`, runs the simulation schedule once
+//! (dynamics, collision, damage, ground roll, termination: the very systems of `engine run`),
+//! and writes observations, rewards and the termination and truncation flags into buffers the
+//! caller owns. The Python side hands in its numpy arrays, so nothing is copied per step.
+//!
+//! * **Observation** ([`OBS_DIM`] floats, the dataset's layout,
+//!   [`crate::dataset::OBS_LAYOUT`]): x, y, z, θ, the goal-relative dx, dy, sin θ, cos θ and
+//!   the previous applied bank (PAPER §3). sin θ and cos θ are the heading vector itself, equal
+//!   to the dataset's values to within f32 rounding. With `camera`, [`VecEnv::step`] also
+//!   renders each environment's downward frame (the group's `camera` settings) into an
+//!   `n × height × width × 3` byte buffer.
+//! * **Reward** ([`Reward`]): the paper's sparse reward (1 when the aircraft stops safely on
+//!   the ground), or 1 only for a safe stop in the target field, or the sparse reward plus a
+//!   potential-based shaping term (the decrease of the horizontal distance to the goal, per
+//!   `scale_m` metres), which leaves the optimal policy unchanged.
+//! * **Termination and truncation**: landing and crashing end an episode as *terminated*, and
+//!   so does leaving f_constr (off the map or above the ceiling), a failure state of the task.
+//!   Reaching the scenario's `limits.max_steps` (counted per episode, not on the world clock)
+//!   *truncates* it.
+//! * **Auto-reset** ([`AutoReset`]) as in Gymnasium 1.x: with `NextStep` (Gymnasium's
+//!   default), the step after an episode ended resets that environment (its action is
+//!   ignored; reward 0, flags false, the observation is the new start). With `SameStep`, the
+//!   ended environment is reset in the same step and its final observation is kept in
+//!   [`VecEnv::final_obs`]. With `Disabled`, it waits for [`VecEnv::reset`] with a mask.
+//! * **Starts**: environment `i`'s `k`-th episode starts at draw `k` of its own stream of the
+//!   group's start distribution, keyed by its seed (`seed + i`, as Gymnasium seeds the
+//!   copies of a vector environment, so `n` single environments seeded `seed + i` fly the
+//!   very same episodes; see
+//!   [`crate::scenario::sample_start_in`]), so a seeded reset gives the same episodes whatever
+//!   the other environments do. [`VecEnv::reset`] also takes explicit starts (to replay a
+//!   dataset's episodes).
+//!
+//! [`VecEnv::ends`] lists the episodes that ended in the last step with their outcome,
+//! success, distance to the goal and length.
+
+use crate::aircraft::dynamics::{GlideParams, GliderState, Phase};
+use crate::aircraft::lanes::applied_bank;
+use crate::aircraft::{
+    Active, AircraftId, AircraftSpawn, AircraftType, ControlInput, DirX, DirY, Goal, PosX, PosY,
+    PosZ, spawn_aircraft,
+};
+use crate::app::{DeadstickPlugins, RunOptions, sim_config};
+use crate::dataset::OBS_DIM;
+use crate::episode::{EndedThisStep, Outcome, OutcomeRecord};
+use crate::health::DestroyedCrops;
+use crate::scenario::{
+    ControllerSpec, Scenario, ScenarioError, StartSpec, mix, sample_start_in, spawn_scenario,
+};
+use crate::sim::{SimSchedule, SimStatus};
+use crate::terrain::{MapGrid, MapId};
+use crate::vision::{BaseImage, BaseImages, CameraSpec, render_frame};
+use bevy_app::App;
+use bevy_ecs::prelude::*;
+use bevy_ecs::query::QueryState;
+use glam::{Vec2, Vec3};
+use std::sync::Arc;
+
+/// When an environment whose episode ended starts its next one (Gymnasium 1.x's modes).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum AutoReset {
+    /// In the next step, which ignores its action (Gymnasium's default).
+    NextStep,
+    /// In the same step; the final observation goes to [`VecEnv::final_obs`].
+    SameStep,
+    /// Never by itself: [`VecEnv::reset`] with a mask starts the next episode.
+    Disabled,
+}
+
+impl AutoReset {
+    /// Parses Gymnasium's names (`next_step`, `same_step`, `disabled`).
+    pub fn parse(s: &str) -> Result<Self, EnvError> {
+        match s.to_ascii_lowercase().as_str() {
+            "next_step" | "nextstep" => Ok(AutoReset::NextStep),
+            "same_step" | "samestep" => Ok(AutoReset::SameStep),
+            "disabled" => Ok(AutoReset::Disabled),
+            other => Err(EnvError::Invalid(format!(
+                "autoreset_mode `{other}`: expected `next_step`, `same_step` or `disabled`"
+            ))),
+        }
+    }
+}
+
+/// The reward of a step.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Reward {
+    /// The paper's sparse reward: 1 when the aircraft stops safely on the ground, else 0.
+    Sparse,
+    /// 1 only for a safe stop inside the target field (the task's success), else 0.
+    Success,
+    /// [`Reward::Sparse`] plus (d_before − d_after) / `scale_m`, d the horizontal distance to
+    /// the goal: potential-based shaping, so the optimal policy is unchanged.
+    Shaped {
+        /// Metres per unit of shaping reward.
+        scale_m: f32,
+    },
+}
+
+impl Reward {
+    /// Parses `sparse`, `success` or `shaped` (scale 1 000 m).
+    pub fn parse(s: &str) -> Result<Self, EnvError> {
+        match s.to_ascii_lowercase().as_str() {
+            "sparse" => Ok(Reward::Sparse),
+            "success" => Ok(Reward::Success),
+            "shaped" => Ok(Reward::Shaped { scale_m: 1000.0 }),
+            other => Err(EnvError::Invalid(format!(
+                "reward `{other}`: expected `sparse`, `success` or `shaped`"
+            ))),
+        }
+    }
+}
+
+/// How to build a [`VecEnv`].
+#[derive(Clone, Debug)]
+pub struct EnvOptions {
+    /// The scenario group whose map, goal, start distribution, aircraft and health the
+    /// environments use (default: the first group).
+    pub group: Option<String>,
+    /// Auto-reset mode.
+    pub autoreset: AutoReset,
+    /// Reward.
+    pub reward: Reward,
+    /// Episode step limit (default: the scenario's `limits.max_steps`).
+    pub max_steps: Option<u64>,
+    /// Render the group's camera frame into the image buffer every step.
+    pub camera: bool,
+    /// Engine worker threads (1: the step runs on the calling thread).
+    pub threads: usize,
+}
+
+impl Default for EnvOptions {
+    fn default() -> Self {
+        EnvOptions {
+            group: None,
+            autoreset: AutoReset::NextStep,
+            reward: Reward::Sparse,
+            max_steps: None,
+            camera: false,
+            threads: 1,
+        }
+    }
+}
+
+/// Why an environment call was refused.
+#[derive(Debug, thiserror::Error)]
+pub enum EnvError {
+    /// The scenario could not be used.
+    #[error(transparent)]
+    Scenario(#[from] ScenarioError),
+    /// A bad argument; the message names it.
+    #[error("{0}")]
+    Invalid(String),
+}
+
+/// How one environment's episode ended (see [`VecEnv::ends`]).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct EpisodeEnd {
+    /// Environment index.
+    pub env: usize,
+    /// How it ended.
+    pub outcome: Outcome,
+    /// A safe stop inside the target field.
+    pub success: bool,
+    /// Horizontal distance from the final position to the goal, m.
+    pub distance_to_goal: f32,
+    /// Steps in the episode.
+    pub steps: u64,
+}
+
+/// The buffers a step or reset writes into (`n` rows each).
+pub struct Buffers<'a> {
+    /// Observations, `n × OBS_DIM`.
+    pub obs: &'a mut [f32],
+    /// Rewards (float64, as Gymnasium's vector environments return them).
+    pub reward: &'a mut [f64],
+    /// Terminated flags.
+    pub terminated: &'a mut [bool],
+    /// Truncated flags.
+    pub truncated: &'a mut [bool],
+    /// Camera frames, `n × height × width × 3` (when the environment has a camera).
+    pub image: Option<&'a mut [u8]>,
+}
+
+/// Salt of the environments' start streams.
+const SALT_ENV: u64 = 0x454e_5653_5452_0003;
+
+type ObsQuery = (
+    &'static AircraftId,
+    &'static PosX,
+    &'static PosY,
+    &'static PosZ,
+    &'static DirX,
+    &'static DirY,
+    &'static Phase,
+);
+
+/// `n` environments in one engine world (see the module docs).
+pub struct VecEnv {
+    world: World,
+    n: usize,
+    start: StartSpec,
+    grid: MapGrid,
+    goal: Goal,
+    ty: AircraftType,
+    health: i32,
+    params: GlideParams,
+    bank_limit: f32,
+    z_max: f32,
+    dt: f32,
+    max_steps: u64,
+    opts: EnvOptions,
+    seeds: Vec<u64>,
+    entities: Vec<Entity>,
+    episode: Vec<u64>,
+    elapsed: Vec<u64>,
+    prev_bank: Vec<f32>,
+    dist: Vec<f32>,
+    /// NextStep: the episode ended in the last step and the environment resets in this one.
+    /// Disabled: the episode ended and waits for a reset.
+    done: Vec<bool>,
+    running: Vec<bool>,
+    ends: Vec<EpisodeEnd>,
+    final_obs: Vec<f32>,
+    final_image: Vec<u8>,
+    camera: Option<(CameraSpec, Arc<BaseImage>)>,
+    scratch: Vec<u8>,
+    q_obs: QueryState<ObsQuery>,
+    q_act: QueryState<(&'static AircraftId, &'static mut ControlInput), With<Active>>,
+}
+
+impl VecEnv {
+    /// Builds `num_envs` environments from a group of `s` and resets them with `seed`.
+    pub fn new(
+        s: &Scenario,
+        num_envs: usize,
+        seed: u64,
+        opts: EnvOptions,
+    ) -> Result<Self, EnvError> {
+        if num_envs == 0 || num_envs > u32::MAX as usize {
+            return Err(EnvError::Invalid(format!(
+                "num_envs = {num_envs}: must be at least 1"
+            )));
+        }
+        if s.groups.is_empty() {
+            return Err(EnvError::Invalid(format!(
+                "scenario `{}` has no aircraft group to take the environment from",
+                s.name
+            )));
+        }
+        let gi = match &opts.group {
+            None => 0,
+            Some(name) => s
+                .groups
+                .iter()
+                .position(|g| &g.name == name)
+                .ok_or_else(|| {
+                    let names: Vec<&str> = s.groups.iter().map(|g| g.name.as_str()).collect();
+                    EnvError::Invalid(format!(
+                        "scenario `{}` has no group `{name}` (its groups: {})",
+                        s.name,
+                        names.join(", ")
+                    ))
+                })?,
+        };
+        let g = &s.groups[gi];
+        let mi = s
+            .map_index(g)
+            .ok_or_else(|| s.invalid(&format!("groups[{gi}].map"), "no such map"))?;
+        if opts.camera && g.camera.is_none() {
+            return Err(EnvError::Invalid(format!(
+                "camera observations asked for, but group `{}` of scenario `{}` has no `camera`",
+                g.name, s.name
+            )));
+        }
+        if let Some(0) = opts.max_steps {
+            return Err(EnvError::Invalid(
+                "max_episode_steps must be at least 1".into(),
+            ));
+        }
+        if let Reward::Shaped { scale_m } = opts.reward
+            && !(scale_m.is_finite() && scale_m > 0.0)
+        {
+            return Err(EnvError::Invalid(format!(
+                "shaping scale {scale_m} m: must be positive"
+            )));
+        }
+        // The world holds only this group's map and no aircraft: the environments spawn their
+        // own.
+        let mut one = s.clone();
+        one.maps = vec![s.maps[mi].clone()];
+        one.evaluation = None;
+        let mut grp = g.clone();
+        grp.count = 0;
+        grp.map = Some(one.maps[0].name.clone());
+        grp.controller = ControllerSpec::External;
+        if !opts.camera {
+            grp.camera = None;
+        }
+        one.groups = vec![grp];
+        let mut run = RunOptions::single(1);
+        run.threads = opts.threads.max(1);
+        let mut sim = sim_config(&one, &run);
+        sim.max_steps = u64::MAX;
+        sim.exit_when_done = false;
+        let mut app = App::new();
+        app.add_plugins(DeadstickPlugins { sim });
+        app.finish();
+        app.cleanup();
+        let spawned = spawn_scenario(app.world_mut(), &one)?;
+        let mut world = std::mem::take(app.world_mut());
+        drop(app);
+        let grid = world
+            .query::<(&MapId, &MapGrid)>()
+            .iter(&world)
+            .find(|(id, _)| id.0 == 0)
+            .map(|(_, g)| g.clone())
+            .ok_or_else(|| EnvError::Invalid("the scenario's map was not spawned".into()))?;
+        let camera = match (&one.groups[0].camera, opts.camera) {
+            (Some(cam), true) => {
+                let base = world
+                    .resource::<BaseImages>()
+                    .0
+                    .first()
+                    .cloned()
+                    .flatten()
+                    .ok_or_else(|| EnvError::Invalid("no base image for the camera".into()))?;
+                Some((cam.clone(), base))
+            }
+            _ => None,
+        };
+        let goal = spawned.goals[0];
+        let params = g.aircraft.params();
+        let q_obs = world.query::<ObsQuery>();
+        let q_act = world.query_filtered::<(&AircraftId, &mut ControlInput), With<Active>>();
+        let image_len = camera
+            .as_ref()
+            .map_or(0, |(c, _)| c.width as usize * c.height as usize * 3);
+        let mut env = VecEnv {
+            world,
+            n: num_envs,
+            start: g.start.clone(),
+            grid,
+            goal: Goal {
+                pos: goal.pos,
+                field: goal.field,
+            },
+            ty: AircraftType(0),
+            health: g.health,
+            bank_limit: params.bank_limit,
+            params,
+            z_max: s.limits.z_max_m,
+            dt: s.limits.dt_s,
+            max_steps: opts.max_steps.unwrap_or(s.limits.max_steps),
+            opts,
+            seeds: (0..num_envs as u64).map(|i| seed.wrapping_add(i)).collect(),
+            entities: vec![Entity::PLACEHOLDER; num_envs],
+            episode: vec![0; num_envs],
+            elapsed: vec![0; num_envs],
+            prev_bank: vec![0.0; num_envs],
+            dist: vec![0.0; num_envs],
+            done: vec![false; num_envs],
+            running: vec![false; num_envs],
+            ends: Vec::new(),
+            final_obs: vec![0.0; num_envs * OBS_DIM],
+            final_image: vec![0; num_envs * image_len],
+            camera,
+            scratch: Vec::new(),
+            q_obs,
+            q_act,
+        };
+        for i in 0..num_envs {
+            let st = env.next_start(i);
+            env.respawn(i, st);
+        }
+        Ok(env)
+    }
+
+    /// Number of environments.
+    pub fn num_envs(&self) -> usize {
+        self.n
+    }
+
+    /// Bank limit of the aircraft, rad (the action space is ±this).
+    pub fn bank_limit(&self) -> f32 {
+        self.bank_limit
+    }
+
+    /// The episode step limit.
+    pub fn max_steps(&self) -> u64 {
+        self.max_steps
+    }
+
+    /// The map's side, m.
+    pub fn extent(&self) -> f32 {
+        self.grid.extent
+    }
+
+    /// Ceiling of f_constr, m.
+    pub fn z_max(&self) -> f32 {
+        self.z_max
+    }
+
+    /// Bounds of every observation entry (the observation space): the dataset's
+    /// ([`crate::dataset::ObsBounds`]), with x, y, dx and dy widened by two steps of flight,
+    /// since the final observation of an aircraft that left the map lies just outside it.
+    pub fn obs_bounds(&self) -> ([f32; OBS_DIM], [f32; OBS_DIM]) {
+        let b = crate::dataset::ObsBounds::new(self.grid.extent, self.z_max, self.bank_limit);
+        let m = 2.0 * (self.params.airspeed + self.params.wind.length()) * self.dt;
+        let (mut lo, mut hi) = (b.low, b.high);
+        for k in [0, 1, 4, 5] {
+            lo[k] -= m;
+            hi[k] += m;
+        }
+        (lo, hi)
+    }
+
+    /// The goal (x, y), m.
+    pub fn goal(&self) -> [f32; 2] {
+        self.goal.pos.to_array()
+    }
+
+    /// The camera frame size (width, height), when the environment renders one.
+    pub fn image_size(&self) -> Option<(u32, u32)> {
+        self.camera.as_ref().map(|(c, _)| (c.width, c.height))
+    }
+
+    /// The options it was built with.
+    pub fn options(&self) -> &EnvOptions {
+        &self.opts
+    }
+
+    /// Episodes that ended in the last step.
+    pub fn ends(&self) -> &[EpisodeEnd] {
+        &self.ends
+    }
+
+    /// Final observations of the episodes in [`VecEnv::ends`] (`SameStep` mode keeps them
+    /// here because the observation buffer already holds the next episode's start): row `i`
+    /// is environment `i`'s.
+    pub fn final_obs(&self) -> &[f32] {
+        &self.final_obs
+    }
+
+    /// Final camera frames of the episodes in [`VecEnv::ends`] (with a camera).
+    pub fn final_image(&self) -> &[u8] {
+        &self.final_image
+    }
+
+    /// The world (for inspection and tests).
+    pub fn world(&self) -> &World {
+        &self.world
+    }
+
+    fn next_start(&mut self, i: usize) -> GliderState {
+        let k = self.episode[i];
+        self.episode[i] += 1;
+        sample_start_in(
+            &self.start,
+            mix(self.seeds[i], SALT_ENV),
+            k,
+            self.grid.tile_m,
+        )
+    }
+
+    /// Replaces environment `i`'s aircraft by a new one at `st`.
+    fn respawn(&mut self, i: usize, st: GliderState) {
+        let old = self.entities[i];
+        if old != Entity::PLACEHOLDER {
+            if self.world.get::<Active>(old).is_some() {
+                let mut status = self.world.resource_mut::<SimStatus>();
+                status.active = status.active.saturating_sub(1);
+            }
+            self.world.despawn(old);
+        }
+        let surface = self.grid.data.kinds[self.grid.cell_clamped(st.pos.x, st.pos.y)];
+        let ep = self.episode[i];
+        self.entities[i] = spawn_aircraft(
+            &mut self.world,
+            AircraftSpawn {
+                state: st,
+                ty: self.ty,
+                map: MapId(0),
+                goal: self.goal,
+                health: self.health,
+                controller: ControllerSpec::External,
+                id: AircraftId {
+                    group: 0,
+                    index: i as u32,
+                },
+                rng_seed: mix(mix(self.seeds[i], SALT_ENV), ep),
+                surface,
+            },
+        );
+        self.elapsed[i] = 0;
+        self.prev_bank[i] = 0.0;
+        self.dist[i] = st.pos.truncate().distance(self.goal.pos);
+        self.done[i] = false;
+    }
+
+    fn check_start(&self, i: usize, s: [f32; 4]) -> Result<GliderState, EnvError> {
+        let [x, y, z, th] = s;
+        if !(s.iter().all(|v| v.is_finite())
+            && self.grid.contains(x, y)
+            && z > 0.0
+            && z < self.z_max)
+        {
+            return Err(EnvError::Invalid(format!(
+                "starts[{i}] = ({x}, {y}, {z}, {th}): a start must lie on the map \
+                 (0 < x, y < {}) between the ground and the ceiling (0 < z < {})",
+                self.grid.extent, self.z_max
+            )));
+        }
+        Ok(GliderState::new(Vec3::new(x, y, z), th))
+    }
+
+    /// Starts new episodes in the environments of `mask` (all when `None`) and writes every
+    /// environment's observation. With `seed` (one value: environment `i` gets `seed + i`, as
+    /// Gymnasium seeds the copies of a vector environment; or one per environment), the start
+    /// streams of those environments are re-seeded (episode counters back to 0); `starts` (x, y, z, θ per environment, rows of
+    /// unmasked environments ignored) replaces the sampled starts.
+    pub fn reset(
+        &mut self,
+        seed: Option<&[u64]>,
+        starts: Option<&[[f32; 4]]>,
+        mask: Option<&[bool]>,
+        bufs: Buffers,
+    ) -> Result<(), EnvError> {
+        self.check_buffers(&bufs)?;
+        if let Some(m) = mask
+            && m.len() != self.n
+        {
+            return Err(EnvError::Invalid(format!(
+                "reset_mask has {} entries for {} environments",
+                m.len(),
+                self.n
+            )));
+        }
+        if let Some(st) = starts
+            && st.len() != self.n
+        {
+            return Err(EnvError::Invalid(format!(
+                "starts has {} rows for {} environments",
+                st.len(),
+                self.n
+            )));
+        }
+        let chosen = |i: usize| mask.is_none_or(|m| m[i]);
+        let mut explicit = Vec::new();
+        if let Some(st) = starts {
+            for (i, &s) in st.iter().enumerate() {
+                if chosen(i) {
+                    explicit.push((i, self.check_start(i, s)?));
+                }
+            }
+        }
+        if let Some(sd) = seed {
+            if sd.len() != 1 && sd.len() != self.n {
+                return Err(EnvError::Invalid(format!(
+                    "{} seeds for {} environments: give one (environment i gets seed + i) or one each",
+                    sd.len(),
+                    self.n
+                )));
+            }
+            for i in 0..self.n {
+                if chosen(i) {
+                    self.seeds[i] = if sd.len() == 1 {
+                        sd[0].wrapping_add(i as u64)
+                    } else {
+                        sd[i]
+                    };
+                    self.episode[i] = 0;
+                }
+            }
+        }
+        self.ends.clear();
+        let mut ex = explicit.into_iter().peekable();
+        for i in 0..self.n {
+            if !chosen(i) {
+                continue;
+            }
+            let st = match ex.peek() {
+                Some(&(j, st)) if j == i => {
+                    ex.next();
+                    // The stream still advances, so explicit and sampled resets interleave
+                    // deterministically.
+                    self.episode[i] += 1;
+                    st
+                }
+                _ => self.next_start(i),
+            };
+            self.respawn(i, st);
+        }
+        bufs.reward.fill(0.0);
+        bufs.terminated.fill(false);
+        bufs.truncated.fill(false);
+        self.observe(bufs.obs, None);
+        if let Some(img) = bufs.image {
+            self.render(img);
+        }
+        Ok(())
+    }
+
+    fn check_buffers(&self, b: &Buffers) -> Result<(), EnvError> {
+        let n = self.n;
+        let bad = |what: &str, len: usize, want: usize| {
+            EnvError::Invalid(format!("{what} buffer holds {len} values, expected {want}"))
+        };
+        if b.obs.len() != n * OBS_DIM {
+            return Err(bad("observation", b.obs.len(), n * OBS_DIM));
+        }
+        if b.reward.len() != n {
+            return Err(bad("reward", b.reward.len(), n));
+        }
+        if b.terminated.len() != n {
+            return Err(bad("terminated", b.terminated.len(), n));
+        }
+        if b.truncated.len() != n {
+            return Err(bad("truncated", b.truncated.len(), n));
+        }
+        let want = self
+            .camera
+            .as_ref()
+            .map_or(0, |(c, _)| n * c.width as usize * c.height as usize * 3);
+        match (&b.image, want) {
+            (None, 0) => Ok(()),
+            (Some(img), w) if img.len() == w && w > 0 => Ok(()),
+            (Some(img), w) => Err(bad("image", img.len(), w)),
+            (None, w) => Err(bad("image", 0, w)),
+        }
+    }
+
+    /// Advances every environment by one step with `actions` (bank, rad, one per
+    /// environment; clamped to ± the bank limit) and writes the results (see the module
+    /// docs). Actions must be finite.
+    pub fn step(&mut self, actions: &[f32], bufs: Buffers) -> Result<(), EnvError> {
+        self.check_buffers(&bufs)?;
+        if actions.len() != self.n {
+            return Err(EnvError::Invalid(format!(
+                "{} actions for {} environments",
+                actions.len(),
+                self.n
+            )));
+        }
+        if let Some(i) = actions.iter().position(|a| !a.is_finite()) {
+            return Err(EnvError::Invalid(format!(
+                "actions[{i}] is {}: a bank angle must be finite",
+                actions[i]
+            )));
+        }
+        let n = self.n;
+        let Buffers {
+            obs,
+            reward,
+            terminated,
+            truncated,
+            image,
+        } = bufs;
+        reward.fill(0.0);
+        terminated.fill(false);
+        truncated.fill(false);
+        self.ends.clear();
+        // Which environments this step advances.
+        for i in 0..n {
+            self.running[i] = !self.done[i];
+        }
+        for (id, mut input) in self.q_act.iter_mut(&mut self.world) {
+            input.bypass_change_detection().bank = actions[id.index as usize];
+        }
+        self.world.run_schedule(SimSchedule);
+        // Episodes the engine ended.
+        let ended = std::mem::take(&mut self.world.resource_mut::<EndedThisStep>().0);
+        for &e in &ended {
+            let (Some(id), Some(rec)) = (
+                self.world.get::<AircraftId>(e),
+                self.world.get::<OutcomeRecord>(e),
+            ) else {
+                continue;
+            };
+            let i = id.index as usize;
+            self.elapsed[i] += 1;
+            self.ends.push(EpisodeEnd {
+                env: i,
+                outcome: rec.outcome,
+                success: rec.success(),
+                distance_to_goal: rec.distance_to_goal,
+                steps: self.elapsed[i],
+            });
+            self.done[i] = true;
+        }
+        self.world.resource_mut::<EndedThisStep>().0 = ended;
+        // The step limit, per episode.
+        for i in 0..n {
+            if !self.running[i] || self.done[i] {
+                continue;
+            }
+            self.elapsed[i] += 1;
+            if self.elapsed[i] >= self.max_steps {
+                let e = self.entities[i];
+                let p = Vec3::new(
+                    self.world.get::<PosX>(e).map_or(0.0, |v| v.0),
+                    self.world.get::<PosY>(e).map_or(0.0, |v| v.0),
+                    self.world.get::<PosZ>(e).map_or(0.0, |v| v.0),
+                );
+                let d = p.truncate().distance(self.goal.pos);
+                self.world
+                    .entity_mut(e)
+                    .remove::<Active>()
+                    .insert(OutcomeRecord {
+                        outcome: Outcome::TimedOut,
+                        steps: self.elapsed[i],
+                        stop: p,
+                        distance_to_goal: d,
+                        in_target_field: false,
+                        reward: 0.0,
+                    });
+                let mut status = self.world.resource_mut::<SimStatus>();
+                status.active = status.active.saturating_sub(1);
+                status.ended += 1;
+                self.ends.push(EpisodeEnd {
+                    env: i,
+                    outcome: Outcome::TimedOut,
+                    success: false,
+                    distance_to_goal: d,
+                    steps: self.elapsed[i],
+                });
+                self.done[i] = true;
+            }
+        }
+        // Observations of every aircraft as it stands (the final state of those that ended).
+        self.observe(obs, Some(actions));
+        // Rewards and flags of the environments that advanced.
+        let ends = std::mem::take(&mut self.ends);
+        for i in 0..n {
+            if !self.running[i] {
+                continue;
+            }
+            if let Reward::Shaped { scale_m } = self.opts.reward {
+                let d = Vec2::new(obs[i * OBS_DIM], obs[i * OBS_DIM + 1]).distance(self.goal.pos);
+                reward[i] += ((self.dist[i] - d) / scale_m) as f64;
+                self.dist[i] = d;
+            }
+        }
+        for end in &ends {
+            let i = end.env;
+            let landed = end.outcome == Outcome::Landed;
+            reward[i] += match self.opts.reward {
+                Reward::Sparse | Reward::Shaped { .. } => landed as u8 as f64,
+                Reward::Success => end.success as u8 as f64,
+            };
+            terminated[i] = end.outcome != Outcome::TimedOut;
+            truncated[i] = end.outcome == Outcome::TimedOut;
+        }
+        self.ends = ends;
+        // Auto-reset.
+        match self.opts.autoreset {
+            AutoReset::NextStep => {
+                // Environments that were done before this step start again now; the ones that
+                // ended in it restart in the next.
+                for i in 0..n {
+                    if !self.running[i] {
+                        let st = self.next_start(i);
+                        self.respawn(i, st);
+                        self.write_one(i, obs);
+                    }
+                }
+            }
+            AutoReset::SameStep => {
+                for k in 0..self.ends.len() {
+                    let i = self.ends[k].env;
+                    let row = i * OBS_DIM..(i + 1) * OBS_DIM;
+                    self.final_obs[row.clone()].copy_from_slice(&obs[row]);
+                    if let Some(len) = self.image_len() {
+                        let mut frame = std::mem::take(&mut self.final_image);
+                        self.render_one(i, &mut frame[i * len..(i + 1) * len]);
+                        self.final_image = frame;
+                    }
+                    let st = self.next_start(i);
+                    self.respawn(i, st);
+                    self.write_one(i, obs);
+                }
+            }
+            AutoReset::Disabled => {}
+        }
+        if let Some(img) = image {
+            self.render(img);
+        }
+        Ok(())
+    }
+
+    /// Writes environment `i`'s observation from its aircraft.
+    fn write_one(&self, i: usize, obs: &mut [f32]) {
+        let e = self.entities[i];
+        let w = &self.world;
+        let v = |c: Option<f32>| c.unwrap_or(0.0);
+        write_obs(
+            &mut obs[i * OBS_DIM..(i + 1) * OBS_DIM],
+            [
+                v(w.get::<PosX>(e).map(|c| c.0)),
+                v(w.get::<PosY>(e).map(|c| c.0)),
+                v(w.get::<PosZ>(e).map(|c| c.0)),
+                v(w.get::<DirX>(e).map(|c| c.0)),
+                v(w.get::<DirY>(e).map(|c| c.0)),
+            ],
+            self.goal.pos,
+            self.prev_bank[i],
+        );
+    }
+
+    /// Writes every environment's observation; after a step (`actions`), the running
+    /// environments' previous bank becomes the bank applied in it.
+    fn observe(&mut self, obs: &mut [f32], actions: Option<&[f32]>) {
+        for (id, x, y, z, dx, dy, phase) in self.q_obs.iter(&self.world) {
+            let i = id.index as usize;
+            if let Some(a) = actions
+                && self.running[i]
+            {
+                self.prev_bank[i] = applied_bank(a[i], &self.params, *phase);
+            }
+            write_obs(
+                &mut obs[i * OBS_DIM..(i + 1) * OBS_DIM],
+                [x.0, y.0, z.0, dx.0, dy.0],
+                self.goal.pos,
+                self.prev_bank[i],
+            );
+        }
+    }
+
+    fn image_len(&self) -> Option<usize> {
+        self.camera
+            .as_ref()
+            .map(|(c, _)| c.width as usize * c.height as usize * 3)
+    }
+
+    /// Renders every environment's camera frame into `img`.
+    fn render(&mut self, img: &mut [u8]) {
+        let Some(len) = self.image_len() else {
+            return;
+        };
+        for i in 0..self.n {
+            self.render_one(i, &mut img[i * len..(i + 1) * len]);
+        }
+    }
+
+    /// Renders environment `i`'s camera frame into `out`.
+    fn render_one(&mut self, i: usize, out: &mut [u8]) {
+        let Some((cam, base)) = &self.camera else {
+            return;
+        };
+        let e = self.entities[i];
+        let (Some(x), Some(y), Some(z)) = (
+            self.world.get::<PosX>(e),
+            self.world.get::<PosY>(e),
+            self.world.get::<PosZ>(e),
+        ) else {
+            return;
+        };
+        let crops = self
+            .world
+            .get::<DestroyedCrops>(e)
+            .map_or(&[][..], |c| &c.0[..]);
+        render_frame(
+            base,
+            &self.grid,
+            Vec2::new(x.0, y.0),
+            z.0,
+            cam.fov_deg,
+            cam.width,
+            cam.height,
+            crops,
+            &mut self.scratch,
+        );
+        out.copy_from_slice(&self.scratch);
+    }
+}
+
+#[inline]
+fn write_obs(row: &mut [f32], s: [f32; 5], goal: Vec2, prev: f32) {
+    let [x, y, z, cx, sy] = s;
+    row.copy_from_slice(&[
+        x,
+        y,
+        z,
+        atan2(sy, cx),
+        goal.x - x,
+        goal.y - y,
+        sy.clamp(-1.0, 1.0),
+        cx.clamp(-1.0, 1.0),
+        prev,
+    ]);
+}
+
+/// atan2(y, x) without libm: a degree-15 odd polynomial for atan on [0, 1] (coefficients
+/// fitted to minimise the largest error), then the octant. Within 5e-7 rad of libm's (two
+/// f32 rounding steps at π); a third of the observation pass's time went to libm's
+/// atan2 before.
+#[inline(always)]
+pub fn atan2(y: f32, x: f32) -> f32 {
+    use std::f32::consts::{FRAC_PI_2, PI};
+    const C: [f32; 8] = [
+        0.999_999_34,
+        -0.333_298_6,
+        0.199_465_65,
+        -0.139_086_28,
+        0.096_421_93,
+        -0.055_912_26,
+        0.021_862_91,
+        -0.004_054_55,
+    ];
+    let (ax, ay) = (x.abs(), y.abs());
+    let swap = ay > ax;
+    let num = if swap { ax } else { ay };
+    let den = if swap { ay } else { ax };
+    let t = num / den.max(f32::MIN_POSITIVE);
+    let t2 = t * t;
+    let mut p = C[7];
+    for &c in C[..7].iter().rev() {
+        p = p * t2 + c;
+    }
+    let r = t * p;
+    let r = if swap { FRAC_PI_2 - r } else { r };
+    let r = if x.is_sign_negative() { PI - r } else { r };
+    r.copysign(y)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::atan2;
+
+    #[test]
+    fn atan2_matches_libm_to_f32_rounding() {
+        let mut worst = 0f32;
+        for i in 0..20_000 {
+            let a = i as f32 * (std::f32::consts::TAU / 20_000.0) - std::f32::consts::PI;
+            for r in [1e-3f32, 0.5, 1.0, 7.0] {
+                let (y, x) = (r * a.sin(), r * a.cos());
+                worst = worst.max((atan2(y, x) - y.atan2(x)).abs());
+            }
+        }
+        assert!(worst < 5e-7, "largest error {worst} rad");
+        for (y, x) in [
+            (0.0f32, 1.0f32),
+            (0.0, -1.0),
+            (-0.0, -1.0),
+            (1.0, 0.0),
+            (-1.0, 0.0),
+        ] {
+            assert!((atan2(y, x) - y.atan2(x)).abs() < 5e-7, "atan2({y}, {x})");
+        }
+        assert_eq!(atan2(0.0, 0.0), 0.0);
+    }
+}
