@@ -21,7 +21,8 @@
 //! * **Termination and truncation**: landing and crashing end an episode as *terminated*, and
 //!   so does leaving f_constr (off the map or above the ceiling), a failure state of the task.
 //!   Reaching the scenario's `limits.max_steps` (counted per episode, not on the world clock)
-//!   *truncates* it.
+//!   *truncates* it (also when the episode terminates in that very step, as Gymnasium's
+//!   `TimeLimit` does).
 //! * **Auto-reset** ([`AutoReset`]) as in Gymnasium 1.x: with `NextStep` (Gymnasium's
 //!   default), the step after an episode ended resets that environment (its action is
 //!   ignored; reward 0, flags false, the observation is the new start). With `SameStep`, the
@@ -519,12 +520,13 @@ impl VecEnv {
 
     /// Starts new episodes in the environments of `mask` (all when `None`) and writes every
     /// environment's observation. With `seed` (one value: environment `i` gets `seed + i`, as
-    /// Gymnasium seeds the copies of a vector environment; or one per environment), the start
-    /// streams of those environments are re-seeded (episode counters back to 0); `starts` (x, y, z, θ per environment, rows of
+    /// Gymnasium seeds the copies of a vector environment; or one per environment, `None`
+    /// keeping that environment's stream), the start streams of those environments are
+    /// re-seeded (episode counters back to 0); `starts` (x, y, z, θ per environment, rows of
     /// unmasked environments ignored) replaces the sampled starts.
     pub fn reset(
         &mut self,
-        seed: Option<&[u64]>,
+        seed: Option<&[Option<u64>]>,
         starts: Option<&[[f32; 4]]>,
         mask: Option<&[bool]>,
         bufs: Buffers,
@@ -566,12 +568,15 @@ impl VecEnv {
                 )));
             }
             for i in 0..self.n {
-                if chosen(i) {
-                    self.seeds[i] = if sd.len() == 1 {
-                        sd[0].wrapping_add(i as u64)
-                    } else {
-                        sd[i]
-                    };
+                let s = if sd.len() == 1 {
+                    sd[0].map(|s| s.wrapping_add(i as u64))
+                } else {
+                    sd[i]
+                };
+                if chosen(i)
+                    && let Some(s) = s
+                {
+                    self.seeds[i] = s;
                     self.episode[i] = 0;
                 }
             }
@@ -635,7 +640,7 @@ impl VecEnv {
 
     /// Advances every environment by one step with `actions` (bank, rad, one per
     /// environment; clamped to ± the bank limit) and writes the results (see the module
-    /// docs). Actions must be finite.
+    /// docs). The actions it applies must be finite.
     pub fn step(&mut self, actions: &[f32], bufs: Buffers) -> Result<(), EnvError> {
         self.check_buffers(&bufs)?;
         if actions.len() != self.n {
@@ -645,7 +650,9 @@ impl VecEnv {
                 self.n
             )));
         }
-        if let Some(i) = actions.iter().position(|a| !a.is_finite()) {
+        // Only the actions this step applies must be finite (environments being reset or
+        // waiting for a reset ignore theirs, as Gymnasium's do).
+        if let Some(i) = (0..self.n).find(|&i| !self.done[i] && !actions[i].is_finite()) {
             return Err(EnvError::Invalid(format!(
                 "actions[{i}] is {}: a bank angle must be finite",
                 actions[i]
@@ -752,7 +759,9 @@ impl VecEnv {
                 Reward::Success => end.success as u8 as f64,
             };
             terminated[i] = end.outcome != Outcome::TimedOut;
-            truncated[i] = end.outcome == Outcome::TimedOut;
+            // As Gymnasium's TimeLimit: an episode that also reaches the limit in its last
+            // step is truncated as well.
+            truncated[i] = end.outcome == Outcome::TimedOut || end.steps >= self.max_steps;
         }
         self.ends = ends;
         // Auto-reset.

@@ -116,7 +116,7 @@ fn next_step_autoreset_and_the_per_episode_step_limit() {
     let n = 3;
     let mut env = VecEnv::new(&s, n, 9, opts(AutoReset::NextStep, Some(5))).expect("env");
     let mut out = Out::new(n);
-    env.reset(Some(&[9]), None, None, out.bufs())
+    env.reset(Some(&[Some(9)]), None, None, out.bufs())
         .expect("reset");
     let first = out.obs.clone();
     let a = vec![0.0f32; n];
@@ -137,7 +137,7 @@ fn next_step_autoreset_and_the_per_episode_step_limit() {
     assert_ne!(out.obs, first);
     let after_reset = out.obs.clone();
     // A seeded reset replays episode 0, then the stream goes on to episode 1 again.
-    env.reset(Some(&[9]), None, None, out.bufs())
+    env.reset(Some(&[Some(9)]), None, None, out.bufs())
         .expect("reset");
     assert_eq!(out.obs, first);
     for _ in 0..6 {

@@ -84,6 +84,8 @@ def _options(options: dict[str, Any] | None) -> tuple[Any, Any]:
     mask = options.get("reset_mask")
     if mask is not None:
         mask = [bool(v) for v in np.asarray(mask).reshape(-1)]
+        if not any(mask):
+            raise ValueError("reset_mask selects no environment")
     return starts, mask
 
 
@@ -152,6 +154,9 @@ class VectorEnv(gymnasium.vector.VectorEnv):
         """Resets the environments (those of ``options["reset_mask"]``); returns (obs, info)."""
         super().reset(seed=seed if isinstance(seed, int) or seed is None else None)
         starts, mask = _options(options)
+        if starts is not None and len(starts) == 1 and self.num_envs > 1:
+            # One start for every environment, as SyncVectorEnv passes options to each.
+            starts = np.repeat(starts, self.num_envs, axis=0)
         return self._core.reset(seed, starts, mask)
 
     def step(self, actions):

@@ -34,6 +34,8 @@ fn value_error(e: impl std::fmt::Display) -> PyErr {
 pub struct Core {
     env: VecEnv,
     arrays: Arrays,
+    /// The actions of the step being taken (copied from the caller's array).
+    actions: Vec<f32>,
     copy: bool,
 }
 
@@ -164,21 +166,20 @@ impl Core {
         Ok(d)
     }
 
-    fn do_step(&mut self, py: Python<'_>, actions: &[f32]) -> PyResult<()> {
+    /// Steps with the actions in `self.actions`.
+    fn do_step(&mut self, py: Python<'_>) -> PyResult<()> {
         // SAFETY: see `slices`.
         let bufs = unsafe { slices(py, &self.arrays) };
-        self.env.step(actions, bufs).map_err(value_error)
+        self.env.step(&self.actions, bufs).map_err(value_error)
     }
 }
 
-/// Reads the actions of a step: a C-contiguous float32 array of `n` values (any shape, e.g.
-/// `(n,)` or `(n, 1)`). Anything else is a `TypeError`, which the Python side answers by
-/// converting once and calling again.
-fn with_actions<R>(
-    a: &Bound<'_, PyAny>,
-    n: usize,
-    f: impl FnOnce(&[f32]) -> PyResult<R>,
-) -> PyResult<R> {
+/// Copies the actions of a step into `out`: a C-contiguous float32 array of `n` values (any
+/// shape, e.g. `(n,)` or `(n, 1)`). Anything else is a `TypeError`, which the Python side
+/// answers by converting once and calling again. The copy (n floats) means the array may even
+/// be a view of the engine's own output buffers (`copy=False`): nothing the step writes can
+/// alias what it reads.
+fn read_actions(a: &Bound<'_, PyAny>, n: usize, out: &mut Vec<f32>) -> PyResult<()> {
     let arr = a
         .cast::<PyArrayDyn<f32>>()
         .map_err(|_| PyTypeError::new_err("actions must be a float32 numpy array"))?;
@@ -193,7 +194,9 @@ fn with_actions<R>(
             arr.shape()
         )));
     }
-    f(s)
+    out.clear();
+    out.extend_from_slice(s);
+    Ok(())
 }
 
 #[pymethods]
@@ -245,6 +248,7 @@ impl Core {
                 truncated: PyArray1::<bool>::zeros(py, n, false).unbind(),
                 image,
             },
+            actions: Vec::with_capacity(n),
             copy,
             env,
         };
@@ -330,13 +334,15 @@ impl Core {
         starts: Option<PyReadonlyArray2<'py, f32>>,
         mask: Option<Vec<bool>>,
     ) -> PyResult<Bound<'py, PyTuple>> {
-        let seeds: Option<Vec<u64>> = match seed {
+        let seeds: Option<Vec<Option<u64>>> = match seed {
             None => None,
             Some(s) if s.is_none() => None,
             Some(s) => Some(match s.extract::<u64>() {
-                Ok(v) => vec![v],
-                Err(_) => s.extract::<Vec<u64>>().map_err(|_| {
-                    PyTypeError::new_err("seed must be a non-negative int or a list of them")
+                Ok(v) => vec![Some(v)],
+                Err(_) => s.extract::<Vec<Option<u64>>>().map_err(|_| {
+                    PyTypeError::new_err(
+                        "seed must be a non-negative int or a list of them (None: keep the stream)",
+                    )
                 })?,
             }),
         };
@@ -375,7 +381,8 @@ impl Core {
         actions: &Bound<'py, PyAny>,
     ) -> PyResult<Bound<'py, PyTuple>> {
         let n = self.env.num_envs();
-        with_actions(actions, n, |a| self.do_step(py, a))?;
+        read_actions(actions, n, &mut self.actions)?;
+        self.do_step(py)?;
         let obs = self.observation(py)?;
         let copy = |a: Bound<'py, PyAny>| a.call_method0("copy");
         let reward = copy(self.arrays.reward.bind(py).clone().into_any())?;
@@ -393,7 +400,8 @@ impl Core {
         py: Python<'py>,
         action: &Bound<'py, PyAny>,
     ) -> PyResult<Bound<'py, PyTuple>> {
-        with_actions(action, 1, |a| self.do_step(py, a))?;
+        read_actions(action, 1, &mut self.actions)?;
+        self.do_step(py)?;
         let obs = self.observation(py)?;
         let obs = match &self.arrays.image {
             None => obs.get_item(0)?,
@@ -431,10 +439,10 @@ impl Core {
         steps: usize,
     ) -> PyResult<f64> {
         let n = self.env.num_envs();
-        let a: Vec<f32> = with_actions(actions, n, |a| Ok(a.to_vec()))?;
+        read_actions(actions, n, &mut self.actions)?;
         let t = std::time::Instant::now();
         for _ in 0..steps {
-            self.do_step(py, &a)?;
+            self.do_step(py)?;
         }
         Ok(t.elapsed().as_secs_f64())
     }

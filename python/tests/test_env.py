@@ -82,12 +82,24 @@ def test_episode_ends_with_an_outcome_and_the_sparse_reward():
     assert total == (1.0 if info["outcome"] == "landed" else 0.0)
 
 
-def test_step_limit_truncates():
-    env = gymnasium.make(deadstick.ENV_ID, max_episode_steps=5)
-    env.reset(seed=0)
-    flags = [env.step(np.array([0.0], np.float32))[2:4] for _ in range(5)]
-    assert flags[:4] == [(False, False)] * 4
-    assert flags[4] == (False, True)
+def fly(env, seed):
+    """One episode at a steady 0.2 rad bank; returns (steps, last terminated, last truncated)."""
+    env.reset(seed=seed)
+    steps, term, trunc = 0, False, False
+    while not (term or trunc):
+        _, _, term, trunc, _ = env.step(np.array([0.2], np.float32))
+        steps += 1
+    return steps, term, trunc
+
+
+def test_the_engines_step_limit_truncates():
+    # The engine's own limit (not Gymnasium's TimeLimit wrapper, which `make` would add).
+    env = deadstick.ForcedLandingEnv(max_episode_steps=5)
+    assert fly(env, 0) == (5, False, True)
+    # An episode that ends in the very step of the limit is truncated too, as TimeLimit does.
+    steps, term, trunc = fly(deadstick.ForcedLandingEnv(), 0)
+    assert term and not trunc
+    assert fly(deadstick.ForcedLandingEnv(max_episode_steps=steps), 0) == (steps, True, True)
 
 
 def test_shaped_reward_telescopes_to_distance_gained():
@@ -122,6 +134,30 @@ def test_bad_input_is_refused_with_a_message():
     # Lists and float64 arrays are converted.
     env.step([0.1, 0.0, -0.1])
     env.step(np.zeros((3, 1)))
+
+
+def test_engine_buffers_passed_back_as_actions_do_not_alias():
+    # With copy=False the caller holds the engine's own buffers; feeding a view of them back
+    # as actions must behave as a copy would.
+    env = deadstick.VectorEnv(num_envs=2, copy=False)
+    obs, _ = env.reset(seed=0)
+    obs[0, 0], obs[0, 1] = 0.1, -0.1
+    out, *_ = env.step(obs.reshape(-1)[:2])
+    ref = deadstick.VectorEnv(num_envs=2)
+    ref.reset(seed=0)
+    want, *_ = ref.step(np.array([0.1, -0.1], np.float32))
+    assert np.array_equal(out, want)
+    assert np.allclose(out[:, 8], [0.1, -0.1])
+
+
+def test_actions_of_environments_being_reset_are_ignored():
+    env = deadstick.VectorEnv(num_envs=2, max_episode_steps=2)
+    env.reset(seed=0)
+    for _ in range(2):
+        env.step(np.zeros(2, np.float32))
+    # Both are reset in this step (next-step mode): their NaN actions are not used.
+    obs, rew, term, trunc, _ = env.step(np.full(2, np.nan, np.float32))
+    assert not (term | trunc).any() and np.isfinite(obs).all()
 
 
 # --- the vector environment -----------------------------------------------------------------
@@ -190,6 +226,13 @@ def test_vector_seeded_reset_is_deterministic_and_per_env():
         assert np.array_equal(s, a[i])
     c, _ = env.reset(seed=[7, 8, 9, 10, 11])
     assert np.array_equal(a, c)
+    # None keeps an environment's stream going; one start row goes to every environment.
+    d, _ = env.reset(seed=[7, None, 9, None, 11])
+    assert np.array_equal(d[[0, 2, 4]], a[[0, 2, 4]]) and not np.array_equal(d[1], a[1])
+    e, _ = env.reset(options={"start": [2000.0, 2000.0, 800.0, 0.5]})
+    assert np.allclose(e[:, :3], [2000.0, 2000.0, 800.0]) and np.allclose(e[:, 3], 0.5)
+    with pytest.raises(ValueError, match="selects no environment"):
+        env.reset(options={"reset_mask": np.zeros(5, bool)})
 
 
 def test_disabled_autoreset_waits_for_a_masked_reset():
