@@ -532,30 +532,29 @@ impl VecEnv {
         bufs: Buffers,
     ) -> Result<(), EnvError> {
         self.check_buffers(&bufs)?;
-        if let Some(m) = mask
-            && m.len() != self.n
-        {
-            return Err(EnvError::Invalid(format!(
-                "reset_mask has {} entries for {} environments",
-                m.len(),
-                self.n
-            )));
+        let rows = |what: &str, unit: &str, len: usize| {
+            if len == self.n {
+                Ok(())
+            } else {
+                Err(EnvError::Invalid(format!(
+                    "{what} has {len} {unit} for {} environments",
+                    self.n
+                )))
+            }
+        };
+        if let Some(m) = mask {
+            rows("reset_mask", "entries", m.len())?;
         }
-        if let Some(st) = starts
-            && st.len() != self.n
-        {
-            return Err(EnvError::Invalid(format!(
-                "starts has {} rows for {} environments",
-                st.len(),
-                self.n
-            )));
+        if let Some(st) = starts {
+            rows("starts", "rows", st.len())?;
         }
         let chosen = |i: usize| mask.is_none_or(|m| m[i]);
-        let mut explicit = Vec::new();
+        // The given start of each chosen environment (all checked before anything changes).
+        let mut explicit: Vec<Option<GliderState>> = vec![None; self.n];
         if let Some(st) = starts {
             for (i, &s) in st.iter().enumerate() {
                 if chosen(i) {
-                    explicit.push((i, self.check_start(i, s)?));
+                    explicit[i] = Some(self.check_start(i, s)?);
                 }
             }
         }
@@ -582,22 +581,11 @@ impl VecEnv {
             }
         }
         self.ends.clear();
-        let mut ex = explicit.into_iter().peekable();
-        for i in 0..self.n {
-            if !chosen(i) {
-                continue;
-            }
-            let st = match ex.peek() {
-                Some(&(j, st)) if j == i => {
-                    ex.next();
-                    // The stream still advances, so explicit and sampled resets interleave
-                    // deterministically.
-                    self.episode[i] += 1;
-                    st
-                }
-                _ => self.next_start(i),
-            };
-            self.respawn(i, st);
+        for i in (0..self.n).filter(|&i| chosen(i)) {
+            // A given start still advances the stream, so explicit and sampled resets
+            // interleave deterministically.
+            let sampled = self.next_start(i);
+            self.respawn(i, explicit[i].unwrap_or(sampled));
         }
         bufs.reward.fill(0.0);
         bufs.terminated.fill(false);
@@ -626,10 +614,7 @@ impl VecEnv {
         if b.truncated.len() != n {
             return Err(bad("truncated", b.truncated.len(), n));
         }
-        let want = self
-            .camera
-            .as_ref()
-            .map_or(0, |(c, _)| n * c.width as usize * c.height as usize * 3);
+        let want = n * self.image_len().unwrap_or(0);
         match (&b.image, want) {
             (None, 0) => Ok(()),
             (Some(img), w) if img.len() == w && w > 0 => Ok(()),
@@ -740,18 +725,14 @@ impl VecEnv {
         // Observations of every aircraft as it stands (the final state of those that ended).
         self.observe(obs, Some(actions));
         // Rewards and flags of the environments that advanced.
-        let ends = std::mem::take(&mut self.ends);
-        for i in 0..n {
-            if !self.running[i] {
-                continue;
-            }
-            if let Reward::Shaped { scale_m } = self.opts.reward {
+        if let Reward::Shaped { scale_m } = self.opts.reward {
+            for i in (0..n).filter(|&i| self.running[i]) {
                 let d = Vec2::new(obs[i * OBS_DIM], obs[i * OBS_DIM + 1]).distance(self.goal.pos);
                 reward[i] += ((self.dist[i] - d) / scale_m) as f64;
                 self.dist[i] = d;
             }
         }
-        for end in &ends {
+        for end in &self.ends {
             let i = end.env;
             let landed = end.outcome == Outcome::Landed;
             reward[i] += match self.opts.reward {
@@ -760,10 +741,9 @@ impl VecEnv {
             };
             terminated[i] = end.outcome != Outcome::TimedOut;
             // As Gymnasium's TimeLimit: an episode that also reaches the limit in its last
-            // step is truncated as well.
-            truncated[i] = end.outcome == Outcome::TimedOut || end.steps >= self.max_steps;
+            // step is truncated as well (the engine's own clock limit is off here).
+            truncated[i] = end.steps >= self.max_steps;
         }
-        self.ends = ends;
         // Auto-reset.
         match self.opts.autoreset {
             AutoReset::NextStep => {

@@ -37,22 +37,6 @@ ENV_ID = "deadstick/ForcedLanding-v0"
 # The observation entries, in order (the engine's `dataset::OBS_LAYOUT`).
 OBS_LAYOUT: tuple[str, ...] = tuple(_core.OBS_LAYOUT)
 
-_MODES = {
-    AutoresetMode.NEXT_STEP: "next_step",
-    AutoresetMode.SAME_STEP: "same_step",
-    AutoresetMode.DISABLED: "disabled",
-}
-
-
-def _mode(m: AutoresetMode | str) -> AutoresetMode:
-    if isinstance(m, AutoresetMode):
-        return m
-    for mode, name in _MODES.items():
-        if str(m).lower() in (name, mode.value.lower()):
-            return mode
-    raise ValueError(f"autoreset_mode {m!r}: expected one of {[n for n in _MODES.values()]}")
-
-
 def _spaces(core: _core.Core) -> tuple[spaces.Space, spaces.Box]:
     lo, hi = core.obs_bounds
     state = spaces.Box(np.array(lo, np.float32), np.array(hi, np.float32), dtype=np.float32)
@@ -127,13 +111,14 @@ class VectorEnv(gymnasium.vector.VectorEnv):
         copy: bool = True,
         render_mode: str | None = None,
     ):
-        mode = _mode(autoreset_mode)
+        if isinstance(autoreset_mode, AutoresetMode):
+            autoreset_mode = autoreset_mode.value
         self._core = _core.Core(
             _path(scenario),
             num_envs,
             seed,
             group,
-            _MODES[mode],
+            str(autoreset_mode),
             reward,
             max_episode_steps,
             camera,
@@ -141,7 +126,9 @@ class VectorEnv(gymnasium.vector.VectorEnv):
             copy,
         )
         self.num_envs = num_envs
-        self.metadata = {"autoreset_mode": mode, "render_modes": []}
+        # The engine parsed the mode; its name is Gymnasium's enum value.
+        self.metadata = {"autoreset_mode": AutoresetMode(self._core.autoreset_mode),
+                         "render_modes": []}
         self.render_mode = render_mode
         self.single_observation_space, self.single_action_space = _spaces(self._core)
         self.observation_space = batch_space(self.single_observation_space, num_envs)

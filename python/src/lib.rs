@@ -10,7 +10,6 @@
 //! `gymnasium.Env` classes.
 
 use deadstick::dataset::{OBS_DIM, OBS_LAYOUT};
-use deadstick::episode::Outcome;
 use deadstick::scenario::Scenario;
 use deadstick::vecenv::{AutoReset, Buffers, EnvOptions, EpisodeEnd, Reward, VecEnv};
 use numpy::{
@@ -68,10 +67,6 @@ unsafe fn slices<'py>(py: Python<'py>, c: &'py Arrays) -> Buffers<'py> {
     }
 }
 
-fn label(o: Outcome) -> &'static str {
-    o.label()
-}
-
 impl Core {
     /// The observation to hand out: the arrays themselves or copies, a dict with an image.
     fn observation<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyAny>> {
@@ -113,7 +108,7 @@ impl Core {
             success[e.env] = e.success;
             dist[e.env] = e.distance_to_goal as f64;
             steps[e.env] = e.steps as i64;
-            outcome[e.env] = pyo3::types::PyString::new(py, label(e.outcome))
+            outcome[e.env] = pyo3::types::PyString::new(py, e.outcome.label())
                 .into_any()
                 .unbind();
         }
@@ -300,12 +295,6 @@ impl Core {
             .map(|(w, h)| (h as usize, w as usize, 3))
     }
 
-    /// Names of the observation entries.
-    #[getter]
-    fn obs_layout(&self) -> Vec<&'static str> {
-        OBS_LAYOUT.to_vec()
-    }
-
     /// Lower and upper bounds of the observation entries.
     #[getter]
     fn obs_bounds(&self) -> (Vec<f32>, Vec<f32>) {
@@ -421,7 +410,7 @@ impl Core {
         } = unsafe { slices(py, &self.arrays) };
         let info = PyDict::new(py);
         if let Some(e) = self.env.ends().first() {
-            info.set_item("outcome", label(e.outcome))?;
+            info.set_item("outcome", e.outcome.label())?;
             info.set_item("success", e.success)?;
             info.set_item("distance_to_goal", e.distance_to_goal as f64)?;
             info.set_item("episode_steps", e.steps as i64)?;
