@@ -36,6 +36,9 @@ fn main() {
     let in_field = runs.iter().filter(|r| r.2).count();
     let threads = rayon::current_num_threads();
     let n_par = 4 * threads as u32;
+    // Each thread plans in its own reused workspace (as in `engine dataset`): warm them all
+    // up, so the timing is the steady state rather than the first touch of their memory.
+    rayon::broadcast(|ctx| one(300 + ctx.index() as u32));
     let t = Instant::now();
     let par: Vec<(f64, u64, bool)> = (0..n_par).into_par_iter().map(|i| one(200 + i)).collect();
     let wall = t.elapsed().as_secs_f64();

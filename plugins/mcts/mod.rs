@@ -25,6 +25,8 @@
 //! again from its current state every that many steps.
 
 pub mod dataset;
+mod rollout;
+mod tree;
 
 use crate::aircraft::dynamics::{clamp_bank, fly};
 use crate::aircraft::{Active, AircraftRng, KinematicsQuery, glider_state};
@@ -32,6 +34,8 @@ use crate::prelude::*;
 use crate::scenario::MctsConfig;
 use rand::{Rng, RngExt};
 use rand_distr::{Distribution, StandardNormal};
+use rollout::{Batch, Kernel};
+use tree::{PrefixSums, Vertex};
 
 /// Cost added when the straight-glide touchdown or stop lies outside the target field, m.
 pub const OFF_FIELD_PENALTY_M: f32 = 300.0;
@@ -163,6 +167,33 @@ pub fn field_radius(p: &PlanProblem) -> f32 {
     r2.sqrt() + g.tile_m * std::f32::consts::FRAC_1_SQRT_2
 }
 
+/// Where the straight glide from a state ends: the distances from the goal to the stopping
+/// point and to the touchdown, and the two points. The one formula for the scalar and the
+/// lockstep roll-outs, so both round alike.
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn glide_stop(
+    prm: &GlideParams,
+    goal: Vec2,
+    x: f32,
+    y: f32,
+    z: f32,
+    cx: f32,
+    sy: f32,
+) -> (f32, f32, Vec2, Vec2) {
+    let ground_speed = prm.airspeed + prm.wind.x * cx + prm.wind.y * sy;
+    let glide = z.max(0.0) * ground_speed / prm.sink_rate;
+    let dir = Vec2::new(cx, sy);
+    let touchdown = Vec2::new(x, y) + dir * glide;
+    let stop = touchdown + dir * (ground_speed * ground_speed / (2.0 * prm.roll_decel));
+    (
+        stop.distance(goal),
+        touchdown.distance(goal),
+        touchdown,
+        stop,
+    )
+}
+
 /// [`state_cost`] that skips the field look-ups for points farther than `radius` from the goal
 /// (they cannot be in the field), with the same result.
 #[inline(always)]
@@ -175,80 +206,10 @@ fn state_cost_within(
     cx: f32,
     sy: f32,
 ) -> (f32, Vec2, bool) {
-    let prm = p.params;
-    let ground_speed = prm.airspeed + prm.wind.x * cx + prm.wind.y * sy;
-    let glide = z.max(0.0) * ground_speed / prm.sink_rate;
-    let dir = Vec2::new(cx, sy);
-    let touchdown = Vec2::new(x, y) + dir * glide;
-    let stop = touchdown + dir * (ground_speed * ground_speed / (2.0 * prm.roll_decel));
-    let d = stop.distance(p.goal);
-    let ok = d <= radius
-        && touchdown.distance(p.goal) <= radius
-        && in_field(p, stop)
-        && in_field(p, touchdown);
+    let (d, d_touchdown, touchdown, stop) = glide_stop(p.params, p.goal, x, y, z, cx, sy);
+    let ok = d <= radius && d_touchdown <= radius && in_field(p, stop) && in_field(p, touchdown);
     let cost = d + if ok { 0.0 } else { OFF_FIELD_PENALTY_M };
     (cost, stop, ok)
-}
-
-/// One tree vertex: 32 bytes, so fetching a drawn vertex touches one cache line.
-#[derive(Clone, Copy, Debug)]
-#[repr(C, align(32))]
-struct Vertex {
-    x: f32,
-    y: f32,
-    z: f32,
-    cx: f32,
-    sy: f32,
-    bank: f32,
-    cost: f32,
-    parent: u32,
-}
-
-/// Append-only prefix sums of vertex weights with a coarse index (the sum at the end of every
-/// block of [`BLOCK`] vertices), so a draw is a search of the small coarse array and then of
-/// one block instead of a binary search over the whole tree.
-struct PrefixSums {
-    fine: Vec<f64>,
-    coarse: Vec<f64>,
-}
-
-const BLOCK: usize = 32;
-
-impl PrefixSums {
-    fn with_capacity(n: usize) -> Self {
-        PrefixSums {
-            fine: Vec::with_capacity(n),
-            coarse: Vec::with_capacity(n / BLOCK + 1),
-        }
-    }
-
-    #[inline]
-    fn push(&mut self, w: f64) {
-        let total = self.total() + w;
-        self.fine.push(total);
-        if self.fine.len().is_multiple_of(BLOCK) {
-            self.coarse.push(total);
-        }
-    }
-
-    #[inline]
-    fn total(&self) -> f64 {
-        self.fine.last().copied().unwrap_or(0.0)
-    }
-
-    /// The block whose weight interval holds `u` (0 ≤ u < total).
-    #[inline]
-    fn block(&self, u: f64) -> usize {
-        self.coarse.partition_point(|&c| c <= u)
-    }
-
-    /// The vertex of block `b` whose weight interval holds `u`.
-    #[inline]
-    fn in_block(&self, b: usize, u: f64) -> usize {
-        let lo = b * BLOCK;
-        let hi = (lo + BLOCK).min(self.fine.len());
-        (lo + self.fine[lo..hi].partition_point(|&c| c <= u)).min(self.fine.len() - 1)
-    }
 }
 
 /// e^x for |x| ≤ 80 without libm: 2^(x log₂e) split into an exponent and a degree-5
@@ -260,52 +221,157 @@ pub fn fast_exp(x: f32) -> f32 {
     // Round to the nearest integer without a libm call, so the fraction is in [-0.5, 0.5]
     // where the polynomial is accurate.
     let h = t + 0.5;
-    let tr = h as i32 as f32;
+    // `h as i32` without the saturation checks, which keep a vectorised loop from using
+    // packed conversions. SAFETY: |h| < 117 after the clamp, or h is NaN, which becomes 0
+    // exactly as `as` would make it.
+    let tr = unsafe { (if h.is_nan() { 0.0 } else { h }).to_int_unchecked::<i32>() } as f32;
     let i = if tr > h { tr - 1.0 } else { tr };
     let f = t - i;
     let p = 1.0
         + f * (std::f32::consts::LN_2
             + f * (0.240_226_5 + f * (0.055_504_11 + f * (0.009_618_129 + f * 0.001_333_355))));
-    f32::from_bits(((i as i32 + 127) as u32) << 23) * p
+    // SAFETY: i is a whole number in [-116, 116] (0 for NaN).
+    let e = unsafe { i.to_int_unchecked::<i32>() };
+    f32::from_bits(((e + 127) as u32) << 23) * p
+}
+
+/// A thread's planning memory, reused from plan to plan (a fresh 80 MB tree per
+/// demonstration spends its time in page faults).
+struct Workspace {
+    tree: Vec<Vertex>,
+    sums: PrefixSums,
+    batch: Batch,
+    /// This iteration's drawn vertices: (index, vertex).
+    draws: Vec<(usize, Vertex)>,
+    /// Per sample of a batch: steps rolled out and vertices kept.
+    lens: Vec<(usize, usize)>,
+    /// This iteration's uniforms and the prefix-sum blocks they fall in.
+    us: Vec<(f64, usize)>,
+    /// The target-field mask of the map (see [`Kernel`]).
+    target: Vec<u32>,
 }
 
 thread_local! {
-    /// Each thread's tree and prefix sums, reused from plan to plan (a fresh 80 MB tree per
-    /// demonstration spends its time in page faults).
-    static WORKSPACE: std::cell::RefCell<(Vec<Vertex>, PrefixSums)> =
-        std::cell::RefCell::new((Vec::new(), PrefixSums::with_capacity(0)));
+    static WORKSPACE: std::cell::RefCell<Workspace> = std::cell::RefCell::new(Workspace {
+        tree: Vec::new(),
+        sums: PrefixSums::new(),
+        batch: Batch::default(),
+        draws: Vec::new(),
+        lens: Vec::new(),
+        us: Vec::new(),
+        target: Vec::new(),
+    });
 }
 
 /// Plans from `p.start` (deterministic in `rng`).
 pub fn plan(p: &PlanProblem, cfg: &MctsConfig, rng: &mut impl Rng) -> Plan {
-    WORKSPACE.with(|w| {
-        let mut w = w.borrow_mut();
-        let (tree, sums) = &mut *w;
-        plan_in(p, cfg, rng, tree, sums)
-    })
+    WORKSPACE.with(|w| plan_dispatch(p, cfg, rng, &mut w.borrow_mut(), true))
 }
 
+/// [`plan`] with the one-at-a-time roll-out only: the reference the lockstep roll-outs must
+/// equal bit for bit.
+#[cfg(test)]
+fn plan_scalar(p: &PlanProblem, cfg: &MctsConfig, rng: &mut impl Rng) -> Plan {
+    WORKSPACE.with(|w| plan_dispatch(p, cfg, rng, &mut w.borrow_mut(), false))
+}
+
+/// What one plan's roll-outs add to: the tree, its prefix sums, the best vertex and the
+/// step count.
+struct Growth<'a> {
+    tree: &'a mut Vec<Vertex>,
+    sums: &'a mut PrefixSums,
+    best: (f32, usize),
+    rollout_steps: u64,
+    c0: f32,
+    inv_tau: f32,
+}
+
+impl Growth<'_> {
+    #[inline(always)]
+    fn weight(&self, c: f32) -> f32 {
+        fast_exp((self.c0 - c) * self.inv_tau)
+    }
+
+    /// Appends a vertex of cost `c` and weight `w`; returns its index.
+    #[inline(always)]
+    fn push(&mut self, v: Vertex, w: f32) -> usize {
+        let id = self.tree.len();
+        self.tree.push(v);
+        // f32 is enough for the weight itself (cost differences of tens of τ at most); the
+        // prefix sums accumulate in f64.
+        self.sums.push(w as f64);
+        if v.cost < self.best.0 {
+            self.best = (v.cost, id);
+        }
+        id
+    }
+}
+
+/// [`plan_in`] compiled for AVX2 where the CPU has it (the draws' block counts use it; the
+/// roll-outs pick their own vector width, see [`Batch::roll`]).
+fn plan_dispatch(
+    p: &PlanProblem,
+    cfg: &MctsConfig,
+    rng: &mut impl Rng,
+    ws: &mut Workspace,
+    lanes: bool,
+) -> Plan {
+    #[cfg(target_arch = "x86_64")]
+    if std::is_x86_feature_detected!("avx2") {
+        // SAFETY: the CPU has the features the function was compiled for.
+        return unsafe { plan_avx2(p, cfg, rng, ws, lanes) };
+    }
+    plan_in(p, cfg, rng, ws, lanes)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,bmi1,bmi2,lzcnt,popcnt")]
+unsafe fn plan_avx2(
+    p: &PlanProblem,
+    cfg: &MctsConfig,
+    rng: &mut impl Rng,
+    ws: &mut Workspace,
+    lanes: bool,
+) -> Plan {
+    plan_in(p, cfg, rng, ws, lanes)
+}
+
+#[inline(always)]
 fn plan_in(
     p: &PlanProblem,
     cfg: &MctsConfig,
     rng: &mut impl Rng,
-    tree: &mut Vec<Vertex>,
-    sums: &mut PrefixSums,
+    ws: &mut Workspace,
+    lanes: bool,
 ) -> Plan {
     let cap = 1 + cfg.steps as usize * cfg.samples as usize * cfg.horizon as usize;
+    let Workspace {
+        tree,
+        sums,
+        batch,
+        draws,
+        lens,
+        us,
+        target,
+    } = ws;
     tree.clear();
-    tree.reserve(cap);
-    sums.fine.clear();
-    sums.coarse.clear();
-    sums.fine.reserve(cap);
+    if tree.capacity() < cap {
+        tree.reserve(cap);
+        tree::advise_huge_pages(tree);
+    }
+    sums.reset(cap);
     let s0 = p.start;
     let radius = field_radius(p);
     let (c0, _, _) = state_cost(p, s0.pos.x, s0.pos.y, s0.pos.z, s0.dir.x, s0.dir.y);
-    let inv_tau = 1.0 / cfg.tau_m;
-    // f32 is enough for the weight itself (cost differences of tens of τ at most); the
-    // prefix sums accumulate in f64.
-    let weight = |c: f32| fast_exp((c0 - c) * inv_tau) as f64;
-    tree.push(Vertex {
+    let mut g = Growth {
+        tree,
+        sums,
+        best: (c0, 0),
+        rollout_steps: 0,
+        c0,
+        inv_tau: 1.0 / cfg.tau_m,
+    };
+    let root = Vertex {
         x: s0.pos.x,
         y: s0.pos.y,
         z: s0.pos.z,
@@ -314,72 +380,61 @@ fn plan_in(
         bank: s0.bank,
         cost: c0,
         parent: u32::MAX,
-    });
-    sums.push(weight(c0));
-    let (extent, z_max, limit, dt) = (p.grid.extent, p.z_max, p.params.bank_limit, p.dt);
-    let prm = *p.params;
-    let sigma = cfg.sigma_rad;
-    let mut best = (c0, 0usize);
-    let mut rollout_steps = 0u64;
-    let mut draws: Vec<(usize, Vertex)> = Vec::with_capacity(cfg.samples as usize);
-    let mut us: Vec<(f64, usize)> = Vec::with_capacity(cfg.samples as usize);
+    };
+    g.push(root, g.weight(c0));
+    let horizon = cfg.horizon as usize;
+    let kernel = if lanes {
+        Kernel::new(p, target, cfg.sigma_rad, horizon, radius, c0, g.inv_tau)
+    } else {
+        None
+    };
     for _ in 0..cfg.steps {
         // Draw all of this iteration's vertices from the tree as it stands (Algorithm 3's
         // multinomial), then fetch them: the searches and loads are independent, so their
         // cache misses overlap instead of queueing one behind the other.
-        let total = sums.total();
+        let total = g.sums.total();
         draws.clear();
-        us.clear();
         for _ in 0..cfg.samples {
             let u = rng.random::<f64>() * total;
-            us.push((u, sums.block(u)));
+            us.push((u, g.sums.find_top(u)));
         }
-        for &(u, b) in &us {
-            draws.push((sums.in_block(b, u), tree[0]));
-        }
-        for d in draws.iter_mut() {
-            d.1 = tree[d.0];
-        }
-        for &(v0, start) in &draws {
-            let mut v = v0;
-            let Vertex {
-                mut x,
-                mut y,
-                mut z,
-                mut cx,
-                mut sy,
-                bank: mut ph,
-                ..
-            } = start;
-            for _ in 0..cfg.horizon {
-                let n: f32 = StandardNormal.sample(rng);
-                ph = clamp_bank(ph + sigma * n, limit);
-                (x, y, z, cx, sy) = fly(x, y, z, cx, sy, ph, &prm, dt);
-                rollout_steps += 1;
-                if !(x > 0.0 && x < extent && y > 0.0 && y < extent && z > 0.0 && z < z_max) {
-                    break;
-                }
-                let (c, _, _) = state_cost_within(p, radius, x, y, z, cx, sy);
-                let id = tree.len();
-                tree.push(Vertex {
-                    x,
-                    y,
-                    z,
-                    cx,
-                    sy,
-                    bank: ph,
-                    cost: c,
-                    parent: v as u32,
-                });
-                sums.push(weight(c));
-                if c < best.0 {
-                    best = (c, id);
-                }
-                v = id;
+        // One pass per level: each pass's loads were prefetched by the one before.
+        for j in (1..PrefixSums::DEPTH).rev() {
+            for (u, b) in us.iter_mut() {
+                *b = g.sums.find_down(j, *b, *u);
             }
+        }
+        for &(u, b) in us.iter() {
+            let i = g.sums.find_down(0, b, u);
+            tree::prefetch::<false, _>(&g.tree[i]);
+            draws.push((i, root));
+        }
+        us.clear();
+        for d in draws.iter_mut() {
+            d.1 = g.tree[d.0];
+        }
+        // Runs of starts clear of the map's edges go through the lanes, the others one at a
+        // time, in sample order either way.
+        let mut k = 0;
+        while k < draws.len() {
+            let mut e = k;
+            if let Some(kern) = &kernel {
+                while e < draws.len() && kern.clear_of_edges(draws[e].1.x, draws[e].1.y) {
+                    e += 1;
+                }
+                if e > k {
+                    roll_batch(kern, &draws[k..e], batch, lens, &mut g, rng);
+                }
+            }
+            if e < draws.len() {
+                roll_one(p, cfg, radius, draws[e], &mut g, rng);
+                e += 1;
+            }
+            k = e;
         }
     }
     // Backtrack.
+    let (tree, best) = (&*g.tree, g.best);
     let mut path = Vec::new();
     let mut i = best.1;
     while i != u32::MAX as usize {
@@ -411,7 +466,137 @@ fn plan_in(
         predicted_stop: stop,
         predicted_in_field: ok,
         tree_size: tree.len(),
-        rollout_steps,
+        rollout_steps: g.rollout_steps,
+    }
+}
+
+/// Rolls one sample out the plain way: a step at a time, a normal drawn per step, stopping at
+/// the first state outside f_constr.
+#[inline(always)]
+fn roll_one(
+    p: &PlanProblem,
+    cfg: &MctsConfig,
+    radius: f32,
+    (mut v, start): (usize, Vertex),
+    g: &mut Growth,
+    rng: &mut impl Rng,
+) {
+    let (extent, z_max, limit, dt) = (p.grid.extent, p.z_max, p.params.bank_limit, p.dt);
+    let Vertex {
+        mut x,
+        mut y,
+        mut z,
+        mut cx,
+        mut sy,
+        bank: mut ph,
+        ..
+    } = start;
+    for _ in 0..cfg.horizon {
+        let n: f32 = StandardNormal.sample(rng);
+        ph = clamp_bank(ph + cfg.sigma_rad * n, limit);
+        (x, y, z, cx, sy) = fly(x, y, z, cx, sy, ph, p.params, dt);
+        g.rollout_steps += 1;
+        if !(x > 0.0 && x < extent && y > 0.0 && y < extent && z > 0.0 && z < z_max) {
+            break;
+        }
+        let (c, _, _) = state_cost_within(p, radius, x, y, z, cx, sy);
+        let vertex = Vertex {
+            x,
+            y,
+            z,
+            cx,
+            sy,
+            bank: ph,
+            cost: c,
+            parent: v as u32,
+        };
+        v = g.push(vertex, g.weight(c));
+    }
+}
+
+/// How far ahead of the tree's end the appends prefetch, in vertices (about one iteration's
+/// worth; see [`tree::prefetch`]).
+const AHEAD: usize = 512;
+
+/// Rolls a run of samples out in lockstep (see [`rollout`]) and appends their vertices in
+/// sample order.
+#[inline(always)]
+fn roll_batch(
+    kern: &Kernel,
+    draws: &[(usize, Vertex)],
+    batch: &mut Batch,
+    lens: &mut Vec<(usize, usize)>,
+    g: &mut Growth,
+    rng: &mut impl Rng,
+) {
+    batch.resize(draws.len(), kern.horizon);
+    let lanes = batch.lanes;
+    lens.clear();
+    for &(_, v) in draws {
+        let (steps, left) = kern.z_steps(v.z);
+        lens.push((steps, steps - left as usize));
+        g.rollout_steps += steps as u64;
+    }
+    batch.assign(lens.iter().map(|l| l.0), kern.horizon);
+    for (k, &(_, v)) in draws.iter().enumerate() {
+        let lane = batch.lane_of[k];
+        for (col, value) in batch
+            .start
+            .iter_mut()
+            .zip([v.x, v.y, v.z, v.cx, v.sy, v.bank])
+        {
+            col[lane] = value;
+        }
+        // The normals in the one-at-a-time order: this sample's steps, then the next's.
+        for t in 0..lens[k].0 {
+            batch.noise[t * lanes + lane] = StandardNormal.sample(rng);
+        }
+    }
+    batch.roll(kern);
+    // Append in sample order: the vertices and the best, then their weights' prefix sums.
+    let o = &batch.out;
+    let base = g.tree.len();
+    let total: usize = lens.iter().map(|l| l.1).sum();
+    g.tree.reserve(total);
+    let tree_ptr = g.tree.as_ptr();
+    let spare = &mut g.tree.spare_capacity_mut()[..total];
+    let mut best = g.best;
+    let mut j = 0;
+    for (k, (&(v0, _), &(_, kept))) in draws.iter().zip(lens.iter()).enumerate() {
+        let lane = batch.lane_of[k];
+        for t in 0..kept {
+            let r = t * lanes + lane;
+            let cost = o[6][r];
+            if cost < best.0 {
+                best = (cost, base + j);
+            }
+            // Fetch the lines AHEAD vertices on, one at a time, as the tree grows.
+            let next = base + j + AHEAD;
+            if next.is_multiple_of(2) {
+                tree::prefetch::<true, _>(tree_ptr.wrapping_add(next));
+                if next.is_multiple_of(8) {
+                    g.sums.prefetch_write(next);
+                }
+            }
+            spare[j].write(Vertex {
+                x: o[0][r],
+                y: o[1][r],
+                z: o[2][r],
+                cx: o[3][r],
+                sy: o[4][r],
+                bank: o[5][r],
+                cost,
+                parent: if t == 0 { v0 } else { base + j - 1 } as u32,
+            });
+            j += 1;
+        }
+    }
+    // SAFETY: the loop above initialised exactly the first `total` spare slots.
+    unsafe { g.tree.set_len(base + total) };
+    g.best = best;
+    for (&(_, kept), &lane) in lens.iter().zip(&batch.lane_of) {
+        g.sums
+            .extend((0..kept).map(|t| o[7][t * lanes + lane] as f64));
     }
 }
 
@@ -547,5 +732,103 @@ pub fn log_trajectories(
         let s = glider_state(k);
         let bank = crate::aircraft::lanes::applied_bank(u.bank, &table.0[ty.0 as usize], s.phase);
         log.0.push([s.pos.x, s.pos.y, s.pos.z, s.heading(), bank]);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::scenario::spawn_start;
+    use rand::SeedableRng;
+
+    fn default_problem() -> (Scenario, ScenarioProblem) {
+        let s = Scenario::load("scenarios/default.ron").expect("default.ron");
+        let sp = ScenarioProblem::new(&s, 0).expect("problem");
+        (s, sp)
+    }
+
+    /// Plans both ways from the same seed and requires identical plans (banks, states, cost,
+    /// tree size, roll-out steps); returns whether the lanes ran at all.
+    fn assert_same(sp: &ScenarioProblem, start: GliderState, cfg: &MctsConfig, seed: u64) -> bool {
+        let p = sp.from(start);
+        let lanes = plan(&p, cfg, &mut rand_pcg::Pcg64Mcg::seed_from_u64(seed));
+        let scalar = plan_scalar(&p, cfg, &mut rand_pcg::Pcg64Mcg::seed_from_u64(seed));
+        assert_eq!(lanes, scalar, "start {start:?}, cfg {cfg:?}");
+        assert!(lanes.tree_size > 1);
+        let radius = field_radius(&p);
+        Kernel::new(
+            &p,
+            &mut Vec::new(),
+            cfg.sigma_rad,
+            cfg.horizon as usize,
+            radius,
+            0.0,
+            1.0,
+        )
+        .is_some()
+    }
+
+    #[test]
+    fn lockstep_rollouts_plan_exactly_as_one_at_a_time() {
+        let (s, sp) = default_problem();
+        let cfg = MctsConfig {
+            steps: 150,
+            ..Default::default()
+        };
+        // Paper starts, with the default and a sharp temperature.
+        for i in 0..3 {
+            let start = spawn_start(&s, 0, i, sp.tile_m);
+            assert!(assert_same(&sp, start, &cfg, i as u64));
+            let sharp = MctsConfig {
+                tau_m: 40.0,
+                ..cfg.clone()
+            };
+            assert!(assert_same(&sp, start, &sharp, 7 + i as u64));
+        }
+        // Sample counts that leave the last chunk of lanes part-filled, long and short horizons.
+        let start = spawn_start(&s, 0, 5, sp.tile_m);
+        for (samples, horizon) in [(7, 10), (33, 1), (100, 25)] {
+            let c = MctsConfig {
+                samples,
+                horizon,
+                steps: 60,
+                ..cfg.clone()
+            };
+            assert!(assert_same(&sp, start, &c, 3));
+        }
+        // Low down, so roll-outs end on the ground; above the ceiling, so the first step
+        // leaves f_constr; near a corner of the map, so starts near the edges go one at a time
+        // between runs of lanes; with wind.
+        let e = sp.grid.extent;
+        let mut windy = sp.clone();
+        windy.params.wind = Vec2::new(6.0, -4.0);
+        for (problem, pos) in [
+            (&sp, Vec3::new(0.5 * e, 0.5 * e, 40.0)),
+            (&sp, Vec3::new(0.5 * e, 0.5 * e, sp.z_max + 2.0)),
+            (&sp, Vec3::new(60.0, 80.0, 300.0)),
+            (&windy, spawn_start(&s, 0, 1, sp.tile_m).pos),
+        ] {
+            let start = GliderState::new(pos, 0.7);
+            assert!(assert_same(problem, start, &cfg, 11));
+        }
+    }
+
+    #[test]
+    fn problems_the_lanes_do_not_cover_plan_one_at_a_time() {
+        let (s, sp) = default_problem();
+        let cfg = MctsConfig {
+            steps: 60,
+            ..Default::default()
+        };
+        let start = spawn_start(&s, 0, 2, sp.tile_m);
+        // A sink that grows with the bank, and a bank limit that turns more than 0.5 rad a step.
+        let mut load = sp.clone();
+        load.params.sink_model = SinkModel::LoadFactor;
+        let mut steep = sp.clone();
+        steep.params.c_phi = 2.0;
+        steep.params.bank_limit = 80f32.to_radians();
+        for problem in [&load, &steep] {
+            assert!(!assert_same(problem, start, &cfg, 4));
+        }
     }
 }

@@ -1,0 +1,366 @@
+//! Lockstep roll-outs: one iteration's samples rolled out side by side, a chunk of lanes at a
+//! time.
+//!
+//! A roll-out is a chain of dependent steps (bank → turn → heading → position), so one
+//! roll-out at a time leaves the core waiting on latencies. Rolled out in lanes, the same
+//! arithmetic on 16 (AVX-512) or 8 (AVX2 and the portable build) independent roll-outs fills
+//! the vector units instead; [`Batch::roll`] picks the width at run time. Lanes are sorted by
+//! roll-out length, so the lanes of a chunk end together. The results are bit for bit those of
+//! the one-at-a-time roll-out ([`super::plan`] keeps it for the cases the lanes do not cover),
+//! because everything that could differ is fixed beforehand:
+//!
+//! * **Random numbers.** A roll-out takes one normal per step, including the step that leaves
+//!   f_constr, so the stream is split by each roll-out's length. With a constant sink the
+//!   height after t steps does not depend on the banks, so [`z_steps`] knows each length
+//!   before any bank is drawn — provided the roll-out cannot leave the map sideways, which
+//!   [`Kernel::clear_of_edges`] guarantees for starts farther than a horizon's flight from every
+//!   edge. The normals are drawn in the one-at-a-time order and laid out by step and lane.
+//! * **Arithmetic.** Each lane calls the same [`fly_small`] and [`super::glide_stop`] as the
+//!   scalar roll-out (the dispatch in `fly` always takes `fly_small` when the bank limit keeps
+//!   the turn per step within 0.5 rad, which [`Kernel::new`] checks). Rust never fuses or
+//!   reorders floating-point operations, so vectorised lanes round exactly like scalars.
+//! * **Order.** The tree's vertices, their prefix sums and the best vertex are appended in
+//!   sample order afterwards, as the one-at-a-time loop would have appended them.
+//!
+//! The cost's field look-ups read a per-plan mask of the target field's tiles, a gather in
+//! the lanes where the scalar cost branches.
+
+use super::{OFF_FIELD_PENALTY_M, PlanProblem, fast_exp, glide_stop};
+use crate::aircraft::dynamics::{clamp_bank, fly_small};
+use crate::prelude::*;
+
+/// Lanes of a batch are allocated in multiples of this (the widest chunk [`Batch::roll`] takes).
+pub(crate) const LANES: usize = 16;
+
+/// The constants of one plan's roll-outs.
+#[derive(Clone, Copy)]
+pub(crate) struct Kernel<'a> {
+    /// Per map tile: 1 where the tile is grass of the target field.
+    pub target: &'a [u32],
+    /// Tiles per side, and the last tile index as a float.
+    pub size: u32,
+    pub last: f32,
+    pub inv_tile: f32,
+    pub extent: f32,
+    pub prm: GlideParams,
+    pub dt: f32,
+    pub sigma: f32,
+    pub limit: f32,
+    pub goal: Vec2,
+    pub radius: f32,
+    pub c0: f32,
+    pub inv_tau: f32,
+    pub horizon: usize,
+    pub z_max: f32,
+    /// Height lost per step.
+    pub dz: f32,
+    /// Lower and upper bound of x and y for a start that cannot leave the map in a horizon.
+    pub inner: (f32, f32),
+}
+
+impl<'a> Kernel<'a> {
+    /// The kernel for `p`, or `None` when its roll-outs cannot run in lanes (a sink that
+    /// depends on the bank, or a bank limit that allows turns of more than 0.5 rad a step).
+    /// `target` is filled with the target-field mask of the map.
+    #[allow(clippy::too_many_arguments)]
+    pub fn new(
+        p: &PlanProblem,
+        target: &'a mut Vec<u32>,
+        sigma: f32,
+        horizon: usize,
+        radius: f32,
+        c0: f32,
+        inv_tau: f32,
+    ) -> Option<Self> {
+        let prm = *p.params;
+        let limit = prm.bank_limit;
+        let small_turns = (prm.c_phi * limit * p.dt).abs() <= 0.5;
+        if prm.sink_model != SinkModel::Constant || !small_turns {
+            return None;
+        }
+        // The farthest a roll-out can fly sideways, with 1% and 1 m to spare for a heading
+        // vector a little over unit length and for rounding.
+        let speed = prm.airspeed.abs() * 1.01 + prm.wind.length();
+        let reach = horizon as f32 * speed * p.dt.abs() + 1.0;
+        if !reach.is_finite() {
+            return None;
+        }
+        let g = p.grid;
+        target.clear();
+        target.extend(
+            g.data
+                .fields
+                .iter()
+                .zip(&g.data.kinds)
+                .map(|(&f, &k)| (f == p.field && k == TerrainKind::Grass as u8) as u32),
+        );
+        if g.size == 0 || target.len() != (g.size as usize).pow(2) {
+            return None;
+        }
+        Some(Kernel {
+            target,
+            size: g.size,
+            last: (g.size - 1) as f32,
+            inv_tile: g.inv_tile,
+            extent: g.extent,
+            prm,
+            dt: p.dt,
+            sigma,
+            limit,
+            goal: p.goal,
+            radius,
+            c0,
+            inv_tau,
+            horizon,
+            z_max: p.z_max,
+            dz: prm.sink_rate * p.dt,
+            inner: (reach, p.grid.extent - reach),
+        })
+    }
+
+    /// Whether `q` lies on grass of the target field: `in_field` of the scalar cost, without
+    /// branches. Off the map the tile index is clamped (any tile would do: the point is
+    /// rejected anyway); on it, it is the tile `MapGrid::cell_clamped` finds.
+    #[inline(always)]
+    fn in_target(&self, q: Vec2) -> bool {
+        let inside = (q.x >= 0.0) & (q.x < self.extent) & (q.y >= 0.0) & (q.y < self.extent);
+        // `max` first: it turns NaN into 0, so the conversions below are always in range.
+        let ix = (q.x * self.inv_tile).max(0.0).min(self.last);
+        let iy = (q.y * self.inv_tile).max(0.0).min(self.last);
+        // SAFETY: ix and iy are in [0, size − 1], so the cell is inside the size² mask.
+        let hit = unsafe {
+            let c = iy.to_int_unchecked::<i32>() * self.size as i32 + ix.to_int_unchecked::<i32>();
+            *self.target.get_unchecked(c as usize)
+        };
+        inside & (hit != 0)
+    }
+
+    /// Whether a roll-out from (x, y) stays on the map for the whole horizon.
+    #[inline(always)]
+    pub fn clear_of_edges(&self, x: f32, y: f32) -> bool {
+        let (lo, hi) = self.inner;
+        x > lo && x < hi && y > lo && y < hi
+    }
+
+    /// Steps a roll-out from height `z` takes (at most the horizon, counting the step that
+    /// leaves 0 < z < z_max) and whether it left: the same height sequence the glide kernel
+    /// computes.
+    #[inline(always)]
+    pub fn z_steps(&self, mut z: f32) -> (usize, bool) {
+        // Well above the ground and below the ceiling the answer needs no simulation: each
+        // subtraction rounds by at most z·2⁻²⁴, and with a non-negative sink z never rises.
+        let h = self.horizon as f32;
+        if self.dz >= 0.0 && z < self.z_max && z > h * self.dz + h * z * 1e-6 + 1e-3 {
+            return (self.horizon, false);
+        }
+        for t in 1..=self.horizon {
+            z -= self.dz;
+            if !(z > 0.0 && z < self.z_max) {
+                return (t, true);
+            }
+        }
+        (self.horizon, false)
+    }
+}
+
+/// Scratch of one batch of lockstep roll-outs, reused from iteration to iteration. Per-step
+/// arrays are laid out step by step, `lanes` entries a step.
+#[derive(Default)]
+pub(crate) struct Batch {
+    /// Lanes in use, rounded up to a multiple of [`LANES`].
+    pub lanes: usize,
+    /// Start state per lane: x, y, z, cos θ, sin θ, bank.
+    pub start: [Vec<f32>; 6],
+    /// Steps each lane rolls out (0 for padding lanes).
+    pub steps: Vec<usize>,
+    /// The lane of each roll-out: longest first, so a chunk's lanes end together and few
+    /// steps past a lane's end are computed.
+    pub lane_of: Vec<usize>,
+    /// Counting-sort scratch, one per step count.
+    counts: Vec<usize>,
+    /// The normals, `noise[t * lanes + k]` for step t of lane k.
+    pub noise: Vec<f32>,
+    /// Per step and lane: x, y, z, cos θ, sin θ, bank, cost and weight.
+    pub out: [Vec<f32>; 8],
+}
+
+impl Batch {
+    /// Makes room for `n` roll-outs of `horizon` steps.
+    pub fn resize(&mut self, n: usize, horizon: usize) {
+        self.lanes = n.div_ceil(LANES) * LANES;
+        for v in &mut self.start {
+            v.resize(self.lanes, 0.0);
+        }
+        self.steps.clear();
+        self.steps.resize(self.lanes, 0);
+        let per_step = self.lanes * horizon;
+        self.noise.resize(per_step, 0.0);
+        for v in &mut self.out {
+            v.resize(per_step, 0.0);
+        }
+    }
+
+    /// Gives the roll-outs, with `steps` steps each, their lanes (longest first) and sets
+    /// [`Batch::steps`].
+    pub fn assign(&mut self, steps: impl Iterator<Item = usize> + Clone, horizon: usize) {
+        self.counts.clear();
+        self.counts.resize(horizon + 2, 0);
+        for s in steps.clone() {
+            self.counts[horizon - s.min(horizon)] += 1;
+        }
+        let mut next = 0;
+        for c in self.counts.iter_mut() {
+            (*c, next) = (next, next + *c);
+        }
+        self.lane_of.clear();
+        for s in steps {
+            let slot = &mut self.counts[horizon - s.min(horizon)];
+            self.lane_of.push(*slot);
+            self.steps[*slot] = s;
+            *slot += 1;
+        }
+    }
+
+    /// Rolls every lane out for its steps with the widest vector units the CPU has.
+    pub fn roll(&mut self, k: &Kernel) {
+        #[cfg(target_arch = "x86_64")]
+        {
+            if std::is_x86_feature_detected!("avx512f") {
+                // SAFETY: the CPU has the features the function was compiled for.
+                return unsafe { roll_avx512(self, k) };
+            }
+            if std::is_x86_feature_detected!("avx2") {
+                // SAFETY: as above.
+                return unsafe { roll_avx2(self, k) };
+            }
+        }
+        self.roll_lanes::<8>(k)
+    }
+
+    /// Rolls every lane out for its steps, `L` lanes at a time (steps past a lane's own
+    /// count, up to the longest of its chunk, are computed and ignored).
+    #[inline(always)]
+    fn roll_lanes<const L: usize>(&mut self, k: &Kernel) {
+        let lanes = self.lanes;
+        for c in (0..lanes).step_by(L) {
+            let steps = self.steps[c..c + L].iter().copied().max().unwrap_or(0);
+            let load = |v: &Vec<f32>| -> [f32; L] { v[c..c + L].try_into().expect("a full chunk") };
+            let (mut x, mut y, mut z) = (
+                load(&self.start[0]),
+                load(&self.start[1]),
+                load(&self.start[2]),
+            );
+            let (mut cx, mut sy, mut ph) = (
+                load(&self.start[3]),
+                load(&self.start[4]),
+                load(&self.start[5]),
+            );
+            for t in 0..steps {
+                let row = t * lanes + c;
+                let n: &[f32; L] = self.noise[row..row + L].try_into().expect("a full chunk");
+                let mut cost = [0f32; L];
+                let mut weight = [0f32; L];
+                for l in 0..L {
+                    ph[l] = clamp_bank(ph[l] + k.sigma * n[l], k.limit);
+                    (x[l], y[l], z[l], cx[l], sy[l]) =
+                        fly_small(x[l], y[l], z[l], cx[l], sy[l], ph[l], &k.prm, k.dt);
+                    let (d, d_touchdown, touchdown, stop) =
+                        glide_stop(&k.prm, k.goal, x[l], y[l], z[l], cx[l], sy[l]);
+                    let ok = (d <= k.radius)
+                        & (d_touchdown <= k.radius)
+                        & k.in_target(stop)
+                        & k.in_target(touchdown);
+                    cost[l] = d + if ok { 0.0 } else { OFF_FIELD_PENALTY_M };
+                    weight[l] = fast_exp((k.c0 - cost[l]) * k.inv_tau);
+                }
+                for (o, v) in self.out.iter_mut().zip([x, y, z, cx, sy, ph, cost, weight]) {
+                    o[row..row + L].copy_from_slice(&v);
+                }
+            }
+        }
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f,avx512vl,avx512dq,avx2,bmi1,bmi2,lzcnt,popcnt")]
+#[inline(never)]
+unsafe fn roll_avx512(b: &mut Batch, k: &Kernel) {
+    b.roll_lanes::<16>(k)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,bmi1,bmi2,lzcnt,popcnt")]
+#[inline(never)]
+unsafe fn roll_avx2(b: &mut Batch, k: &Kernel) {
+    b.roll_lanes::<8>(k)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::plugins::mcts::{ScenarioProblem, field_radius};
+    use rand::{RngExt, SeedableRng};
+
+    /// The dispatched roll (AVX-512 or AVX2 where the CPU has them) and the portable one give
+    /// the same bits, so a machine without the wide units plans exactly the same trees.
+    #[test]
+    fn every_vector_width_rolls_out_the_same_bits() {
+        let s = Scenario::load("scenarios/default.ron").expect("default.ron");
+        let sp = ScenarioProblem::new(&s, 0).expect("problem");
+        let start = crate::scenario::spawn_start(&s, 0, 0, sp.tile_m);
+        let p = sp.from(start);
+        let mut target = Vec::new();
+        let k = Kernel::new(&p, &mut target, 0.2, 10, field_radius(&p), 900.0, 1e-3)
+            .expect("lanes apply");
+        let mut rng = rand_pcg::Pcg64Mcg::seed_from_u64(5);
+        let mut a = Batch::default();
+        a.resize(37, 10);
+        let e = sp.grid.extent;
+        for lane in 0..37 {
+            let theta = rng.random::<f32>() * 6.3;
+            let state = [
+                400.0 + rng.random::<f32>() * (e - 800.0),
+                400.0 + rng.random::<f32>() * (e - 800.0),
+                rng.random::<f32>() * 900.0,
+                theta.cos(),
+                theta.sin(),
+                rng.random::<f32>() - 0.5,
+            ];
+            for (col, v) in a.start.iter_mut().zip(state) {
+                col[lane] = v;
+            }
+        }
+        a.assign((0..37).map(|i| 1 + i % 10), 10);
+        for n in a.noise.iter_mut() {
+            *n = rng.random::<f32>() * 4.0 - 2.0;
+        }
+        let mut b = Batch {
+            lanes: a.lanes,
+            start: a.start.clone(),
+            steps: a.steps.clone(),
+            lane_of: a.lane_of.clone(),
+            counts: Vec::new(),
+            noise: a.noise.clone(),
+            out: a.out.clone(),
+        };
+        a.roll(&k);
+        b.roll_lanes::<8>(&k);
+        // Every lane's steps (past them, what a chunk computes depends on its width).
+        let bits = |x: &Batch| -> Vec<u32> {
+            let mut v = Vec::new();
+            for lane in 0..37 {
+                for t in 0..x.steps[lane] {
+                    v.extend(x.out.iter().map(|o| o[t * x.lanes + lane].to_bits()));
+                }
+            }
+            v
+        };
+        assert_eq!(bits(&a), bits(&b));
+        // Some of the states' glides end in the field, so the look-ups were exercised.
+        let in_field = (0..37)
+            .flat_map(|lane| (0..a.steps[lane]).map(move |t| t * a.lanes + lane))
+            .filter(|&r| a.out[6][r] < OFF_FIELD_PENALTY_M)
+            .count();
+        assert!(in_field > 0);
+    }
+}
