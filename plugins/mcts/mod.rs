@@ -532,12 +532,19 @@ fn roll_batch(
     batch.resize(draws.len(), kern.horizon);
     let lanes = batch.lanes;
     lens.clear();
-    for &(_, v) in draws {
-        let (steps, left) = kern.z_steps(v.z);
-        lens.push((steps, steps - left as usize));
-        g.rollout_steps += steps as u64;
-    }
+    batch.zs.clear();
+    batch.zs.extend(draws.iter().map(|d| d.1.z));
+    kern.z_steps(&batch.zs, lens);
     batch.assign(lens.iter().map(|l| l.0), kern.horizon);
+    // The normals in the one-at-a-time order: the first sample's steps, then the next's.
+    let n: usize = lens.iter().map(|l| l.0).sum();
+    g.rollout_steps += n as u64;
+    let h = kern.horizon;
+    batch.drawn.resize(n + h, 0.0);
+    for x in &mut batch.drawn[..n] {
+        *x = StandardNormal.sample(rng);
+    }
+    let mut off = 0;
     for (k, &(_, v)) in draws.iter().enumerate() {
         let lane = batch.lane_of[k];
         for (col, value) in batch
@@ -547,10 +554,12 @@ fn roll_batch(
         {
             col[lane] = value;
         }
-        // The normals in the one-at-a-time order: this sample's steps, then the next's.
-        for t in 0..lens[k].0 {
-            batch.noise[t * lanes + lane] = StandardNormal.sample(rng);
+        // A whole horizon each, whatever the sample's length: the steps past it are ignored,
+        // and a fixed count keeps the loop free of mispredicted exits.
+        for (t, &x) in batch.drawn[off..off + h].iter().enumerate() {
+            batch.noise[t * lanes + lane] = x;
         }
+        off += lens[k].0;
     }
     batch.roll(kern);
     // Append in sample order: the vertices and the best, then their weights' prefix sums.

@@ -11,7 +11,7 @@
 //!
 //! * **Random numbers.** A roll-out takes one normal per step, including the step that leaves
 //!   f_constr, so the stream is split by each roll-out's length. With a constant sink the
-//!   height after t steps does not depend on the banks, so [`z_steps`] knows each length
+//!   height after t steps does not depend on the banks, so [`Kernel::z_steps`] knows each length
 //!   before any bank is drawn — provided the roll-out cannot leave the map sideways, which
 //!   [`Kernel::clear_of_edges`] guarantees for starts farther than a horizon's flight from every
 //!   edge. The normals are drawn in the one-at-a-time order and laid out by step and lane.
@@ -142,30 +142,37 @@ impl<'a> Kernel<'a> {
         x > lo && x < hi && y > lo && y < hi
     }
 
-    /// Steps a roll-out from height `z` takes (at most the horizon, counting the step that
-    /// leaves 0 < z < z_max) and whether it left: the same height sequence the glide kernel
-    /// computes.
+    /// For roll-outs from the heights `zs`: the steps each takes (at most the horizon,
+    /// counting the step that leaves 0 < z < z_max) and the states it keeps (the steps inside),
+    /// appended to `out`. The same height sequence the glide kernel computes, eight starts at a
+    /// time and without branches (the length varies from start to start, which a branch per
+    /// start would mispredict).
     #[inline(always)]
-    pub fn z_steps(&self, mut z: f32) -> (usize, bool) {
-        // Well above the ground and below the ceiling the answer needs no simulation: each
-        // subtraction rounds by at most z·2⁻²⁴, and with a non-negative sink z never rises.
-        let h = self.horizon as f32;
-        if self.dz >= 0.0 && z < self.z_max && z > h * self.dz + h * z * 1e-6 + 1e-3 {
-            return (self.horizon, false);
-        }
-        for t in 1..=self.horizon {
-            z -= self.dz;
-            if !(z > 0.0 && z < self.z_max) {
-                return (t, true);
+    pub fn z_steps(&self, zs: &[f32], out: &mut Vec<(usize, usize)>) {
+        const W: usize = 8;
+        for chunk in zs.chunks(W) {
+            let mut z = [1.0f32; W];
+            z[..chunk.len()].copy_from_slice(chunk);
+            let mut alive = [true; W];
+            let mut inside = [0u32; W];
+            for _ in 0..self.horizon {
+                for l in 0..W {
+                    z[l] -= self.dz;
+                    alive[l] &= (z[l] > 0.0) & (z[l] < self.z_max);
+                    inside[l] += alive[l] as u32;
+                }
             }
+            out.extend(inside[..chunk.len()].iter().map(|&kept| {
+                let kept = kept as usize;
+                ((kept + 1).min(self.horizon), kept)
+            }));
         }
-        (self.horizon, false)
     }
 }
 
 /// Scratch of one batch of lockstep roll-outs, reused from iteration to iteration. Per-step
 /// arrays are laid out step by step, `lanes` entries a step.
-#[derive(Default)]
+#[derive(Clone, Default)]
 pub(crate) struct Batch {
     /// Lanes in use, rounded up to a multiple of [`LANES`].
     pub lanes: usize,
@@ -180,6 +187,10 @@ pub(crate) struct Batch {
     counts: Vec<usize>,
     /// The normals, `noise[t * lanes + k]` for step t of lane k.
     pub noise: Vec<f32>,
+    /// The batch's normals in the order they are drawn (then a horizon of padding).
+    pub drawn: Vec<f32>,
+    /// The batch's start heights.
+    pub zs: Vec<f32>,
     /// Per step and lane: x, y, z, cos θ, sin θ, bank, cost and weight.
     pub out: [Vec<f32>; 8],
 }
@@ -334,15 +345,7 @@ mod tests {
         for n in a.noise.iter_mut() {
             *n = rng.random::<f32>() * 4.0 - 2.0;
         }
-        let mut b = Batch {
-            lanes: a.lanes,
-            start: a.start.clone(),
-            steps: a.steps.clone(),
-            lane_of: a.lane_of.clone(),
-            counts: Vec::new(),
-            noise: a.noise.clone(),
-            out: a.out.clone(),
-        };
+        let mut b = a.clone();
         a.roll(&k);
         b.roll_lanes::<8>(&k);
         // Every lane's steps (past them, what a chunk computes depends on its width).
