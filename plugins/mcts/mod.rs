@@ -1,13 +1,17 @@
 //! IS-MCTS (PAPER §5, Algorithm 3): the demonstration planner and the `Mcts` controller.
 //!
-//! [`plan`] is a library function over the pure glide kernel — it never steps the World. The
-//! tree is a set of struct-of-arrays columns (state, bank, parent) with an append-only prefix
-//! sum of vertex weights, so drawing a vertex is a binary search. Each of `steps` iterations
-//! draws `samples` vertices with probability proportional to their weight and rolls each out
-//! `horizon` steps with the bank following a clamped random walk u_t ~ N(u_{t−1}, σ); every
-//! roll-out state inside f_constr (on the map, 0 < z < z_max) becomes a vertex, and a
-//! roll-out stops at its first violation. At the end the best vertex is backtracked to the
-//! root.
+//! [`plan`] is a library function over the pure glide kernel — it never steps the World. Each
+//! of `steps` iterations draws `samples` vertices with probability proportional to their
+//! weight and rolls each out `horizon` steps with the bank following a clamped random walk
+//! u_t ~ N(u_{t−1}, σ); every roll-out state inside f_constr (on the map, 0 < z < z_max)
+//! becomes a vertex, and a roll-out stops at its first violation. At the end the best vertex
+//! is backtracked to the root.
+//!
+//! The tree is an array of 32-byte vertices (state, bank, cost, parent) with append-only
+//! prefix sums of their weights, so a draw is a search (`tree.rs`). An iteration's roll-outs
+//! run side by side in vector lanes (`rollout.rs`) and are appended in sample order; the
+//! one-at-a-time roll-out (`roll_one`) serves the starts and problems the lanes do not
+//! cover, and the two give the same plan bit for bit.
 //!
 //! **Value.** The paper's weight 1 / (1 + d) with d the 3D distance to the goal is far too
 //! flat: measured with the numpy reference, its best vertex stays hundreds of metres up and the
