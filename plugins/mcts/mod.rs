@@ -423,7 +423,7 @@ fn plan_in(
         while k < draws.len() {
             let mut e = k;
             if let Some(kern) = &kernel {
-                while e < draws.len() && kern.clear_of_edges(draws[e].1.x, draws[e].1.y) {
+                while e < draws.len() && kern.clear_of_edges(&draws[e].1) {
                     e += 1;
                 }
                 if e > k {
@@ -824,6 +824,11 @@ mod tests {
             let start = GliderState::new(pos, 0.7);
             assert!(assert_same(problem, start, &cfg, 11));
         }
+        // A start near the west edge whose heading vector is not of unit length (the kernel
+        // renormalises it on the way).
+        let mut odd = GliderState::new(Vec3::new(370.0, 0.5 * e, 500.0), 0.0);
+        odd.dir = Vec2::new(-2.0, 0.3);
+        assert!(assert_same(&sp, odd, &cfg, 12));
     }
 
     #[test]

@@ -25,6 +25,7 @@
 //! The cost's field look-ups read a per-plan mask of the target field's tiles, a gather in
 //! the lanes where the scalar cost branches.
 
+use super::tree::Vertex;
 use super::{OFF_FIELD_PENALTY_M, PlanProblem, fast_exp, glide_stop};
 use crate::aircraft::dynamics::{clamp_bank, fly_small};
 use crate::prelude::*;
@@ -94,7 +95,9 @@ impl<'a> Kernel<'a> {
                 .zip(&g.data.kinds)
                 .map(|(&f, &k)| (f == p.field && k == TerrainKind::Grass as u8) as u32),
         );
-        if g.size == 0 || target.len() != (g.size as usize).pow(2) {
+        // The lanes index the mask with i32 arithmetic.
+        let cells = (g.size as usize).pow(2);
+        if g.size == 0 || target.len() != cells || cells > i32::MAX as usize {
             return None;
         }
         Some(Kernel {
@@ -135,11 +138,14 @@ impl<'a> Kernel<'a> {
         inside & (hit != 0)
     }
 
-    /// Whether a roll-out from (x, y) stays on the map for the whole horizon.
+    /// Whether a roll-out from `v` stays on the map for the whole horizon: `v` lies farther
+    /// than a horizon's flight from every edge, and its heading vector is within 1% of unit
+    /// length (the glide kernel keeps it there, so it never flies faster than the bound).
     #[inline(always)]
-    pub fn clear_of_edges(&self, x: f32, y: f32) -> bool {
+    pub fn clear_of_edges(&self, v: &Vertex) -> bool {
         let (lo, hi) = self.inner;
-        x > lo && x < hi && y > lo && y < hi
+        let unit = (v.cx * v.cx + v.sy * v.sy - 1.0).abs() < 0.01;
+        v.x > lo && v.x < hi && v.y > lo && v.y < hi && unit
     }
 
     /// For roll-outs from the heights `zs`: the steps each takes (at most the horizon,
