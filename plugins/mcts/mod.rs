@@ -20,7 +20,7 @@
 //! aircraft would *stop* if it flew straight on from that vertex (glide to the ground at V/Ż,
 //! then the ground roll), plus a penalty of [`OFF_FIELD_PENALTY_M`] when that touchdown or
 //! stopping point lies outside the target field. Vertices are drawn with weight
-//! exp(−(cost − cost_root) / τ) (a softmax of −cost / τ, τ = 40 m by default): sharp enough to
+//! exp(−(cost − cost_root) / τ) (a softmax of −cost / τ, τ = 1000 m by default): sharp enough to
 //! dive on the few states whose straight glide ends in the field, while the random walk keeps
 //! exploring. The plan is the path to the cheapest vertex followed by wings-level flight.
 //!
@@ -321,7 +321,7 @@ fn plan_dispatch(
     lanes: bool,
 ) -> Plan {
     #[cfg(target_arch = "x86_64")]
-    if std::is_x86_feature_detected!("avx2") {
+    if std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("popcnt") {
         // SAFETY: the CPU has the features the function was compiled for.
         return unsafe { plan_avx2(p, cfg, rng, ws, lanes) };
     }
@@ -329,7 +329,7 @@ fn plan_dispatch(
 }
 
 #[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2,bmi1,bmi2,lzcnt,popcnt")]
+#[target_feature(enable = "avx2,popcnt")]
 unsafe fn plan_avx2(
     p: &PlanProblem,
     cfg: &MctsConfig,
@@ -398,6 +398,7 @@ fn plan_in(
         // cache misses overlap instead of queueing one behind the other.
         let total = g.sums.total();
         draws.clear();
+        us.clear();
         for _ in 0..cfg.samples {
             let u = rng.random::<f64>() * total;
             us.push((u, g.sums.find_top(u)));
@@ -413,7 +414,6 @@ fn plan_in(
             tree::prefetch::<false, _>(&g.tree[i]);
             draws.push((i, root));
         }
-        us.clear();
         for d in draws.iter_mut() {
             d.1 = g.tree[d.0];
         }
@@ -485,6 +485,8 @@ fn roll_one(
     g: &mut Growth,
     rng: &mut impl Rng,
 ) {
+    #[cfg(test)]
+    tests::ROUTED.with(|r| r.set((r.get().0, r.get().1 + 1)));
     let (extent, z_max, limit, dt) = (p.grid.extent, p.z_max, p.params.bank_limit, p.dt);
     let Vertex {
         mut x,
@@ -533,6 +535,8 @@ fn roll_batch(
     g: &mut Growth,
     rng: &mut impl Rng,
 ) {
+    #[cfg(test)]
+    tests::ROUTED.with(|r| r.set((r.get().0 + draws.len() as u64, r.get().1)));
     batch.resize(draws.len(), kern.horizon);
     let lanes = batch.lanes;
     lens.clear();
@@ -753,6 +757,12 @@ mod tests {
     use super::*;
     use crate::scenario::spawn_start;
     use rand::SeedableRng;
+    use std::cell::Cell;
+
+    thread_local! {
+        /// Samples this thread rolled out in lanes and one at a time.
+        pub(super) static ROUTED: Cell<(u64, u64)> = const { Cell::new((0, 0)) };
+    }
 
     fn default_problem() -> (Scenario, ScenarioProblem) {
         let s = Scenario::load("scenarios/default.ron").expect("default.ron");
@@ -760,25 +770,92 @@ mod tests {
         (s, sp)
     }
 
-    /// Plans both ways from the same seed and requires identical plans (banks, states, cost,
-    /// tree size, roll-out steps); returns whether the lanes ran at all.
-    fn assert_same(sp: &ScenarioProblem, start: GliderState, cfg: &MctsConfig, seed: u64) -> bool {
+    /// The bits of everything a plan holds.
+    fn bits(p: &Plan) -> Vec<u64> {
+        let f = |x: f32| x.to_bits() as u64;
+        let mut v = vec![
+            p.tree_size as u64,
+            p.rollout_steps,
+            f(p.cost),
+            p.predicted_in_field as u64,
+        ];
+        v.extend([f(p.predicted_stop.x), f(p.predicted_stop.y)]);
+        v.extend(p.banks.iter().map(|&b| f(b)));
+        for s in &p.states {
+            v.extend([s.pos.x, s.pos.y, s.pos.z, s.dir.x, s.dir.y, s.bank].map(f));
+        }
+        v
+    }
+
+    /// Plans both ways from the same seed and requires plans equal bit for bit; returns how
+    /// many samples the lane planner rolled out in lanes and one at a time.
+    fn assert_same(
+        sp: &ScenarioProblem,
+        start: GliderState,
+        cfg: &MctsConfig,
+        seed: u64,
+    ) -> (u64, u64) {
         let p = sp.from(start);
+        ROUTED.with(|r| r.set((0, 0)));
         let lanes = plan(&p, cfg, &mut rand_pcg::Pcg64Mcg::seed_from_u64(seed));
+        let routed = ROUTED.with(|r| r.get());
         let scalar = plan_scalar(&p, cfg, &mut rand_pcg::Pcg64Mcg::seed_from_u64(seed));
-        assert_eq!(lanes, scalar, "start {start:?}, cfg {cfg:?}");
-        assert!(lanes.tree_size > 1);
-        let radius = field_radius(&p);
-        Kernel::new(
-            &p,
-            &mut Vec::new(),
-            cfg.sigma_rad,
-            cfg.horizon as usize,
-            radius,
-            0.0,
-            1.0,
-        )
-        .is_some()
+        assert_eq!(bits(&lanes), bits(&scalar), "start {start:?}, cfg {cfg:?}");
+        // Only a start above the ceiling by more than a step's sink grows no tree.
+        assert_eq!(
+            lanes.tree_size > 1,
+            start.pos.z < p.z_max + 3.85,
+            "{start:?}"
+        );
+        routed
+    }
+
+    /// Plans of the planner that wrote the shipped dataset (`models/default` was trained on
+    /// it), so a change shared by both roll-out paths cannot slip through either.
+    #[test]
+    fn plans_match_the_recorded_ones() {
+        let (s, sp) = default_problem();
+        for (i, tau, tree, steps, cost, len, banks) in [
+            (
+                0u32,
+                1000.0f32,
+                147745usize,
+                148186u64,
+                0x439e209bu32,
+                256usize,
+                [0xbe35e205u32, 0xbe57662c, 0x3e8c436c, 0x3e8e9b92],
+            ),
+            (
+                3,
+                40.0,
+                147949,
+                148375,
+                0x44a17806,
+                188,
+                [0x3db4944c, 0x3e62ef63, 0x3e8058dd, 0xbd0ce468],
+            ),
+        ] {
+            let cfg = MctsConfig {
+                steps: 150,
+                tau_m: tau,
+                ..Default::default()
+            };
+            let p = sp.from(spawn_start(&s, 0, i, sp.tile_m));
+            let r = plan(&p, &cfg, &mut rand_pcg::Pcg64Mcg::seed_from_u64(i as u64));
+            assert_eq!(
+                (
+                    r.tree_size,
+                    r.rollout_steps,
+                    r.cost.to_bits(),
+                    r.banks.len()
+                ),
+                (tree, steps, cost, len)
+            );
+            assert_eq!(
+                r.banks[..4].iter().map(|b| b.to_bits()).collect::<Vec<_>>(),
+                banks
+            );
+        }
     }
 
     #[test]
@@ -788,15 +865,16 @@ mod tests {
             steps: 150,
             ..Default::default()
         };
-        // Paper starts, with the default and a sharp temperature.
+        // Paper starts, with the default and a sharp temperature: nearly all in lanes.
         for i in 0..3 {
             let start = spawn_start(&s, 0, i, sp.tile_m);
-            assert!(assert_same(&sp, start, &cfg, i as u64));
+            let (in_lanes, alone) = assert_same(&sp, start, &cfg, i as u64);
+            assert!(in_lanes > 20 * alone, "{in_lanes} {alone}");
             let sharp = MctsConfig {
                 tau_m: 40.0,
                 ..cfg.clone()
             };
-            assert!(assert_same(&sp, start, &sharp, 7 + i as u64));
+            assert!(assert_same(&sp, start, &sharp, 7 + i as u64).0 > 0);
         }
         // Sample counts that leave the last chunk of lanes part-filled, long and short horizons.
         let start = spawn_start(&s, 0, 5, sp.tile_m);
@@ -807,28 +885,32 @@ mod tests {
                 steps: 60,
                 ..cfg.clone()
             };
-            assert!(assert_same(&sp, start, &c, 3));
+            assert!(assert_same(&sp, start, &c, 3).0 > 0);
         }
-        // Low down, so roll-outs end on the ground; above the ceiling, so the first step
-        // leaves f_constr; near a corner of the map, so starts near the edges go one at a time
-        // between runs of lanes; with wind.
+        // Low down, so roll-outs end on the ground; above the ceiling by more than a step's
+        // sink, so the first step leaves f_constr; near a corner of the map, so starts near the
+        // edges go one at a time between runs of lanes; with wind.
         let e = sp.grid.extent;
         let mut windy = sp.clone();
         windy.params.wind = Vec2::new(6.0, -4.0);
-        for (problem, pos) in [
-            (&sp, Vec3::new(0.5 * e, 0.5 * e, 40.0)),
-            (&sp, Vec3::new(0.5 * e, 0.5 * e, sp.z_max + 2.0)),
-            (&sp, Vec3::new(60.0, 80.0, 300.0)),
-            (&windy, spawn_start(&s, 0, 1, sp.tile_m).pos),
+        for (problem, pos, mixed) in [
+            (&sp, Vec3::new(0.5 * e, 0.5 * e, 40.0), false),
+            (&sp, Vec3::new(0.5 * e, 0.5 * e, sp.z_max + 10.0), false),
+            (&sp, Vec3::new(60.0, 80.0, 300.0), true),
+            (&windy, spawn_start(&s, 0, 1, sp.tile_m).pos, false),
         ] {
             let start = GliderState::new(pos, 0.7);
-            assert!(assert_same(problem, start, &cfg, 11));
+            let (in_lanes, alone) = assert_same(problem, start, &cfg, 11);
+            assert!(alone > 0 || !mixed, "{pos}: {in_lanes} {alone}");
+            if pos.z < sp.z_max {
+                assert!(in_lanes > 0, "{pos}: {in_lanes} {alone}");
+            }
         }
         // A start near the west edge whose heading vector is not of unit length (the kernel
         // renormalises it on the way).
         let mut odd = GliderState::new(Vec3::new(370.0, 0.5 * e, 500.0), 0.0);
         odd.dir = Vec2::new(-2.0, 0.3);
-        assert!(assert_same(&sp, odd, &cfg, 12));
+        assert!(assert_same(&sp, odd, &cfg, 12).1 > 0);
     }
 
     #[test]
@@ -846,7 +928,8 @@ mod tests {
         steep.params.c_phi = 2.0;
         steep.params.bank_limit = 80f32.to_radians();
         for problem in [&load, &steep] {
-            assert!(!assert_same(problem, start, &cfg, 4));
+            let (in_lanes, alone) = assert_same(problem, start, &cfg, 4);
+            assert!(in_lanes == 0 && alone > 0);
         }
     }
 }

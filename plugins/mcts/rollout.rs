@@ -18,7 +18,9 @@
 //! * **Arithmetic.** Each lane calls the same [`fly_small`] and [`super::glide_stop`] as the
 //!   scalar roll-out (the dispatch in `fly` always takes `fly_small` when the bank limit keeps
 //!   the turn per step within 0.5 rad, which [`Kernel::new`] checks). Rust never fuses or
-//!   reorders floating-point operations, so vectorised lanes round exactly like scalars.
+//!   reorders floating-point operations, so vectorised lanes round exactly like scalars. (The
+//!   one choice it leaves open, which zero `min`/`max` return for +0 against −0, cannot arise
+//!   in the bank clamp: scenarios require a bank limit above zero.)
 //! * **Order.** The tree's vertices, their prefix sums and the best vertex are appended in
 //!   sample order afterwards, as the one-at-a-time loop would have appended them.
 //!
@@ -242,7 +244,11 @@ impl Batch {
     pub fn roll(&mut self, k: &Kernel) {
         #[cfg(target_arch = "x86_64")]
         {
-            if std::is_x86_feature_detected!("avx512f") {
+            if std::is_x86_feature_detected!("avx512f")
+                && std::is_x86_feature_detected!("avx512vl")
+                && std::is_x86_feature_detected!("avx512dq")
+                && std::is_x86_feature_detected!("avx2")
+            {
                 // SAFETY: the CPU has the features the function was compiled for.
                 return unsafe { roll_avx512(self, k) };
             }
@@ -299,14 +305,14 @@ impl Batch {
 }
 
 #[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx512f,avx512vl,avx512dq,avx2,bmi1,bmi2,lzcnt,popcnt")]
+#[target_feature(enable = "avx512f,avx512vl,avx512dq,avx2")]
 #[inline(never)]
 unsafe fn roll_avx512(b: &mut Batch, k: &Kernel) {
     b.roll_lanes::<16>(k)
 }
 
 #[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2,bmi1,bmi2,lzcnt,popcnt")]
+#[target_feature(enable = "avx2")]
 #[inline(never)]
 unsafe fn roll_avx2(b: &mut Batch, k: &Kernel) {
     b.roll_lanes::<8>(k)

@@ -2,13 +2,14 @@
 //!
 //! Drawing a vertex with probability proportional to its weight is a search for the first
 //! prefix sum above a uniform `u`. [`PrefixSums`] keeps, besides the prefix sum of every
-//! vertex, the sum at the end of every block of [`BLOCK`] vertices and of every block of
-//! `BLOCK` such blocks. A draw is a binary search of that small top level (a few thousand
-//! entries at most, in L1), then a count of the entries ≤ `u` in one block of each lower level.
-//! A count over a block is branch-free and its loads are independent, so the four cache lines
-//! of a block are fetched at once instead of one after another as in a binary search; in a
-//! sorted array the count is exactly the binary search's partition point, so the draw is the
-//! same vertex a plain search of the whole array would give.
+//! vertex, four coarser levels: each holds the entry at the end of every block of [`BLOCK`]
+//! entries of the level below. A draw is a binary search of the small top level (one entry
+//! per 4 096 vertices: under 500 for the paper's two million), then, level by level, a count
+//! of the entries ≤ `u` in one block. A block is one cache line, and a count over it is
+//! branch-free; in a sorted array the count is exactly the binary search's partition point,
+//! so the draw is the same vertex a plain search of the whole array would give. The planner
+//! runs the levels as passes over all of an iteration's draws, prefetching each draw's next
+//! line, so the cache misses of the draws overlap.
 
 /// One tree vertex: 32 bytes, so fetching a drawn vertex touches one cache line.
 #[derive(Clone, Copy, Debug)]
@@ -272,29 +273,38 @@ mod tests {
     #[test]
     fn find_is_the_partition_point_of_the_whole_array() {
         let mut rng = rand_pcg::Pcg64Mcg::seed_from_u64(3);
-        // Sizes around the block boundaries of both levels, weights with zeros and ties.
-        for n in [
-            1usize,
-            2,
-            31,
-            32,
-            33,
-            1023,
-            1024,
-            1025,
-            32 * 1024 + 5,
-            70_000,
-        ] {
-            let mut s = PrefixSums::new();
-            s.reset(n);
-            for i in 0..n {
-                let w = match i % 7 {
+        // Sizes around the block ends of every level, weights with zeros and ties.
+        let mut sizes = vec![1usize, 2, 300_000];
+        for k in 1..=5 {
+            let b = BLOCK.pow(k);
+            sizes.extend([b - 1, b, b + 1]);
+        }
+        for n in sizes {
+            let weights: Vec<f64> = (0..n)
+                .map(|i| match i % 7 {
                     0 => 0.0,
                     1 => 1e-30,
                     _ => rng.random::<f64>(),
-                };
+                })
+                .collect();
+            // One by one, and in runs of 0 to 24 (the planner's appends).
+            let mut s = PrefixSums::new();
+            s.reset(n);
+            for &w in &weights {
                 s.push(w);
             }
+            let mut runs = PrefixSums::new();
+            runs.reset(n);
+            let mut i = 0;
+            while i < n {
+                let k = rng.random_range(0..25).min(n - i);
+                runs.extend(weights[i..i + k].iter().copied());
+                i += k;
+            }
+            for (a, b) in s.levels.iter().zip(&runs.levels) {
+                assert_eq!(a.entries(), b.entries(), "n {n}");
+            }
+            assert_eq!(s.total(), runs.total());
             let fine = s.levels[0].entries().to_vec();
             assert_eq!(fine.len(), n);
             let total = s.total();

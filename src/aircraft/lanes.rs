@@ -165,11 +165,21 @@ fn fast_pass(ctx: &LaneCtx, l: &mut Lanes) -> u8 {
     };
     #[cfg(target_arch = "x86_64")]
     {
-        if std::is_x86_feature_detected!("avx512f") && std::is_x86_feature_detected!("avx512bw") {
+        let bits = std::is_x86_feature_detected!("bmi1")
+            && std::is_x86_feature_detected!("bmi2")
+            && std::is_x86_feature_detected!("lzcnt")
+            && std::is_x86_feature_detected!("popcnt");
+        if bits
+            && std::is_x86_feature_detected!("avx512f")
+            && std::is_x86_feature_detected!("avx512bw")
+            && std::is_x86_feature_detected!("avx512vl")
+            && std::is_x86_feature_detected!("avx512dq")
+            && std::is_x86_feature_detected!("avx2")
+        {
             // SAFETY: the CPU has the features the function was compiled for.
             return unsafe { fast_avx512(ctx, x, y, z, dx, dy, phase, cmd, surface, flags) };
         }
-        if std::is_x86_feature_detected!("avx2") {
+        if bits && std::is_x86_feature_detected!("avx2") {
             // SAFETY: as above.
             return unsafe { fast_avx2(ctx, x, y, z, dx, dy, phase, cmd, surface, flags) };
         }
