@@ -4,7 +4,7 @@
 //!
 //! The kinematic state lives in struct-of-arrays columns — one component per hot scalar:
 //! [`PosX`], [`PosY`], [`PosZ`], [`DirX`], [`DirY`] (unit heading vector), plus the flight
-//! [`Phase`](dynamics::Phase) and the rarely touched [`GlideAux`] — so that bevy's contiguous
+//! [`dynamics::Phase`] and the rarely touched [`GlideAux`] — so that bevy's contiguous
 //! iteration hands the dynamics system plain `f32` slices that the batch kernel
 //! ([`lanes::advance`]) vectorises. [`glider_state`] assembles the same data into the
 //! kernel's [`GliderState`] for anyone who wants one aircraft (controllers, tests, planners).

@@ -1,6 +1,6 @@
 //! Procedural terrain: generation, the map entity, its tiles and obstacles, and look-ups.
 //!
-//! [`TerrainPlugin`] owns nothing that runs per step: maps are generated once (pure function
+//! Terrain owns nothing that runs per step: maps are generated once (pure function
 //! [`generate`], deterministic per seed) and spawned by [`spawn_map`] as a `Map` entity that
 //! carries a [`MapGrid`] (dense grids: terrain kind, field id and obstacle index per tile, so
 //! every look-up on the hot path is O(1)). Each tile and each obstacle is also an entity
