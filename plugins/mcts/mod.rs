@@ -249,7 +249,8 @@ struct Workspace {
     draws: Vec<(usize, Vertex)>,
     /// Per sample of a batch: steps rolled out and vertices kept.
     lens: Vec<(usize, usize)>,
-    /// This iteration's uniforms and the prefix-sum blocks they fall in.
+    /// This iteration's uniforms and the prefix-sum blocks they fall in (in the end, the
+    /// drawn vertex).
     us: Vec<(f64, usize)>,
     /// The target-field mask of the map (see [`Kernel`]).
     target: Vec<u32>,
@@ -359,10 +360,7 @@ fn plan_in(
         target,
     } = ws;
     tree.clear();
-    if tree.capacity() < cap {
-        tree.reserve(cap);
-        tree::advise_huge_pages(tree);
-    }
+    tree::reserve_huge(tree, cap);
     sums.reset(cap);
     let s0 = p.start;
     let radius = field_radius(p);
@@ -409,14 +407,11 @@ fn plan_in(
                 *b = g.sums.find_down(j, *b, *u);
             }
         }
-        for &(u, b) in us.iter() {
-            let i = g.sums.find_down(0, b, u);
-            tree::prefetch::<false, _>(&g.tree[i]);
-            draws.push((i, root));
+        for (u, b) in us.iter_mut() {
+            *b = g.sums.find_down(0, *b, *u);
+            tree::prefetch::<false, _>(&g.tree[*b]);
         }
-        for d in draws.iter_mut() {
-            d.1 = g.tree[d.0];
-        }
+        draws.extend(us.iter().map(|&(_, i)| (i, g.tree[i])));
         // Runs of starts clear of the map's edges go through the lanes, the others one at a
         // time, in sample order either way.
         let mut k = 0;
@@ -540,9 +535,7 @@ fn roll_batch(
     batch.resize(draws.len(), kern.horizon);
     let lanes = batch.lanes;
     lens.clear();
-    batch.zs.clear();
-    batch.zs.extend(draws.iter().map(|d| d.1.z));
-    kern.z_steps(&batch.zs, lens);
+    kern.z_steps(draws, lens);
     batch.assign(lens.iter().map(|l| l.0), kern.horizon);
     // The normals in the one-at-a-time order: the first sample's steps, then the next's.
     let n: usize = lens.iter().map(|l| l.0).sum();

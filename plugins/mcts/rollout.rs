@@ -150,17 +150,19 @@ impl<'a> Kernel<'a> {
         v.x > lo && v.x < hi && v.y > lo && v.y < hi && unit
     }
 
-    /// For roll-outs from the heights `zs`: the steps each takes (at most the horizon,
+    /// For roll-outs from the drawn vertices: the steps each takes (at most the horizon,
     /// counting the step that leaves 0 < z < z_max) and the states it keeps (the steps inside),
     /// appended to `out`. The same height sequence the glide kernel computes, eight starts at a
     /// time and without branches (the length varies from start to start, which a branch per
     /// start would mispredict).
     #[inline(always)]
-    pub fn z_steps(&self, zs: &[f32], out: &mut Vec<(usize, usize)>) {
+    pub fn z_steps(&self, draws: &[(usize, Vertex)], out: &mut Vec<(usize, usize)>) {
         const W: usize = 8;
-        for chunk in zs.chunks(W) {
+        for chunk in draws.chunks(W) {
             let mut z = [1.0f32; W];
-            z[..chunk.len()].copy_from_slice(chunk);
+            for (z, d) in z.iter_mut().zip(chunk) {
+                *z = d.1.z;
+            }
             let mut alive = [true; W];
             let mut inside = [0u32; W];
             for _ in 0..self.horizon {
@@ -197,8 +199,6 @@ pub(crate) struct Batch {
     pub noise: Vec<f32>,
     /// The batch's normals in the order they are drawn (then a horizon of padding).
     pub drawn: Vec<f32>,
-    /// The batch's start heights.
-    pub zs: Vec<f32>,
     /// Per step and lane: x, y, z, cos θ, sin θ, bank, cost and weight.
     pub out: [Vec<f32>; 8],
 }

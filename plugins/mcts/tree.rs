@@ -29,7 +29,7 @@ pub(crate) struct Vertex {
 /// vertices at random from a tree of tens of megabytes: with 4 KiB pages nearly every draw
 /// also misses the TLB, and the page walk costs more than the cache miss itself. Only affects
 /// pages not yet touched, so call it right after reserving.
-pub(crate) fn advise_huge_pages<T>(v: &Vec<T>) {
+fn advise_huge_pages<T>(v: &Vec<T>) {
     #[cfg(target_os = "linux")]
     {
         const HUGE: usize = 2 << 20;
@@ -46,6 +46,15 @@ pub(crate) fn advise_huge_pages<T>(v: &Vec<T>) {
     }
     #[cfg(not(target_os = "linux"))]
     let _ = v;
+}
+
+/// Makes room for `n` elements in `v` (kept from call to call), backed by 2 MiB pages when the
+/// buffer is new.
+pub(crate) fn reserve_huge<T>(v: &mut Vec<T>, n: usize) {
+    if v.capacity() < v.len() + n {
+        v.reserve(n);
+        advise_huge_pages(v);
+    }
 }
 
 /// Starts loading the cache line at `p`, for writing if `WRITE` (any address: a prefetch
@@ -87,10 +96,7 @@ impl Level {
     /// Empties the level, keeping room for `n` entries.
     fn reset(&mut self, n: usize) {
         self.buf.clear();
-        if self.buf.capacity() < n + BLOCK {
-            self.buf.reserve(n + BLOCK);
-            advise_huge_pages(&self.buf);
-        }
+        reserve_huge(&mut self.buf, n + BLOCK);
         // Entries (8-byte aligned) start at the next 64-byte boundary; pushes never move the
         // buffer, as the capacity is the most a plan appends.
         self.off = (self.buf.as_ptr() as usize).wrapping_neg() % 64 / size_of::<f64>();
@@ -150,12 +156,7 @@ impl PrefixSums {
     /// Appends a vertex of weight `w` (≥ 0).
     #[inline(always)]
     pub fn push(&mut self, w: f64) {
-        self.total += w;
-        let fine = &mut self.levels[0];
-        fine.buf.push(self.total);
-        if fine.len().is_multiple_of(BLOCK) {
-            self.close_block(self.total);
-        }
+        self.extend(std::iter::once(w));
     }
 
     /// Appends vertices of weights `ws` (each ≥ 0): the same sums as pushing them one by one.
