@@ -4,9 +4,10 @@
 //! Prints roll-out steps per second and seconds per demonstration on one thread and on all
 //! threads (independent demonstrations in parallel), medians of 6.
 use deadstick::bench_support::median;
+use deadstick::plugins::mcts::MctsConfig;
 use deadstick::plugins::mcts::{ScenarioProblem, plan};
-use deadstick::prelude::*;
-use deadstick::scenario::{MctsConfig, spawn_start};
+use deadstick::scenario::Scenario;
+use deadstick::scenario::spawn_start;
 use rand::SeedableRng;
 use rayon::prelude::*;
 use std::time::Instant;

@@ -3,7 +3,7 @@
 //! actions and Gymnasium's next-step auto-reset: the native side of the Python benchmark
 //! (`python/bench/bench_env.py` prints the two side by side).
 use criterion::{BenchmarkId, Criterion, Throughput, criterion_group, criterion_main};
-use deadstick::dataset::OBS_DIM;
+use deadstick::observation::OBS_DIM;
 use deadstick::scenario::Scenario;
 use deadstick::vecenv::{Buffers, EnvOptions, VecEnv};
 

@@ -1,8 +1,9 @@
 //! Plans IS-MCTS demonstrations for the first starts of a scenario and prints what the planner
 //! predicts: `cargo run --release --example mcts_plan -- scenarios/default.ron 10`.
+use deadstick::plugins::mcts::MctsConfig;
 use deadstick::plugins::mcts::{ScenarioProblem, plan};
-use deadstick::prelude::*;
-use deadstick::scenario::{MctsConfig, spawn_start};
+use deadstick::scenario::Scenario;
+use deadstick::scenario::spawn_start;
 use rand::SeedableRng;
 
 fn main() {

@@ -3,6 +3,7 @@
 use deadstick::aircraft::AircraftId;
 use deadstick::app::{RunOptions, build_app};
 use deadstick::prelude::*;
+use deadstick::scenario::Scenario;
 use deadstick::sim::SimStatus;
 
 fn main() {

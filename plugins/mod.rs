@@ -1,9 +1,11 @@
 //! Swappable controllers and other feature plugins.
 //!
 //! Each plugin uses only the engine's core (`crate::prelude` and core modules), never another
-//! plugin, so any of them could move to its own crate. A controller plugin watches for
-//! aircraft whose [`ControllerSpec`](crate::scenario::ControllerSpec) it serves, sets them up,
-//! and adds one system in `SimSystems::Control` that writes their `ControlInput`. All
+//! plugin, so any of them could move to its own crate. A controller plugin owns its
+//! configuration type (`config.rs`, a [`ControllerConfig`](crate::controller::ControllerConfig)
+//! and the aircraft's controller component), watches for aircraft that get it, sets them up,
+//! and adds one system in `SimSystems::Control` that writes their `ControlInput`. The
+//! scenario's [`ControllerSpec`](crate::scenario::ControllerSpec) only lists the configs. All
 //! controller plugins are registered together, so many policies fly in one world.
 
 pub mod constant;

@@ -1,9 +1,9 @@
 //! Assembling and running a headless engine [`App`].
 //!
 //! [`DeadstickPlugins`] is the whole engine as a plugin group (so a test can disable one
-//! part); [`build_app`] adds it with the scenario's settings and spawns the scenario;
-//! [`run_scenario`] steps the app until every aircraft has ended and gathers the
-//! [`RunReport`].
+//! part); [`build_app`] adds it with the scenario's settings (and the Rerun plugin when the run
+//! records) and spawns the scenario; [`run_scenario`] steps the app until every aircraft has
+//! ended and gathers the [`RunReport`].
 
 use crate::aircraft::AircraftPlugin;
 use crate::collision::CollisionPlugin;
@@ -17,8 +17,18 @@ use bevy_app::{
     App, AppExit, PluginGroup, PluginGroupBuilder, TaskPoolOptions, TaskPoolPlugin,
     TaskPoolThreadAssignmentPolicy,
 };
-#[cfg(feature = "rerun")]
-use bevy_ecs::schedule::IntoScheduleConfigs;
+
+/// Why a run could not start.
+#[derive(Debug, thiserror::Error)]
+pub enum RunError {
+    /// The scenario cannot be spawned (a goal that does not resolve, a missing map …).
+    #[error(transparent)]
+    Scenario(#[from] ScenarioError),
+    /// The recording cannot be made.
+    #[cfg(feature = "rerun")]
+    #[error(transparent)]
+    Recording(#[from] crate::plugins::rerun::RecordingError),
+}
 
 /// The whole engine as a plugin group.
 pub struct DeadstickPlugins {
@@ -109,20 +119,14 @@ pub fn sim_config(s: &Scenario, opts: &RunOptions) -> SimConfig {
 }
 
 /// Builds a ready-to-run app with the scenario spawned.
-pub fn build_app(s: &Scenario, opts: &RunOptions) -> Result<App, ScenarioError> {
+pub fn build_app(s: &Scenario, opts: &RunOptions) -> Result<App, RunError> {
     let mut app = App::new();
     app.add_plugins(DeadstickPlugins {
         sim: sim_config(s, opts),
     });
     #[cfg(feature = "rerun")]
     if let Some(cfg) = &opts.recording {
-        let rec =
-            crate::plugins::rerun::start_recorder(cfg.clone()).map_err(ScenarioError::Recording)?;
-        app.insert_resource(rec);
-        app.add_systems(
-            crate::sim::SimSchedule,
-            crate::plugins::rerun::record_step.in_set(crate::sim::SimSystems::Log),
-        );
+        app.add_plugins(crate::plugins::rerun::RerunPlugin::start(cfg.clone())?);
     }
     app.finish();
     app.cleanup();
@@ -135,7 +139,7 @@ pub fn run_scenario_with(
     s: &Scenario,
     opts: &RunOptions,
     mut progress: impl FnMut(usize, usize),
-) -> Result<RunReport, ScenarioError> {
+) -> Result<RunReport, RunError> {
     let mut app = build_app(s, opts)?;
     loop {
         app.update();
@@ -145,17 +149,10 @@ pub fn run_scenario_with(
             break;
         }
     }
-    #[cfg(feature = "rerun")]
-    if let Some(r) = app
-        .world()
-        .get_resource::<crate::plugins::rerun::RerunRecorder>()
-    {
-        r.finish();
-    }
     Ok(collect_report(app.world_mut(), s))
 }
 
 /// Runs a scenario to completion.
-pub fn run_scenario(s: &Scenario, opts: &RunOptions) -> Result<RunReport, ScenarioError> {
+pub fn run_scenario(s: &Scenario, opts: &RunOptions) -> Result<RunReport, RunError> {
     run_scenario_with(s, opts, |_, _| {})
 }

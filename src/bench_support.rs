@@ -9,7 +9,7 @@ use crate::aircraft::{
     StepFlags, Surface, spawn_aircraft,
 };
 use crate::app::DeadstickPlugins;
-use crate::scenario::ControllerSpec;
+use crate::plugins::constant::ConstantConfig;
 use crate::sim::{SimConfig, SimSchedule};
 use crate::terrain::{MapGrid, MapId, TerrainParams, generate, spawn_map};
 use bevy_app::App;
@@ -73,8 +73,6 @@ pub fn ecs_world(n: usize, threads: usize) -> App {
                     pos: Vec2::ZERO,
                     field: 0,
                 },
-                health: 1,
-                controller: ControllerSpec::Constant(bank),
                 id: AircraftId {
                     group: 0,
                     index: i as u32,
@@ -82,6 +80,7 @@ pub fn ecs_world(n: usize, threads: usize) -> App {
                 rng_seed: i as u64,
                 surface: 0,
             },
+            ConstantConfig::new(bank),
         );
     }
     app
@@ -139,7 +138,7 @@ impl SoaFleet {
                 })
                 .collect(),
             surface: vec![Surface(0); n],
-            flags: vec![StepFlags(0); n],
+            flags: vec![StepFlags::empty(); n],
         }
     }
 

@@ -3,26 +3,33 @@
 //! A data-oriented ECS simulation engine for autonomous engine-out ("dead-stick") forced
 //! landings of single-engine fixed-wing aircraft.
 //!
-//! The engine is a [`bevy_ecs`] world driven by [`bevy_app`]:
+//! The engine is a [`bevy_ecs`] world driven by [`bevy_app`]. Its modules are layered, each
+//! importing only from the layers before it (the README's Architecture section has the
+//! table; `tests/layers.rs` keeps it true):
 //!
+//! * [`sim`] is the clock, the step schedule and its driver; [`seed`], [`fsutil`] and [`plot`]
+//!   are small utilities (seed mixing, atomic writes, charts).
 //! * [`terrain`] generates maps (OpenSimplex land/water, a beach band, Voronoi fields of grass,
 //!   orchard, crops and forest, obstacles with damage rules) and spawns each as a `Map` entity
 //!   whose tiles and obstacles are entities linked to it.
-//! * [`aircraft`] holds the pure 3D Dubins glide kernel ([`aircraft::dynamics::step`]) and the
-//!   system that applies it to every aircraft.
+//! * [`aircraft`] holds the pure 3D Dubins glide kernel ([`aircraft::dynamics::step`]), the
+//!   aircraft's own components and the system that applies the kernel to every aircraft.
 //! * [`collision`], [`health`] and [`episode`] detect obstacle and water contacts, apply damage
-//!   and end each aircraft's trial with an [`episode::Outcome`].
+//!   and end each aircraft's trial with an [`episode::Outcome`]; each attaches its own
+//!   components, and the episode owns the trial counts.
+//! * [`observation`] is the one observation builder; [`controller`] is what a controller plugin
+//!   gives the scenario layer; [`vision`] renders a map's base image and the aircraft's
+//!   downward camera frames; [`dataset`] reads and writes Minari datasets; [`learn`] trains the
+//!   behaviour-cloning policy, dynamics and value networks (candle) and runs MBOP-TrajOpt.
+//! * [`plugins`] holds the swappable controllers (constant bank, scripted glide, IS-MCTS,
+//!   behaviour cloning, MBOP), each with its own config, and the Rerun recorder.
 //! * [`scenario`] reads RON scenario files, validates them with errors that name the file,
 //!   line, column and field, and spawns their maps and aircraft.
-//! * [`vision`] renders a map's base image from procedural textures and the aircraft's
-//!   downward camera frames.
-//! * [`plugins`] holds the swappable controllers (constant bank, scripted glide, IS-MCTS,
-//!   behaviour cloning, MBOP) and the Rerun recorder.
-//! * [`learn`] trains the behaviour-cloning policy, dynamics and value networks (candle) and
-//!   runs MBOP-TrajOpt; [`plot`] draws loss curves and success-rate charts.
-//! * [`report`] turns a run's results into the evaluation report (Wilson intervals, seed
-//!   statistics, crash causes).
-//! * [`app`] assembles all of it into a headless [`bevy_app::App`] and runs it to completion.
+//! * [`results`] gathers a run's per-aircraft results and the evaluation report (Wilson
+//!   intervals, seed statistics, crash causes); [`app`] assembles all of it into a headless
+//!   [`bevy_app::App`] and runs it to completion; [`vecenv`] is the vector environment of the
+//!   Python package.
+//! * [`jobs`] are the offline jobs over scenarios (the dataset job, the pipeline presets).
 //!
 //! A minimal run:
 //! ```no_run
@@ -32,23 +39,37 @@
 //! ```
 #![warn(missing_docs)]
 
+// Layers, each importing only from those above it in this list (no cycle):
+// sim and utilities; terrain, aircraft; collision; health; episode; observation, controller,
+// vision; the plugins; scenario; app, vecenv, results; jobs.
+pub mod fsutil;
+pub mod plot;
+pub mod seed;
+pub mod sim;
+
 pub mod aircraft;
+pub mod terrain;
+
+pub mod collision;
+pub mod health;
+
+pub mod episode;
+
+pub mod controller;
+pub mod observation;
+pub mod vision;
+
+pub mod dataset;
+pub mod learn;
+
+pub mod scenario;
+
 pub mod app;
 pub mod bench_support;
-pub mod collision;
-pub mod dataset;
-pub mod episode;
-pub mod fsutil;
-pub mod health;
-pub mod learn;
-pub mod plot;
-pub mod report;
 pub mod results;
-pub mod scenario;
-pub mod sim;
-pub mod terrain;
 pub mod vecenv;
-pub mod vision;
+
+pub mod jobs;
 
 #[path = "../plugins/mod.rs"]
 pub mod plugins;
@@ -58,9 +79,8 @@ pub mod prelude {
     pub use crate::aircraft::dynamics::{GlideParams, GliderState, Phase, SinkModel};
     pub use crate::aircraft::{AircraftPlugin, AircraftTable, AircraftType, ControlInput, Goal};
     pub use crate::collision::{Collided, CollisionPlugin};
-    pub use crate::episode::{CrashCause, EpisodePlugin, Outcome, OutcomeRecord};
-    pub use crate::health::{Health, HealthPlugin};
-    pub use crate::scenario::{ControllerSpec, Scenario};
+    pub use crate::episode::{EpisodePlugin, Outcome, OutcomeRecord};
+    pub use crate::health::{CrashCause, Health, HealthPlugin};
     pub use crate::sim::{SimClock, SimConfig, SimPlugin, SimSchedule, SimSystems};
     pub use crate::terrain::{MapGrid, MapId, Obstacle, ObstacleKind, OnMap, TerrainKind, Tile};
     pub use bevy_app::prelude::*;

@@ -167,6 +167,18 @@ enum Cmd {
     },
 }
 
+/// A progress bar of `len` steps with `template` (hidden with `--quiet`): the one place the
+/// commands' bars are set up.
+fn progress_bar(len: u64, quiet: bool, template: &str) -> ProgressBar {
+    let bar = if quiet {
+        ProgressBar::hidden()
+    } else {
+        ProgressBar::new(len)
+    };
+    bar.set_style(ProgressStyle::with_template(template).expect("static template"));
+    bar
+}
+
 fn main() -> ExitCode {
     env_logger::Builder::from_env(env_logger::Env::default().default_filter_or("warn")).init();
     let cli = Cli::parse();
@@ -240,14 +252,10 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                 }
             }
             let total: u64 = flown.groups.iter().map(|g| g.count as u64).sum();
-            let bar = if quiet {
-                ProgressBar::hidden()
-            } else {
-                ProgressBar::new(total)
-            };
-            bar.set_style(
-                ProgressStyle::with_template("{spinner} [{elapsed_precise}] {bar:40} {pos}/{len} aircraft ended ({eta} left)")
-                    .expect("static template"),
+            let bar = progress_bar(
+                total,
+                quiet,
+                "{spinner} [{elapsed_precise}] {bar:40} {pos}/{len} aircraft ended ({eta} left)",
             );
             let t0 = Instant::now();
             let flown_report =
@@ -261,9 +269,12 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             if s.outputs.map_png {
                 write_map_png(&s, None, 4, &dir.join("map.png"))?;
             }
-            write_report(&report, &dir)?;
+            deadstick::results::write_report(&report, &dir)?;
             if s.evaluation.is_some() {
-                print!("{}", deadstick::report::table(&report.evaluation));
+                print!(
+                    "{}",
+                    deadstick::results::evaluation::table(&report.evaluation)
+                );
             } else {
                 print!("{}", report.table());
             }
@@ -292,7 +303,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             threads,
             quiet,
         } => {
-            use deadstick::plugins::mcts::dataset::{DatasetJob, generate_dataset};
+            use deadstick::jobs::dataset::{DatasetJob, generate_dataset};
             let s = Scenario::load(&file)?;
             let job = DatasetJob {
                 root: out,
@@ -304,16 +315,10 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             };
             let threads = threads
                 .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
-            let bar = if quiet {
-                ProgressBar::hidden()
-            } else {
-                ProgressBar::new(episodes)
-            };
-            bar.set_style(
-                ProgressStyle::with_template(
-                    "{spinner} [{elapsed_precise}] {bar:40} {pos}/{len} kept {msg} ({eta} left)",
-                )
-                .expect("static template"),
+            let bar = progress_bar(
+                episodes,
+                quiet,
+                "{spinner} [{elapsed_precise}] {bar:40} {pos}/{len} kept {msg} ({eta} left)",
             );
             let t0 = Instant::now();
             let r = generate_dataset(&s, &job, threads, |st| {
@@ -558,31 +563,17 @@ fn dataset_info(dir: &std::path::Path, png_out: Option<PathBuf>) -> anyhow::Resu
     let goal = eps.first().map(|e| glam::Vec2::new(e.goal[0], e.goal[1]));
     let scale = 4u32;
     let mut img = png::render_map(&grid, scale, goal);
-    let size = img.width() as f32;
-    let to_px = |x: f32, y: f32| {
-        (
-            x * grid.inv_tile * scale as f32,
-            size - y * grid.inv_tile * scale as f32,
-        )
-    };
-    for (k, ep) in eps.iter().enumerate() {
-        let c = [
-            255,
-            (40 + (k * 37) % 180) as u8,
-            (200 - (k * 53) % 160) as u8,
-        ];
-        for w in ep.observations.windows(2) {
-            let (a, b) = (to_px(w[0][0], w[0][1]), to_px(w[1][0], w[1][1]));
-            let n = ((b.0 - a.0).abs().max((b.1 - a.1).abs()).ceil() as i32).max(1);
-            for i in 0..=n {
-                let t = i as f32 / n as f32;
-                let (x, y) = (a.0 + (b.0 - a.0) * t, a.1 + (b.1 - a.1) * t);
-                if x >= 0.0 && y >= 0.0 && (x as u32) < img.width() && (y as u32) < img.height() {
-                    img.put_pixel(x as u32, y as u32, image::Rgb(c));
-                }
-            }
-        }
-    }
+    png::draw_paths(
+        &mut img,
+        &grid,
+        scale,
+        eps.iter().map(|ep| {
+            ep.observations
+                .iter()
+                .map(|o| glam::Vec2::new(o[0], o[1]))
+                .collect()
+        }),
+    );
     let out = png_out.unwrap_or_else(|| top.join("trajectories.png"));
     write_atomic(&out, &png::encode_png(&img)?)
         .with_context(|| format!("writing {}", out.display()))?;
@@ -599,24 +590,15 @@ fn train_cmd(
 ) -> anyhow::Result<()> {
     use deadstick::learn::train::TrainEvent;
     #[cfg(feature = "rerun")]
-    let rec = match rrd {
-        Some(p) => Some(
-            rerun::RecordingStreamBuilder::new("deadstick_train")
-                .save(p)
-                .with_context(|| format!("cannot record: {}", p.display()))?,
-        ),
-        None => None,
-    };
+    let mut losses = rrd
+        .map(deadstick::plugins::rerun::LossLog::create)
+        .transpose()?;
     #[cfg(not(feature = "rerun"))]
     let _ = rrd;
-    let bar = if quiet {
-        ProgressBar::hidden()
-    } else {
-        ProgressBar::new(cfg.max_steps)
-    };
-    bar.set_style(
-        ProgressStyle::with_template("{spinner} [{elapsed_precise}] {prefix:>8} {bar:30} {pos}/{len} steps {msg} ({eta} left)")
-            .expect("static template"),
+    let bar = progress_bar(
+        cfg.max_steps,
+        quiet,
+        "{spinner} [{elapsed_precise}] {prefix:>8} {bar:30} {pos}/{len} steps {msg} ({eta} left)",
     );
     let t0 = Instant::now();
     let mut last = std::collections::HashMap::new();
@@ -647,16 +629,8 @@ fn train_cmd(
             bar.set_message(format!("train {train:.4} val {val:.4}"));
             last.insert(kind, (step, train, val));
             #[cfg(feature = "rerun")]
-            if let Some(rec) = &rec {
-                rec.set_time_sequence("step", step as i64);
-                let _ = rec.log(
-                    format!("losses/{}/train", kind.stem()),
-                    &rerun::Scalars::single(train as f64),
-                );
-                let _ = rec.log(
-                    format!("losses/{}/validation", kind.stem()),
-                    &rerun::Scalars::single(val as f64),
-                );
+            if let Some(l) = losses.as_mut() {
+                l.log(kind.stem(), step, train, val);
             }
             true
         }
@@ -695,24 +669,19 @@ fn pipeline(
     eval: u32,
     quiet: bool,
 ) -> anyhow::Result<()> {
-    use deadstick::plugins::mcts::dataset::{DatasetJob, generate_dataset};
-    use deadstick::scenario::{BcConfig, ControllerSpec, MbopConfig};
+    use deadstick::jobs::dataset::{DatasetJob, first_mcts_group, generate_dataset};
+    use deadstick::jobs::pipeline::{Preset, evaluation_scenario};
     let s = Scenario::load(file)?;
-    let (episodes, hidden, steps) = match preset {
-        // The shipped models' recipe (models/default.train.ron).
-        "small" => (500u64, vec![256usize, 256], 8000u64),
-        "paper" => (500, vec![500, 500], 100_000),
-        other => anyhow::bail!("--preset: `{other}` is not a preset (small, paper)"),
-    };
+    let Preset {
+        episodes,
+        hidden,
+        steps,
+    } = Preset::named(preset).map_err(anyhow::Error::msg)?;
     std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
     let out = std::fs::canonicalize(out)?;
-    let gi = s
-        .groups
-        .iter()
-        .position(|g| matches!(g.controller, ControllerSpec::Mcts(_)))
-        .context(
-            "the scenario needs an Mcts group (the demonstrations and their start distribution)",
-        )?;
+    let gi = first_mcts_group(&s).context(
+        "the scenario needs an Mcts group (the demonstrations and their start distribution)",
+    )?;
     println!("[1/3] dataset: {episodes} IS-MCTS demonstrations");
     let job = DatasetJob {
         root: out.join("dataset"),
@@ -734,30 +703,8 @@ fn pipeline(
     cfg.patience = 8;
     train_cmd(&cfg, &out, None, quiet)?;
     println!("[3/3] evaluation: {eval} aircraft per controller on the same starts");
-    let mut e = s.clone();
-    let base = e.groups[gi].clone();
     let models = out.join("models").to_string_lossy().into_owned();
-    e.groups = vec![
-        deadstick::scenario::GroupSpec {
-            name: "mcts".into(),
-            count: eval,
-            ..base.clone()
-        },
-        deadstick::scenario::GroupSpec {
-            name: "bc".into(),
-            count: eval,
-            controller: ControllerSpec::Bc(BcConfig {
-                model: models.clone(),
-            }),
-            ..base.clone()
-        },
-        deadstick::scenario::GroupSpec {
-            name: "mbop".into(),
-            count: eval,
-            controller: ControllerSpec::Mbop(MbopConfig::new(models)),
-            ..base
-        },
-    ];
+    let e = evaluation_scenario(&s, gi, eval, &models);
     e.validate()
         .map_err(|(f, m)| anyhow::anyhow!("evaluation scenario: {f}: {m}"))?;
     let report = run_scenario_with(&e, &RunOptions::default(), |_, _| {})?;
@@ -786,89 +733,17 @@ fn parse_shard(v: &str) -> anyhow::Result<(u32, u32)> {
     Ok((i, n))
 }
 
-/// Writes results.json, summary.csv and success.png of a report into `dir`.
-fn write_report(
-    report: &deadstick::results::RunReport,
-    dir: &std::path::Path,
-) -> anyhow::Result<()> {
-    write_atomic(&dir.join("results.json"), report.to_json().as_bytes())
-        .with_context(|| format!("writing {}", dir.join("results.json").display()))?;
-    let csv = deadstick::report::summary_csv(&report.evaluation);
-    write_atomic(&dir.join("summary.csv"), csv.as_bytes())
-        .with_context(|| format!("writing {}", dir.join("summary.csv").display()))?;
-    let png = deadstick::report::chart(&report.scenario.name, &report.evaluation)
-        .map_err(|e| anyhow::anyhow!("drawing success.png: {e}"))?;
-    write_atomic(&dir.join("success.png"), &png)
-        .with_context(|| format!("writing {}", dir.join("success.png").display()))?;
-    Ok(())
-}
-
 /// `engine merge`: the shards' aircraft, re-summarised as one run.
 fn merge(dirs: &[PathBuf], out: &std::path::Path) -> anyhow::Result<()> {
-    use deadstick::results::RunReport;
-    anyhow::ensure!(!dirs.is_empty(), "merge: name the shard run folders");
-    let mut parts: Vec<RunReport> = Vec::new();
-    for d in dirs {
-        let p = d.join("results.json");
-        let text =
-            std::fs::read_to_string(&p).with_context(|| format!("reading {}", p.display()))?;
-        let r: RunReport = serde_json::from_str(&text)
-            .with_context(|| format!("{}: not a results.json", p.display()))?;
-        parts.push(r);
-    }
-    let n = parts[0]
-        .shard
-        .map(|s| s.1)
-        .with_context(|| format!("{}: not a shard (run with --shard I/N)", dirs[0].display()))?;
-    let mut seen = vec![false; n as usize];
-    for (d, r) in dirs.iter().zip(&parts) {
-        let (i, m) = r
-            .shard
-            .with_context(|| format!("{}: not a shard", d.display()))?;
-        anyhow::ensure!(
-            m == n,
-            "{}: shard of {m}, the others are of {n}",
-            d.display()
-        );
-        anyhow::ensure!(
-            !seen[i as usize],
-            "{}: shard {i}/{n} given twice",
-            d.display()
-        );
-        seen[i as usize] = true;
-        anyhow::ensure!(
-            r.scenario.to_ron() == parts[0].scenario.to_ron(),
-            "{}: ran another scenario (or seed) than {}",
-            d.display(),
-            dirs[0].display()
-        );
-    }
-    if let Some(i) = seen.iter().position(|s| !s) {
-        anyhow::bail!("shard {i}/{n} is missing");
-    }
-    let scenario = parts[0].scenario.clone();
-    let order: std::collections::HashMap<&str, usize> = scenario
-        .groups
-        .iter()
-        .enumerate()
-        .map(|(k, g)| (g.name.as_str(), k))
-        .collect();
-    let mut aircraft: Vec<_> = parts
-        .iter()
-        .flat_map(|r| r.aircraft.iter().cloned())
-        .collect();
-    aircraft.sort_by_key(|a| {
-        (
-            order.get(a.group.as_str()).copied().unwrap_or(usize::MAX),
-            a.index,
-        )
-    });
-    let report = RunReport::new(scenario.clone(), aircraft, None);
-    write_report(&report, out)?;
-    print!("{}", deadstick::report::table(&report.evaluation));
+    let report = deadstick::results::merge_shards(dirs)?;
+    deadstick::results::write_report(&report, out)?;
+    print!(
+        "{}",
+        deadstick::results::evaluation::table(&report.evaluation)
+    );
     println!(
         "merged {} shards into {}",
-        n,
+        dirs.len(),
         out.join("results.json").display()
     );
     Ok(())

@@ -16,14 +16,7 @@ fn tmp(name: &str) -> PathBuf {
 fn same_scenario_and_seed_give_the_same_results_with_1_and_2_threads() {
     // forest_oob.ron's matrix with 2 trials per cell (every controller, map and condition),
     // plus a crowd of 40 000 scripted aircraft so the dynamics pass runs in parallel.
-    let text = std::fs::read_to_string("scenarios/forest_oob.ron")
-        .expect("forest_oob.ron")
-        .replace("per_cell: 20", "per_cell: 2")
-        .replace("seeds: 3", "seeds: 1")
-        .replace(
-            "    evaluation: Some(",
-            "    groups: [GroupSpec(name: \"crowd\", count: 40000, controller: Scripted(ScriptedConfig()), map: Some(\"forest_b\"))],\n    evaluation: Some(",
-        );
+    let text = include_str!("fixtures/cli_threads_determinism.ron");
     let dir = tmp("det");
     std::fs::create_dir_all(&dir).expect("tmp dir");
     let file = dir.join("det.ron");
@@ -102,13 +95,8 @@ fn bad_scenarios_exit_non_zero_with_file_line_and_field() {
     let dir = tmp("bad");
     std::fs::create_dir_all(&dir).expect("dir");
     let bad = dir.join("bad.ron");
-    let text = std::fs::read_to_string("scenarios/default.ron")
-        .expect("default")
-        .replacen(
-            "count: 200,",
-            "count: 200,\n            aircraft: AircraftSpec(bank_limit_deg: 95.0),",
-            1,
-        );
+    // default.ron with bank_limit_deg 95 in the first group.
+    let text = include_str!("fixtures/cli_bad_bank_limit.ron");
     std::fs::write(&bad, text).expect("write");
     let out = engine()
         .args(["run"])

@@ -3,12 +3,13 @@ mod common;
 use common::*;
 use deadstick::health::{DestroyedCrops, Health, SharedDestruction};
 use deadstick::prelude::*;
+use deadstick::scenario::ControllerSpec;
 
 fn east(x: f32, y: f32, z: f32) -> GliderState {
     GliderState::new(Vec3::new(x, y, z), 0.0)
 }
 
-const LEVEL: ControllerSpec = ControllerSpec::Constant(0.0);
+const LEVEL: ControllerSpec = ControllerSpec::constant(0.0);
 
 #[test]
 fn tree_below_its_height_is_a_crash() {
@@ -215,7 +216,7 @@ fn the_step_limit_times_out_and_ended_aircraft_stop_moving() {
     let a = add_aircraft(
         &mut app,
         GliderState::new(Vec3::new(1000.0, 1000.0, 800.0), 0.0),
-        ControllerSpec::Constant(20.0),
+        ControllerSpec::constant(20.0),
         1,
         0,
     );

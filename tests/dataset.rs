@@ -14,18 +14,16 @@ fn tmp(name: &str) -> PathBuf {
     d
 }
 
-/// default.ron with a lighter planner (300 iterations) so the tests stay quick.
-fn scenario(dir: &Path) -> PathBuf {
-    let text = std::fs::read_to_string("scenarios/default.ron")
-        .expect("default")
-        .replace(
-            "controller: Mcts(MctsConfig()),",
-            "controller: Mcts(MctsConfig(steps: 300)),",
-        );
+/// Writes `text` (a fixture: default.ron with a lighter planner, 300 iterations, so the tests
+/// stay quick) to `dir/ds.ron`.
+fn scenario(dir: &Path, text: &str) -> PathBuf {
     let p = dir.join("ds.ron");
     std::fs::write(&p, text).expect("write");
     p
 }
+
+/// The fixture of the Minari and resume tests: named "ds-test".
+const DS_TEST: &str = include_str!("fixtures/dataset_mcts300.ron");
 
 fn run_dataset(file: &Path, root: &Path, episodes: u32, threads: u32) -> std::process::Output {
     engine()
@@ -56,11 +54,7 @@ fn episode_bytes(root: &Path, n: u32) -> Vec<Vec<u8>> {
 #[test]
 fn a_small_dataset_loads_with_minari_and_is_deterministic_across_threads() {
     let dir = tmp("minari");
-    let file = scenario(&dir);
-    let text = std::fs::read_to_string(&file)
-        .expect("read")
-        .replace("name: \"default\"", "name: \"ds-test\"");
-    std::fs::write(&file, text).expect("write");
+    let file = scenario(&dir, DS_TEST);
     let (a, b) = (dir.join("a"), dir.join("b"));
     let out = run_dataset(&file, &a, 6, 1);
     assert!(
@@ -130,11 +124,7 @@ print("minari ok", ds.total_steps)
 #[test]
 fn an_interrupted_job_resumes_without_duplicating_or_losing_episodes() {
     let dir = tmp("resume");
-    let file = scenario(&dir);
-    let text = std::fs::read_to_string(&file)
-        .expect("read")
-        .replace("name: \"default\"", "name: \"ds-test\"");
-    std::fs::write(&file, text).expect("write");
+    let file = scenario(&dir, DS_TEST);
     let (fresh, resumed) = (dir.join("fresh"), dir.join("resumed"));
     assert!(run_dataset(&file, &fresh, 8, 2).status.success());
     assert!(run_dataset(&file, &resumed, 3, 2).status.success());
@@ -153,11 +143,8 @@ fn an_interrupted_job_resumes_without_duplicating_or_losing_episodes() {
 fn bad_input_gets_a_clear_message_and_the_run_keeps_what_it_has() {
     let dir = tmp("bad");
     // An unreachable goal: start 60 m up, far from the target field.
-    let file = scenario(&dir);
-    let text = std::fs::read_to_string(&file)
-        .expect("read")
-        .replacen("count: 40,", "count: 40,\n            start: StartSpec(centre_tiles: (230.0, 30.0, 4.0), half_xy_tiles: (5.0, 5.0), depth_tiles: 1.0),", 1);
-    std::fs::write(&file, &text).expect("write");
+    let text = include_str!("fixtures/dataset_unreachable.ron");
+    let file = scenario(&dir, text);
     let out = engine()
         .args([
             "dataset",
@@ -192,6 +179,11 @@ fn bad_input_gets_a_clear_message_and_the_run_keeps_what_it_has() {
         .iter()
         .position(|&k| k == deadstick::terrain::TerrainKind::Water as u8)
         .expect("the default map has water");
+    assert_eq!(
+        text.matches("goal: Poi,").count(),
+        1,
+        "dataset_unreachable.ron has one `goal: Poi,` to replace"
+    );
     let wet = text.replace(
         "goal: Poi,",
         &format!("goal: Tile({}, {}),", cell % 256, cell / 256),

@@ -34,6 +34,12 @@ const MATRIX: &str = r#"Scenario(
     )),
 )"#;
 
+/// `MATRIX` with its one occurrence of `from` replaced by `to` (panics unless it occurs once).
+fn matrix_with(from: &str, to: &str) -> String {
+    assert_eq!(MATRIX.matches(from).count(), 1, "MATRIX has one {from:?}");
+    MATRIX.replace(from, to)
+}
+
 fn write(dir: &Path, text: &str) -> PathBuf {
     let p = dir.join("matrix.ron");
     std::fs::write(&p, text).expect("write scenario");
@@ -131,7 +137,7 @@ fn shards_merge_into_the_report_of_a_single_run() {
 #[test]
 fn every_controller_of_a_cell_flies_the_same_starts() {
     let dir = tmp("starts");
-    let file = write(&dir, &MATRIX.replace("per_cell: 4", "per_cell: 3"));
+    let file = write(&dir, &matrix_with("per_cell: 4", "per_cell: 3"));
     let out_dir = dir.join("run");
     let out = run(&file, &out_dir, &["--shard", "0/1"]);
     assert!(
@@ -166,7 +172,7 @@ fn bad_matrices_and_shards_are_refused_before_flying() {
     let dir = tmp("bad");
     let cases = [
         (
-            MATRIX.replace(
+            matrix_with(
                 r#"            Condition(name: "cube"),
             Condition(name: "wind", aircraft: Some(AircraftSpec(wind_mps: (5.0, 0.0)))),"#,
                 "",
@@ -174,11 +180,11 @@ fn bad_matrices_and_shards_are_refused_before_flying() {
             "evaluation.conditions",
         ),
         (
-            MATRIX.replace(r#"model: "models/default""#, r#"model: "models/none""#),
+            matrix_with(r#"model: "models/default""#, r#"model: "models/none""#),
             "evaluation.controllers[1].controller",
         ),
         (
-            MATRIX.replace("per_cell: 4", "per_cell: 0"),
+            matrix_with("per_cell: 4", "per_cell: 0"),
             "evaluation.per_cell",
         ),
     ];

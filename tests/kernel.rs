@@ -135,7 +135,7 @@ proptest! {
 /// kernel gives, aircraft by aircraft, through touchdown and roll-out.
 #[test]
 fn batch_lanes_match_the_scalar_kernel() {
-    use deadstick::aircraft::lanes::{LOW, LaneCtx, Lanes, OUT, STOPPED, advance};
+    use deadstick::aircraft::lanes::{LaneCtx, Lanes, advance};
     use deadstick::aircraft::{ControlInput, GlideAux, StepFlags, Surface};
     let p = GlideParams::default();
     let n = 64;
@@ -172,7 +172,7 @@ fn batch_lanes_match_the_scalar_kernel() {
     let mut phase = vec![Phase::Flying; n];
     let mut aux = vec![GlideAux::default(); n];
     let mut surface = vec![Surface(0); n];
-    let mut flags = vec![StepFlags(0); n];
+    let mut flags = vec![StepFlags::empty(); n];
     let mut seen_low = false;
     for _ in 0..200 {
         let frictions: Vec<f32> = surface
@@ -202,13 +202,13 @@ fn batch_lanes_match_the_scalar_kernel() {
                 (s.pos.x, s.pos.y, s.pos.z, s.dir.x, s.dir.y, s.phase),
                 "aircraft {i}"
             );
-            let f = flags[i].0;
-            assert_eq!(f & STOPPED != 0, s.phase == Phase::Stopped);
+            let f = flags[i];
+            assert_eq!(f.contains(StepFlags::STOPPED), s.phase == Phase::Stopped);
             let out =
                 !(s.pos.x >= 0.0 && s.pos.x < ctx.extent && s.pos.y >= 0.0 && s.pos.y < ctx.extent);
-            assert_eq!(f & OUT != 0, out, "aircraft {i}");
+            assert_eq!(f.contains(StepFlags::OUT), out, "aircraft {i}");
             if s.phase != Phase::Flying {
-                assert!(f & LOW != 0);
+                assert!(f.contains(StepFlags::LOW));
                 seen_low = true;
             }
         }

@@ -4,7 +4,7 @@
 use deadstick::app::{RunOptions, run_scenario};
 use deadstick::learn::train::{TrainEvent, random_net};
 use deadstick::learn::{MbopParams, ModelKind, ModelSet, NetConfig, TrainConfig, trajopt};
-use deadstick::prelude::*;
+use deadstick::scenario::Scenario;
 use std::path::{Path, PathBuf};
 
 const SHIPPED: &str = "models/default";
@@ -217,14 +217,8 @@ fn mbop_decisions_do_not_depend_on_batching() {
 #[test]
 fn training_writes_models_and_curves_and_resumes_where_it_stopped() {
     let dir = tmp("train");
-    // A small dataset: a few demonstrations from a light planner.
-    let text = std::fs::read_to_string("scenarios/default.ron")
-        .expect("default")
-        .replace(
-            "controller: Mcts(MctsConfig()),",
-            "controller: Mcts(MctsConfig(steps: 200)),",
-        )
-        .replace("name: \"default\"", "name: \"tiny\"");
+    // A small dataset: a few demonstrations from a light planner (200 iterations).
+    let text = include_str!("fixtures/learn_tiny_mcts200.ron");
     let file = dir.join("tiny.ron");
     std::fs::write(&file, text).expect("write");
     let out = std::process::Command::new(env!("CARGO_BIN_EXE_engine"))

@@ -1,9 +1,8 @@
 //! The IS-MCTS planner: deterministic, inside f_constr, consistent with the kernel, and it
 //! reaches a safe touchdown in the target field from the paper's start cube.
 use deadstick::aircraft::dynamics::fly;
-use deadstick::plugins::mcts::{ScenarioProblem, plan};
-use deadstick::prelude::*;
-use deadstick::scenario::{MctsConfig, spawn_start};
+use deadstick::plugins::mcts::{MctsConfig, ScenarioProblem, plan};
+use deadstick::scenario::{Scenario, spawn_start};
 use rand::SeedableRng;
 
 fn problem_parts() -> (Scenario, ScenarioProblem) {

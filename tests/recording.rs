@@ -12,14 +12,8 @@ fn rerun_cli() -> String {
 fn engine_run_writes_a_recording_that_rerun_verifies_and_lists() {
     let dir = std::env::temp_dir().join(format!("deadstick-rrd-{}", std::process::id()));
     std::fs::create_dir_all(&dir).expect("dir");
-    let text = std::fs::read_to_string("scenarios/default.ron")
-        .expect("default")
-        .replacen(
-            "count: 200,",
-            "count: 20,\n            camera: Some(CameraSpec(width: 64, height: 64)),",
-            1,
-        )
-        .replacen("count: 200,", "count: 20,", 1);
+    // default.ron with 20 scripted aircraft carrying a 64 × 64 camera and 20 bc aircraft.
+    let text = include_str!("fixtures/recording_small_camera.ron");
     let file = dir.join("small.ron");
     std::fs::write(&file, text).expect("write");
     let rrd = dir.join("run.rrd");

@@ -1,6 +1,6 @@
 //! Scenario files: every shipped file runs, and bad input gets an error naming the file,
 //! line, column and field.
-use deadstick::app::{RunOptions, run_scenario};
+use deadstick::app::{RunError, RunOptions, run_scenario};
 use deadstick::scenario::{Scenario, ScenarioError};
 use std::path::Path;
 
@@ -133,12 +133,12 @@ fn a_goal_in_water_is_refused_before_flying() {
     )
     .unwrap_err();
     match e {
-        ScenarioError::Invalid {
+        RunError::Scenario(ScenarioError::Invalid {
             line,
             field,
             message,
             ..
-        } => {
+        }) => {
             assert_eq!(field, "goal");
             assert_eq!(line, 3);
             assert!(message.contains("water"), "{message}");
@@ -263,7 +263,7 @@ fn the_readme_example_scenario_is_valid_and_matches_the_defaults() {
     assert_eq!(s.limits, deadstick::scenario::Limits::default());
     match &s.groups[0].controller {
         deadstick::scenario::ControllerSpec::Scripted(c) => {
-            assert_eq!(*c, deadstick::scenario::ScriptedConfig::default())
+            assert_eq!(*c, deadstick::plugins::scripted::ScriptedConfig::default())
         }
         other => panic!("expected Scripted, got {other:?}"),
     }

@@ -1,8 +1,8 @@
 //! The vector environment (`deadstick::vecenv`): the engine's own step driven from outside,
 //! with Gymnasium's auto-reset, per-episode step limits and seeded starts.
 use deadstick::app::{RunOptions, run_scenario};
-use deadstick::dataset::OBS_DIM;
 use deadstick::episode::Outcome;
+use deadstick::observation::OBS_DIM;
 use deadstick::scenario::{Scenario, spawn_start};
 use deadstick::vecenv::{AutoReset, Buffers, EnvOptions, Reward, VecEnv};
 use std::path::Path;

@@ -2,6 +2,7 @@
 mod common;
 use common::*;
 use deadstick::prelude::*;
+use deadstick::scenario::Scenario;
 use deadstick::terrain::TerrainParams;
 use deadstick::vision::{CameraImage, render_base, render_frame, view_side_m};
 
@@ -177,14 +178,9 @@ fn a_destroyed_crop_is_gone_from_that_aircraft_view_only() {
 
 #[test]
 fn camera_aircraft_get_a_frame_every_step() {
-    let text = std::fs::read_to_string("scenarios/default.ron")
-        .expect("default")
-        .replacen(
-            "count: 200,",
-            "count: 3,\n            camera: Some(CameraSpec(width: 96, height: 64)),",
-            1,
-        );
-    let s = Scenario::from_str_named(&text, std::path::Path::new("cam.ron")).expect("valid");
+    // default.ron with 3 scripted aircraft carrying a 96 × 64 camera.
+    let text = include_str!("fixtures/vision_camera3.ron");
+    let s = Scenario::from_str_named(text, std::path::Path::new("cam.ron")).expect("valid");
     let mut app =
         deadstick::app::build_app(&s, &deadstick::app::RunOptions::single(1)).expect("app");
     app.update();

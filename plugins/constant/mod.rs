@@ -1,9 +1,13 @@
 //! `Constant(bank_deg)`: holds one bank angle for the whole flight.
 //!
-//! [`ConstantPlugin`] has no per-step system: when an aircraft with a `Constant` controller
-//! appears, an observer writes its `ControlInput` once. It is the reference controller of the
+//! [`ConstantPlugin`] has no per-step system: when an aircraft gets its [`ConstantConfig`],
+//! an observer writes its `ControlInput` once. It is the reference controller of the
 //! kernel tests and of the step benchmarks (the step cost is then dynamics, collision and
 //! termination only).
+
+pub mod config;
+
+pub use config::ConstantConfig;
 
 use crate::prelude::*;
 
@@ -18,13 +22,11 @@ impl Plugin for ConstantPlugin {
 
 /// Observer: a new `Constant(deg)` aircraft gets its bank command.
 pub fn set_constant_bank(
-    add: On<Add<ControllerSpec>>,
-    mut q: Query<(&ControllerSpec, &mut ControlInput)>,
+    add: On<Add<ConstantConfig>>,
+    mut q: Query<(&ConstantConfig, &mut ControlInput)>,
 ) {
-    let Ok((spec, mut input)) = q.get_mut(add.entity) else {
+    let Ok((cfg, mut input)) = q.get_mut(add.entity) else {
         return;
     };
-    if let ControllerSpec::Constant(deg) = spec {
-        input.bank = deg.to_radians();
-    }
+    input.bank = cfg.bank_deg.to_radians();
 }

@@ -1,9 +1,10 @@
 //! `Bc` and `Mbop`: aircraft flown by learned models (PAPER §6).
 //!
 //! [`LearnedPlugin`] loads each model folder once ([`ModelCache`]) when the first aircraft that
-//! names it spawns, and adds [`fly_learned`] to `SimSystems::Control`. Every step it gathers
-//! the observations of all airborne learned aircraft (the same features as the dataset:
-//! [`crate::dataset::observation`]) and evaluates them in one batch per model:
+//! names it spawns (its [`BcConfig`] or [`MbopConfig`], see [`config`]), and adds
+//! [`fly_learned`] to `SimSystems::Control`. Every step it gathers the observations of all
+//! airborne learned aircraft (the dataset's features: [`crate::observation::observe`]) and
+//! evaluates them in one batch per model:
 //!
 //! * **BC**: one policy forward pass for every aircraft of the model; the bank is the
 //!   normalised action times the bank limit, clipped to it.
@@ -16,11 +17,15 @@
 //! A model output that is not finite ends that aircraft's trial as a controller failure
 //! ([`ControllerFault`]) with a message; the other aircraft of the batch fly on.
 
+pub mod config;
+
+pub use config::{BcConfig, MbopConfig};
+
 use crate::aircraft::dynamics::clamp_bank;
-use crate::aircraft::{Active, AircraftRng, KinematicsQuery, glider_state};
-use crate::dataset::observation;
+use crate::aircraft::{Active, AircraftRng, KinematicsQuery};
 use crate::episode::ControllerFault;
 use crate::learn::{LearnError, MbopParams, ModelSet, trajopt};
+use crate::observation::observe;
 use crate::prelude::*;
 use rand_distr::{Distribution, StandardNormal};
 use std::collections::HashMap;
@@ -62,55 +67,82 @@ pub struct LearnedPlugin;
 impl Plugin for LearnedPlugin {
     fn build(&self, app: &mut App) {
         app.init_resource::<ModelCache>();
-        app.add_observer(setup_learned);
-        app.add_systems(SimSchedule, fly_learned.in_set(SimSystems::Control));
+        app.add_observer(setup_bc);
+        app.add_observer(setup_mbop);
+        app.add_systems(SimSchedule, crate::sim::in_control(fly_learned));
     }
 }
 
-fn setup_learned(
-    add: On<Add<ControllerSpec>>,
-    q: Query<&ControllerSpec>,
+fn setup_bc(
+    add: On<Add<BcConfig>>,
+    q: Query<&BcConfig>,
+    cache: ResMut<ModelCache>,
+    commands: Commands,
+) {
+    let Ok(cfg) = q.get(add.entity) else {
+        return;
+    };
+    setup_pilot(add.entity, &cfg.model, None, cache, commands);
+}
+
+fn setup_mbop(
+    add: On<Add<MbopConfig>>,
+    q: Query<&MbopConfig>,
+    cache: ResMut<ModelCache>,
+    commands: Commands,
+) {
+    let Ok(cfg) = q.get(add.entity) else {
+        return;
+    };
+    let mbop = Some((cfg.params(), cfg.replan_every));
+    setup_pilot(add.entity, &cfg.model, mbop, cache, commands);
+}
+
+/// Gives a learned aircraft its pilot, or a controller fault if its models do not load.
+fn setup_pilot(
+    e: Entity,
+    dir: &str,
+    mbop: Option<(MbopParams, u32)>,
     mut cache: ResMut<ModelCache>,
     mut commands: Commands,
 ) {
-    let Ok(spec) = q.get(add.entity) else {
-        return;
-    };
-    let Some(dir) = spec.model() else {
-        return;
-    };
-    let mbop = match spec {
-        ControllerSpec::Mbop(c) => Some((c.params(), c.replan_every)),
-        _ => None,
-    };
     match cache.get(Path::new(dir)) {
         Ok(models) => {
             let plan = mbop.map_or(Vec::new(), |(p, _)| vec![0.0; p.horizon]);
-            commands.entity(add.entity).insert(LearnedPilot {
+            commands.entity(e).insert(LearnedPilot {
                 models,
                 mbop,
                 plan,
                 decided_at: None,
             });
         }
-        Err(e) => {
+        Err(err) => {
             commands
-                .entity(add.entity)
-                .insert(ControllerFault(format!("cannot load models: {e}")));
+                .entity(e)
+                .insert(ControllerFault(format!("cannot load models: {err}")));
         }
     }
 }
 
 /// The columns [`fly_learned`] reads and writes.
-pub type LearnedQuery = (
-    Entity,
-    KinematicsQuery,
-    &'static AircraftType,
-    &'static Goal,
-    &'static mut LearnedPilot,
-    &'static mut ControlInput,
-    &'static mut AircraftRng,
-);
+#[derive(bevy_ecs::query::QueryData)]
+#[query_data(mutable)]
+pub struct LearnedQuery {
+    /// The aircraft.
+    pub entity: Entity,
+    /// Its kinematic state.
+    pub kinematics: KinematicsQuery,
+    /// Aircraft type.
+    pub ty: &'static AircraftType,
+    /// Its goal.
+    pub goal: &'static Goal,
+    /// The models and MBOP's plan.
+    pub pilot: &'static mut LearnedPilot,
+    /// The bank command.
+    pub input: &'static mut ControlInput,
+    /// Its random stream.
+    pub rng: &'static mut AircraftRng,
+}
 
 /// A batch key: the model folder (by identity) and, for MBOP, its settings.
 type BatchKey = (usize, Option<[u32; 6]>);
@@ -126,12 +158,13 @@ pub fn fly_learned(
     let step = clock.step;
     // Gather: batch key → (entities, observations).
     let mut batches: Vec<(BatchKey, Vec<Entity>, Vec<f32>)> = Vec::new();
-    for (e, k, ty, goal, pilot, mut input, _) in &mut q {
-        let s = glider_state(k);
+    for mut a in &mut q {
+        let s = a.kinematics.state();
         if s.phase != Phase::Flying {
-            input.bank = 0.0;
+            a.input.bank = 0.0;
             continue;
         }
+        let pilot = &*a.pilot;
         let key: BatchKey = (
             Arc::as_ptr(&pilot.models) as usize,
             pilot.mbop.map(|(p, every)| {
@@ -152,65 +185,53 @@ pub fn fly_learned(
             // Between decisions: fly the plan.
             let i = ((step - t0) as usize).min(p.horizon - 1);
             let scale = pilot.models.policy.meta.action_scale;
-            input.bank = (pilot.plan[i] * scale).clamp(-scale, scale);
+            a.input.bank = (pilot.plan[i] * scale).clamp(-scale, scale);
             continue;
         }
         // The previous bank is the last command (clamped as the dynamics applied it): the
         // vectorised kernel does not keep `GlideAux::bank` up to date in flight.
-        let limit = table.0[ty.0 as usize].bank_limit;
-        let prev = clamp_bank(input.bank, limit);
-        let o = observation(
-            s.pos.x,
-            s.pos.y,
-            s.pos.z,
-            s.heading(),
-            goal.pos.into(),
-            prev,
-        );
+        let limit = table.0[a.ty.0 as usize].bank_limit;
+        let prev = clamp_bank(a.input.bank, limit);
+        let o = observe(&s, a.goal.pos, prev);
         match batches.iter_mut().find(|b| b.0 == key) {
             Some(b) => {
-                b.1.push(e);
+                b.1.push(a.entity);
                 b.2.extend_from_slice(&o);
             }
-            None => batches.push((key, vec![e], o.to_vec())),
+            None => batches.push((key, vec![a.entity], o.to_vec())),
         }
     }
     for (key, ents, obs) in batches {
         let Ok(first) = q.get(ents[0]) else {
             continue;
         };
-        let models = first.4.models.clone();
+        let models = first.pilot.models.clone();
+        let mbop = first.pilot.mbop;
         let scale = models.policy.meta.action_scale;
         match key.1 {
             None => {
                 let out = models.policy.predict_rows(&obs);
                 for (i, &e) in ents.iter().enumerate() {
-                    let Ok((_, _, ty, _, _, mut input, _)) = q.get_mut(e) else {
+                    let Ok(mut a) = q.get_mut(e) else {
                         continue;
                     };
-                    let limit = table.0[ty.0 as usize].bank_limit;
+                    let limit = table.0[a.ty.0 as usize].bank_limit;
+                    let input = &mut *a.input;
                     match &out {
-                        Ok(a) if a[i].is_finite() => {
-                            input.bank = (a[i] * scale).clamp(-limit, limit);
+                        Ok(u) if u[i].is_finite() => {
+                            input.bank = (u[i] * scale).clamp(-limit, limit);
                         }
-                        Ok(a) => fault(
-                            &mut commands,
-                            e,
-                            &mut input,
-                            format!("BC policy gave {}", a[i]),
-                        ),
-                        Err(err) => {
-                            fault(&mut commands, e, &mut input, format!("BC policy: {err}"))
-                        }
+                        Ok(u) => fault(&mut commands, e, input, format!("BC policy gave {}", u[i])),
+                        Err(err) => fault(&mut commands, e, input, format!("BC policy: {err}")),
                     }
                 }
             }
             Some(_) => {
-                let (p, every) = first.4.mbop.expect("an MBOP batch");
+                let (p, every) = mbop.expect("an MBOP batch");
                 let Ok((dynamics, value)) = models.mbop() else {
                     for &e in &ents {
-                        if let Ok((_, _, _, _, _, mut input, _)) = q.get_mut(e) {
-                            fault(&mut commands, e, &mut input, "MBOP models missing".into());
+                        if let Ok(mut a) = q.get_mut(e) {
+                            fault(&mut commands, e, &mut a.input, "MBOP models missing".into());
                         }
                     }
                     continue;
@@ -219,15 +240,16 @@ pub fn fly_learned(
                 let mut plans = Vec::with_capacity(ents.len() * h);
                 let mut noise = Vec::with_capacity(ents.len() * p.n * h);
                 for &e in &ents {
-                    let Ok((_, _, _, _, pilot, _, mut rng)) = q.get_mut(e) else {
+                    let Ok(mut a) = q.get_mut(e) else {
                         continue;
                     };
+                    let pilot = &*a.pilot;
                     // The previous plan, shifted so that its step 1 is the next decision's
                     // (trajopt shifts by one more).
                     let shift = pilot.decided_at.map_or(0, |_| every as usize - 1);
                     plans.extend((0..h).map(|t| pilot.plan[(t + shift).min(h - 1)]));
                     noise.extend((0..p.n * h).map(|_| {
-                        <StandardNormal as Distribution<f32>>::sample(&StandardNormal, &mut rng.0)
+                        <StandardNormal as Distribution<f32>>::sample(&StandardNormal, &mut a.rng.0)
                     }));
                 }
                 let ok = trajopt(
@@ -241,10 +263,11 @@ pub fn fly_learned(
                     &noise,
                 );
                 for (i, &e) in ents.iter().enumerate() {
-                    let Ok((_, _, ty, _, mut pilot, mut input, _)) = q.get_mut(e) else {
+                    let Ok(mut a) = q.get_mut(e) else {
                         continue;
                     };
-                    let limit = table.0[ty.0 as usize].bank_limit;
+                    let limit = table.0[a.ty.0 as usize].bank_limit;
+                    let (pilot, input) = (&mut *a.pilot, &mut *a.input);
                     match &ok {
                         Ok(flags) if flags[i] => {
                             pilot.plan.copy_from_slice(&plans[i * h..(i + 1) * h]);
@@ -254,10 +277,10 @@ pub fn fly_learned(
                         Ok(_) => fault(
                             &mut commands,
                             e,
-                            &mut input,
+                            input,
                             "MBOP returns or actions not finite".into(),
                         ),
-                        Err(err) => fault(&mut commands, e, &mut input, format!("MBOP: {err}")),
+                        Err(err) => fault(&mut commands, e, input, format!("MBOP: {err}")),
                     }
                 }
             }

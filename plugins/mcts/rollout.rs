@@ -27,8 +27,8 @@
 //! The cost's field look-ups read a per-plan mask of the target field's tiles, a gather in
 //! the lanes where the scalar cost branches.
 
+use super::planner::{OFF_FIELD_PENALTY_M, PlanProblem, fast_exp, glide_stop};
 use super::tree::Vertex;
-use super::{OFF_FIELD_PENALTY_M, PlanProblem, fast_exp, glide_stop};
 use crate::aircraft::dynamics::{clamp_bank, fly_small};
 use crate::prelude::*;
 
@@ -322,6 +322,7 @@ unsafe fn roll_avx2(b: &mut Batch, k: &Kernel) {
 mod tests {
     use super::*;
     use crate::plugins::mcts::{ScenarioProblem, field_radius};
+    use crate::scenario::Scenario;
     use rand::{RngExt, SeedableRng};
 
     /// The dispatched roll (AVX-512 or AVX2 where the CPU has them) and the portable one give

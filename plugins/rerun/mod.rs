@@ -1,7 +1,10 @@
 //! Rerun recording and live streaming (`engine run --rrd PATH | --spawn | --connect [URL]`).
 //!
-//! [`RerunPlugin`] adds one system in `SimSystems::Log`, [`record_step`]. It never calls Rerun
-//! itself: it copies what this step shows (positions per controller group, new outcomes,
+//! [`RerunPlugin`] is the engine's one Rerun path. [`RerunPlugin::start`] opens the sink (an
+//! error is a [`RecordingError`]); the plugin then adds one system in `SimSystems::Log`,
+//! [`record_step`], and finishes the recording when the app exits (or, at the latest, when the
+//! app is dropped). [`LossLog`] (`losses.rs`) records `engine train`'s loss curves beside it.
+//! [`record_step`] never calls Rerun itself: it copies what this step shows (positions per controller group, new outcomes,
 //! camera frames that are due) into a message for a recorder thread that owns the
 //! `RecordingStream`. The simulation therefore never waits for encoding or I/O, a failing sink
 //! only produces warnings, and nothing in the logging path can panic the run.
@@ -32,6 +35,17 @@ use std::path::PathBuf;
 use std::sync::Mutex;
 use std::sync::mpsc::{Sender, channel};
 use std::thread::JoinHandle;
+
+mod losses;
+mod writer;
+
+pub use losses::LossLog;
+use writer::Writer;
+
+/// A recording that cannot be made: the sink could not be opened or the recorder not started.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error("cannot record: {0}")]
+pub struct RecordingError(pub String);
 
 /// Where a recording goes.
 #[derive(Clone, Debug, PartialEq)]
@@ -90,18 +104,27 @@ impl RerunConfig {
 
 /// Adds the recorder (see the module docs).
 pub struct RerunPlugin {
-    /// Settings.
-    pub config: RerunConfig,
+    /// The started recorder, moved into the world by `build`.
+    recorder: Mutex<Option<RerunRecorder>>,
+}
+
+impl RerunPlugin {
+    /// Opens the sink of `config` and starts the recorder thread.
+    pub fn start(config: RerunConfig) -> Result<Self, RecordingError> {
+        Ok(RerunPlugin {
+            recorder: Mutex::new(Some(start_recorder(config)?)),
+        })
+    }
 }
 
 /// Group display data.
 #[derive(Clone, Debug)]
-struct GroupInfo {
-    name: String,
-    colour: [u8; 3],
+pub(crate) struct GroupInfo {
+    pub(crate) name: String,
+    pub(crate) colour: [u8; 3],
 }
 
-enum Msg {
+pub(crate) enum Msg {
     Static {
         maps: Vec<(MapGrid, Vec2, u32)>,
         groups: Vec<GroupInfo>,
@@ -110,24 +133,24 @@ enum Msg {
     Finish,
 }
 
-struct MapStatic {
-    name: String,
-    extent: f32,
-    image: (u32, u32, Vec<u8>),
-    obstacles: Vec<([f32; 3], [u8; 3])>,
-    goal: [f32; 2],
-    outline: Vec<[[f32; 3]; 2]>,
+pub(crate) struct MapStatic {
+    pub(crate) name: String,
+    pub(crate) extent: f32,
+    pub(crate) image: (u32, u32, Vec<u8>),
+    pub(crate) obstacles: Vec<([f32; 3], [u8; 3])>,
+    pub(crate) goal: [f32; 2],
+    pub(crate) outline: Vec<[[f32; 3]; 2]>,
 }
 
-struct StepMsg {
-    step: u64,
-    t: f64,
+pub(crate) struct StepMsg {
+    pub(crate) step: u64,
+    pub(crate) t: f64,
     /// Per group: positions of its active aircraft.
-    positions: Vec<Vec<[f32; 3]>>,
+    pub(crate) positions: Vec<Vec<[f32; 3]>>,
     /// (group, index, position, altitude, bank, health) for every active aircraft.
-    samples: Vec<(u16, u32, [f32; 3], f32, i32)>,
-    events: Vec<String>,
-    cameras: Vec<(u16, u32, u32, u32, Vec<u8>)>,
+    pub(crate) samples: Vec<(u16, u32, [f32; 3], f32, i32)>,
+    pub(crate) events: Vec<String>,
+    pub(crate) cameras: Vec<(u16, u32, u32, u32, Vec<u8>)>,
 }
 
 /// The live recorder: the sender to its thread.
@@ -225,7 +248,11 @@ pub fn layout() -> ::rerun::blueprint::Blueprint {
 }
 
 /// Opens the sink and starts the recorder thread.
-pub fn start_recorder(config: RerunConfig) -> Result<RerunRecorder, String> {
+pub fn start_recorder(config: RerunConfig) -> Result<RerunRecorder, RecordingError> {
+    start_recorder_inner(config).map_err(RecordingError)
+}
+
+fn start_recorder_inner(config: RerunConfig) -> Result<RerunRecorder, String> {
     let builder =
         ::rerun::RecordingStreamBuilder::new("deadstick").with_default_blueprint(layout());
     let (rec, tmp_file) = match &config.sink {
@@ -295,13 +322,21 @@ pub fn start_recorder(config: RerunConfig) -> Result<RerunRecorder, String> {
 
 impl Plugin for RerunPlugin {
     fn build(&self, app: &mut App) {
-        match start_recorder(self.config.clone()) {
-            Ok(r) => {
-                app.insert_resource(r);
-                app.add_systems(SimSchedule, record_step.in_set(SimSystems::Log));
-            }
-            Err(e) => log::error!("recording disabled: {e}"),
-        }
+        let recorder = self.recorder.lock().ok().and_then(|mut r| r.take());
+        let Some(recorder) = recorder else {
+            log::error!("the Rerun plugin was built twice; recording only once");
+            return;
+        };
+        app.insert_resource(recorder);
+        app.add_systems(SimSchedule, record_step.in_set(SimSystems::Log));
+        app.add_systems(Last, finish_recording);
+    }
+}
+
+/// Finishes the recording when the app exits.
+fn finish_recording(mut exit: MessageReader<AppExit>, recorder: Res<RerunRecorder>) {
+    if exit.read().next().is_some() {
+        recorder.finish();
     }
 }
 
@@ -346,63 +381,6 @@ fn static_message(world: &mut World) -> Msg {
                 colour: PALETTE[i % PALETTE.len()],
             })
             .collect(),
-    }
-}
-
-/// What the recorder logs once per map (built on the recorder thread).
-fn map_static(grid: &MapGrid, goal: Vec2, field: u32) -> MapStatic {
-    let img = crate::terrain::png::render_map(grid, (512 / grid.size).max(1), Some(goal));
-    let obstacles = grid
-        .data
-        .obstacles
-        .iter()
-        .map(|o| {
-            let c = grid.tile_centre(o.cell % grid.size, o.cell / grid.size);
-            ([c.x, c.y, o.height], o.kind.colour())
-        })
-        .collect();
-    // Outline of the target field: tile edges between it and anything else.
-    let n = grid.size;
-    let inside = |x: i64, y: i64| {
-        x >= 0 && y >= 0 && x < n as i64 && y < n as i64 && {
-            let c = (y as u32 * n + x as u32) as usize;
-            grid.data.fields[c] == field && grid.data.kinds[c] == TerrainKind::Grass as u8
-        }
-    };
-    let t = grid.tile_m;
-    let mut outline = Vec::new();
-    for y in 0..n as i64 {
-        for x in 0..n as i64 {
-            if !inside(x, y) {
-                continue;
-            }
-            let (x0, y0, x1, y1) = (
-                x as f32 * t,
-                y as f32 * t,
-                (x + 1) as f32 * t,
-                (y + 1) as f32 * t,
-            );
-            if !inside(x - 1, y) {
-                outline.push([[x0, y0, 0.5], [x0, y1, 0.5]]);
-            }
-            if !inside(x + 1, y) {
-                outline.push([[x1, y0, 0.5], [x1, y1, 0.5]]);
-            }
-            if !inside(x, y - 1) {
-                outline.push([[x0, y0, 0.5], [x1, y0, 0.5]]);
-            }
-            if !inside(x, y + 1) {
-                outline.push([[x0, y1, 0.5], [x1, y1, 0.5]]);
-            }
-        }
-    }
-    MapStatic {
-        name: grid.name.clone(),
-        extent: grid.extent,
-        image: (img.width(), img.height(), img.into_raw()),
-        obstacles,
-        goal: goal.to_array(),
-        outline,
     }
 }
 
@@ -491,259 +469,4 @@ pub fn record_step(world: &mut World, active: &mut QueryState<RecordQuery, With<
     world
         .resource::<RerunRecorder>()
         .send(Msg::Step(Box::new(msg)));
-}
-
-/// (step, sim_time, per group the positions of its active aircraft).
-type PendingStep = (i64, f64, Vec<Vec<[f32; 3]>>);
-
-/// (step, sim_time, altitude m, bank °, health) of one aircraft at one step.
-type ScalarRow = (i64, f64, f32, f32, i32);
-
-/// The recorder thread's state: owns the stream and the path/scalar buffers.
-struct Writer {
-    rec: ::rerun::RecordingStream,
-    cfg: RerunConfig,
-    groups: Vec<GroupInfo>,
-    paths: Vec<HashMap<u32, Vec<[f32; 3]>>>,
-    scalars: HashMap<(u16, u32), Vec<ScalarRow>>,
-    /// Buffered positions: (step, sim_time, per group the active aircraft's positions),
-    /// sent as columns every `position_flush` steps.
-    pending: Vec<PendingStep>,
-    last_step: u64,
-    warned: bool,
-}
-
-impl Writer {
-    fn new(rec: ::rerun::RecordingStream, cfg: RerunConfig) -> Self {
-        Writer {
-            rec,
-            cfg,
-            groups: Vec::new(),
-            paths: Vec::new(),
-            scalars: HashMap::new(),
-            pending: Vec::new(),
-            last_step: 0,
-            warned: false,
-        }
-    }
-
-    /// Sends the buffered positions: per group one columnar chunk (one row per step).
-    fn flush_positions(&mut self) {
-        if self.pending.is_empty() {
-            return;
-        }
-        let pending = std::mem::take(&mut self.pending);
-        let steps = ::rerun::TimeColumn::new_sequence("step", pending.iter().map(|p| p.0));
-        let times = ::rerun::TimeColumn::new_duration_secs("sim_time", pending.iter().map(|p| p.1));
-        for g in 0..self.groups.len() {
-            let lengths: Vec<usize> = pending
-                .iter()
-                .map(|p| p.2.get(g).map_or(0, |v| v.len()))
-                .collect();
-            let flat: Vec<[f32; 3]> = pending
-                .iter()
-                .flat_map(|p| p.2.get(g).into_iter().flatten().copied())
-                .collect();
-            let path = format!("world/aircraft/{}", self.groups[g].name);
-            match ::rerun::Points3D::new(flat).columns(lengths) {
-                Ok(cols) => {
-                    let r = self
-                        .rec
-                        .send_columns(path, [steps.clone(), times.clone()], cols);
-                    self.check(r);
-                }
-                Err(e) => self.check::<(), _>(Err(e)),
-            }
-        }
-    }
-
-    fn check<T, E: std::fmt::Display>(&mut self, r: Result<T, E>) {
-        if let Err(e) = r
-            && !self.warned
-        {
-            log::warn!("rerun logging failed (the run goes on): {e}");
-            self.warned = true;
-        }
-    }
-
-    fn group_name(&self, g: u16) -> String {
-        self.groups
-            .get(g as usize)
-            .map_or_else(|| format!("group{g}"), |g| g.name.clone())
-    }
-
-    fn handle(&mut self, m: Msg) {
-        match m {
-            Msg::Static { maps, groups } => {
-                self.paths = vec![HashMap::new(); groups.len().max(1)];
-                // Colour and size of each group's points, once; positions come as columns.
-                for g in &groups {
-                    let c = g.colour;
-                    let style = ::rerun::Points3D::update_fields()
-                        .with_colors([::rerun::Color::from_rgb(c[0], c[1], c[2])])
-                        .with_radii([8.0f32]);
-                    let r = self
-                        .rec
-                        .log_static(format!("world/aircraft/{}", g.name), &style);
-                    self.check(r);
-                }
-                self.groups = groups;
-                for (grid, goal, field) in maps {
-                    self.log_map(map_static(&grid, goal, field));
-                }
-            }
-            Msg::Step(s) => self.log_step(*s),
-            Msg::Finish => {}
-        }
-    }
-
-    fn log_map(&mut self, m: MapStatic) {
-        let (w, h, px) = m.image;
-        let img = ::rerun::Image::from_rgb24(px, [w, h]);
-        let r = self.rec.log_static(format!("maps/{}/image", m.name), &img);
-        self.check(r);
-        let e = m.extent;
-        let ground =
-            ::rerun::Mesh3D::new([[0.0, 0.0, 0.0], [e, 0.0, 0.0], [e, e, 0.0], [0.0, e, 0.0]])
-                .with_triangle_indices([[0, 1, 2], [0, 2, 3]])
-                .with_vertex_texcoords([[0.0, 1.0], [1.0, 1.0], [1.0, 0.0], [0.0, 0.0]])
-                .with_albedo_texture_image(img);
-        let r = self
-            .rec
-            .log_static(format!("world/{}/ground", m.name), &ground);
-        self.check(r);
-        let (pos, col): (Vec<[f32; 3]>, Vec<[u8; 3]>) = m.obstacles.into_iter().unzip();
-        let pts = ::rerun::Points3D::new(pos)
-            .with_colors(
-                col.into_iter()
-                    .map(|c| ::rerun::Color::from_rgb(c[0], c[1], c[2])),
-            )
-            .with_radii([3.0f32]);
-        let r = self
-            .rec
-            .log_static(format!("world/{}/obstacles", m.name), &pts);
-        self.check(r);
-        let goal = ::rerun::Points3D::new([[m.goal[0], m.goal[1], 1.0]])
-            .with_colors([::rerun::Color::from_rgb(220, 20, 20)])
-            .with_radii([12.0f32])
-            .with_labels(["goal"]);
-        let r = self.rec.log_static(format!("world/{}/goal", m.name), &goal);
-        self.check(r);
-        let outline = ::rerun::LineStrips3D::new(m.outline)
-            .with_colors([::rerun::Color::from_rgb(255, 255, 255)])
-            .with_radii([1.5f32]);
-        let r = self
-            .rec
-            .log_static(format!("world/{}/target_field", m.name), &outline);
-        self.check(r);
-        let r = self.rec.log_static(
-            format!("maps/{}/goal", m.name),
-            &::rerun::Points2D::new([[m.goal[0] / e * w as f32, (1.0 - m.goal[1] / e) * h as f32]])
-                .with_colors([::rerun::Color::from_rgb(220, 20, 20)])
-                .with_radii([6.0f32]),
-        );
-        self.check(r);
-    }
-
-    fn log_step(&mut self, mut s: StepMsg) {
-        self.rec.set_time_sequence("step", s.step as i64);
-        self.rec.set_duration_secs("sim_time", s.t);
-        self.last_step = s.step;
-        self.pending
-            .push((s.step as i64, s.t, std::mem::take(&mut s.positions)));
-        if self.pending.len() as u64 >= self.cfg.position_flush.max(1) {
-            self.flush_positions();
-        }
-        for &(g, i, p, bank, hp) in &s.samples {
-            if let Some(m) = self.paths.get_mut(g as usize) {
-                m.entry(i).or_default().push(p);
-            }
-            if i < self.cfg.scalars_per_group {
-                self.scalars.entry((g, i)).or_default().push((
-                    s.step as i64,
-                    s.t,
-                    p[2],
-                    bank.to_degrees(),
-                    hp,
-                ));
-            }
-        }
-        if let Some(first) = s.events.first() {
-            // One row per step holding all of this step's outcome events.
-            let log = ::rerun::TextLog::new(first.as_str())
-                .with_many_text(s.events.iter().map(|e| e.as_str()));
-            let r = self.rec.log("events", &log);
-            self.check(r);
-        }
-        for (g, i, w, h, px) in s.cameras {
-            let path = format!("camera/{}/{i}", self.group_name(g));
-            let r = self.rec.log(path, &::rerun::Image::from_rgb24(px, [w, h]));
-            self.check(r);
-        }
-        if self.cfg.path_every > 0 && s.step.is_multiple_of(self.cfg.path_every) {
-            self.log_paths();
-        }
-    }
-
-    fn log_paths(&mut self) {
-        for g in 0..self.groups.len() {
-            let Some(m) = self.paths.get(g) else { continue };
-            let mut keys: Vec<&u32> = m.keys().collect();
-            keys.sort();
-            let strips: Vec<Vec<[f32; 3]>> = keys.into_iter().map(|k| m[k].clone()).collect();
-            let c = self.groups[g].colour;
-            let ls = ::rerun::LineStrips3D::new(strips)
-                .with_colors([::rerun::Color::from_rgb(c[0], c[1], c[2])])
-                .with_radii([1.0f32]);
-            let r = self
-                .rec
-                .log(format!("world/paths/{}", self.groups[g].name), &ls);
-            self.check(r);
-        }
-    }
-
-    fn close(&mut self) {
-        self.flush_positions();
-        self.rec.set_time_sequence("step", self.last_step as i64);
-        self.log_paths();
-        let mut keys: Vec<(u16, u32)> = self.scalars.keys().copied().collect();
-        keys.sort();
-        for key in keys {
-            let rows = &self.scalars[&key];
-            let base = format!("aircraft/{}/{}", self.group_name(key.0), key.1);
-            let steps = ::rerun::TimeColumn::new_sequence("step", rows.iter().map(|r| r.0));
-            let times =
-                ::rerun::TimeColumn::new_duration_secs("sim_time", rows.iter().map(|r| r.1));
-            for (name, vals) in [
-                (
-                    "altitude",
-                    rows.iter().map(|r| r.2 as f64).collect::<Vec<f64>>(),
-                ),
-                ("bank", rows.iter().map(|r| r.3 as f64).collect()),
-                ("health", rows.iter().map(|r| r.4 as f64).collect()),
-            ] {
-                let cols = ::rerun::Scalars::new(vals).columns_of_unit_batches();
-                match cols {
-                    Ok(cols) => {
-                        let r = self.rec.send_columns(
-                            format!("{base}/{name}"),
-                            [steps.clone(), times.clone()],
-                            cols,
-                        );
-                        self.check(r);
-                    }
-                    Err(e) => self.check::<(), _>(Err(e)),
-                }
-            }
-        }
-        // A file is flushed to the end; a viewer that went away (or never answered) must not
-        // hold the run hostage, so streams get a bounded wait.
-        let r = match self.cfg.sink {
-            RerunSink::File(_) => self.rec.flush_blocking(),
-            _ => self
-                .rec
-                .flush_with_timeout(std::time::Duration::from_secs(10)),
-        };
-        self.check(r);
-    }
 }

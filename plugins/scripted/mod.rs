@@ -21,10 +21,16 @@
 //!
 //! Steering turns a desired heading into bank with a first-order heading loop
 //! (bank = heading error / (τ c_φ), clamped).
+//!
+//! The settings are [`ScriptedConfig`] (`config.rs`, with their checks); an aircraft that gets
+//! one is set up by this plugin's observer.
+
+pub mod config;
+
+pub use config::ScriptedConfig;
 
 use crate::aircraft::{AircraftId, KinematicsQuery, glider_state};
 use crate::prelude::*;
-use crate::scenario::ScriptedConfig;
 use std::collections::HashMap;
 
 /// A planned landing: touchdown point and landing course.
@@ -77,7 +83,7 @@ pub struct ScriptedPlugin;
 impl Plugin for ScriptedPlugin {
     fn build(&self, app: &mut App) {
         app.add_observer(setup_scripted);
-        app.add_systems(SimSchedule, fly_scripted.in_set(SimSystems::Control));
+        app.add_systems(SimSchedule, crate::sim::in_control(fly_scripted));
     }
 }
 
@@ -87,17 +93,14 @@ struct PlanCache(HashMap<(u16, u32, u32, u16), ApproachPlan>);
 /// Observer: plans the approach of a new `Scripted` aircraft.
 #[allow(clippy::too_many_arguments)]
 fn setup_scripted(
-    add: On<Add<ControllerSpec>>,
-    q: Query<(&ControllerSpec, &Goal, &MapId, &AircraftType, &AircraftId)>,
+    add: On<Add<ScriptedConfig>>,
+    q: Query<(&ScriptedConfig, &Goal, &MapId, &AircraftType, &AircraftId)>,
     maps: Query<(&MapId, &MapGrid)>,
     table: Res<AircraftTable>,
     mut cache: Local<PlanCache>,
     mut commands: Commands,
 ) {
-    let Ok((spec, goal, map, ty, id)) = q.get(add.entity) else {
-        return;
-    };
-    let ControllerSpec::Scripted(cfg) = spec else {
+    let Ok((cfg, goal, map, ty, id)) = q.get(add.entity) else {
         return;
     };
     let Some((_, grid)) = maps.iter().find(|(m, _)| **m == *map) else {

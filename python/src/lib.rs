@@ -9,7 +9,7 @@
 //! The Python package (`deadstick/`) wraps it in `gymnasium.vector.VectorEnv` and
 //! `gymnasium.Env` classes.
 
-use deadstick::dataset::{OBS_DIM, OBS_LAYOUT};
+use deadstick::observation::{OBS_DIM, OBS_LAYOUT};
 use deadstick::scenario::Scenario;
 use deadstick::vecenv::{AutoReset, Buffers, EnvOptions, EpisodeEnd, Reward, VecEnv};
 use numpy::{

@@ -16,14 +16,10 @@ use super::{ControlInput, GlideAux, StepFlags, Surface};
 use crate::terrain::ROLL_FRICTION;
 use glam::{Vec2, Vec3};
 
-/// Step flag: below the obstacle ceiling or on the ground — the collision pass must look.
-pub const LOW: u8 = 1;
-/// Step flag: outside f_constr (left the map or above the ceiling).
-pub const OUT: u8 = 2;
-/// Step flag: stopped on the ground.
-pub const STOPPED: u8 = 4;
-/// Step flag: health exhausted (set by the damage pass).
-pub const DEAD: u8 = 8;
+// The kernel works on the flags' bytes: the vector lanes write plain u8.
+const LOW: u8 = StepFlags::LOW.bits();
+const OUT: u8 = StepFlags::OUT.bits();
+const STOPPED: u8 = StepFlags::STOPPED.bits();
 /// Internal: the lane needs the scalar kernel.
 const FIX: u8 = 128;
 
@@ -112,7 +108,11 @@ pub struct Lanes<'a> {
 
 /// Advances one run of aircraft by one step (see the module docs). Returns the bitwise OR of
 /// the lanes' new step flags, so later passes can skip a step in which nothing happened.
-pub fn advance(ctx: &LaneCtx, l: Lanes) -> u8 {
+pub fn advance(ctx: &LaneCtx, l: Lanes) -> StepFlags {
+    StepFlags::from_bits_retain(advance_bits(ctx, l))
+}
+
+fn advance_bits(ctx: &LaneCtx, l: Lanes) -> u8 {
     let n = l.x.len();
     assert!(
         l.y.len() == n
@@ -138,7 +138,7 @@ pub fn advance(ctx: &LaneCtx, l: Lanes) -> u8 {
         fast_pass(ctx, &mut l)
     } else {
         for f in l.flags.iter_mut() {
-            f.0 = FIX;
+            *f = StepFlags::from_bits_retain(FIX);
         }
         FIX
     };
@@ -303,7 +303,7 @@ fn fix_pass(ctx: &LaneCtx, l: Lanes) -> u8 {
     let p = ctx.params;
     let mut any = 0u8;
     for i in 0..l.x.len() {
-        if l.flags[i].0 & FIX == 0 {
+        if l.flags[i].bits() & FIX == 0 {
             continue;
         }
         let s = GliderState {
@@ -339,7 +339,7 @@ fn fix_pass(ctx: &LaneCtx, l: Lanes) -> u8 {
         if n.phase == Phase::Stopped {
             f |= STOPPED;
         }
-        l.flags[i].0 = f;
+        l.flags[i] = StepFlags::from_bits_retain(f);
         any |= f;
     }
     any

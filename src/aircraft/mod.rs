@@ -16,7 +16,11 @@
 //!
 //! Other components: [`ControlInput`] (the controller's bank command), [`Surface`] (terrain
 //! under the aircraft), [`Goal`], [`AircraftId`], [`AircraftRng`] and the [`Active`] marker
-//! that is removed when the aircraft's trial ends.
+//! that is removed when the aircraft's trial ends. [`AircraftBundle`] holds only these: the
+//! plugins that work on aircraft attach their own components (collision's `Contact`, health's
+//! `Health`, a controller's config), and the episode plugin counts trials with hooks on
+//! [`Active`]. [`StepSummary`] is the OR of the step's flags, so later passes can skip a step
+//! in which nothing happened.
 
 pub mod dynamics;
 pub mod lanes;
@@ -50,7 +54,7 @@ pub struct DirX(pub f32);
 pub struct DirY(pub f32);
 
 /// State that only the scalar kernel keeps up to date: valid for aircraft near the ground
-/// ([`lanes::LOW`]) and for all aircraft on the ground.
+/// ([`StepFlags::LOW`]) and for all aircraft on the ground.
 #[derive(Component, Clone, Copy, Debug, Default, PartialEq)]
 pub struct GlideAux {
     /// Position at the start of the last step (the swept segment for collisions).
@@ -61,44 +65,70 @@ pub struct GlideAux {
     pub bank: f32,
 }
 
-/// Classification of the aircraft by the last dynamics pass (bits of [`lanes`]).
-#[derive(Component, Clone, Copy, Debug, Default, PartialEq, Eq)]
-#[repr(transparent)]
-pub struct StepFlags(pub u8);
+bitflags::bitflags! {
+    /// What the last step did to an aircraft, one byte per aircraft so that the later passes
+    /// scan a dense column. The dynamics pass ([`lanes::advance`]) writes `LOW`, `OUT` and
+    /// `STOPPED`; the damage pass of [`crate::health`] adds `DEAD`; the termination pass of
+    /// [`crate::episode`] reads them all.
+    #[derive(Component, Clone, Copy, Debug, Default, PartialEq, Eq, Hash)]
+    #[repr(transparent)]
+    pub struct StepFlags: u8 {
+        /// Below the obstacle ceiling of its map or on the ground: the collision pass must look.
+        const LOW = 1;
+        /// Outside f_constr (left the map or climbed above the ceiling).
+        const OUT = 2;
+        /// Stopped on the ground.
+        const STOPPED = 4;
+        /// Health exhausted (set by the damage pass).
+        const DEAD = 8;
+        /// The flags that end a trial.
+        const ENDS = 2 | 4 | 8;
+        // Bit 7 is the batch kernel's internal "needs the scalar kernel" mark.
+        const _ = !0;
+    }
+}
 
 /// The read-only columns that make up an aircraft's kinematic state.
-pub type KinematicsQuery = (
-    &'static PosX,
-    &'static PosY,
-    &'static PosZ,
-    &'static DirX,
-    &'static DirY,
-    &'static Phase,
-    &'static GlideAux,
-);
+#[derive(bevy_ecs::query::QueryData)]
+pub struct KinematicsQuery {
+    /// East, m.
+    pub x: &'static PosX,
+    /// North, m.
+    pub y: &'static PosY,
+    /// Up, m.
+    pub z: &'static PosZ,
+    /// cos θ.
+    pub dx: &'static DirX,
+    /// sin θ.
+    pub dy: &'static DirY,
+    /// Flight phase.
+    pub phase: &'static Phase,
+    /// State kept by the scalar kernel.
+    pub aux: &'static GlideAux,
+}
 
 /// The kinematic columns of one aircraft (one item of [`KinematicsQuery`]).
-pub type Kinematics<'a> = (
-    &'a PosX,
-    &'a PosY,
-    &'a PosZ,
-    &'a DirX,
-    &'a DirY,
-    &'a Phase,
-    &'a GlideAux,
-);
+pub type Kinematics<'w, 's> = KinematicsQueryItem<'w, 's>;
+
+impl KinematicsQueryItem<'_, '_> {
+    /// The kernel's [`GliderState`].
+    #[inline]
+    pub fn state(&self) -> GliderState {
+        GliderState {
+            pos: Vec3::new(self.x.0, self.y.0, self.z.0),
+            dir: Vec2::new(self.dx.0, self.dy.0),
+            prev: self.aux.prev,
+            bank: self.aux.bank,
+            speed: self.aux.speed,
+            phase: *self.phase,
+        }
+    }
+}
 
 /// Assembles the kernel's [`GliderState`] from an aircraft's columns.
 #[inline]
 pub fn glider_state(k: Kinematics) -> GliderState {
-    GliderState {
-        pos: Vec3::new(k.0.0, k.1.0, k.2.0),
-        dir: Vec2::new(k.3.0, k.4.0),
-        prev: k.6.prev,
-        bank: k.6.bank,
-        speed: k.6.speed,
-        phase: *k.5,
-    }
+    k.state()
 }
 
 /// The columns of a state, to insert or spawn.
@@ -166,6 +196,29 @@ pub struct AircraftId {
 #[derive(Component, Clone, Debug)]
 pub struct AircraftRng(pub rand_pcg::Pcg64Mcg);
 
+/// Bitwise OR of every aircraft's step flags this step (dynamics and damage write it; the
+/// collision and termination passes skip the step when their bits are clear).
+#[derive(Resource, Debug, Default)]
+pub struct StepSummary(std::sync::atomic::AtomicU8);
+
+impl StepSummary {
+    /// Adds flags.
+    pub fn add(&self, f: StepFlags) {
+        self.0
+            .fetch_or(f.bits(), std::sync::atomic::Ordering::Relaxed);
+    }
+
+    /// The flags so far.
+    pub fn get(&self) -> StepFlags {
+        StepFlags::from_bits_retain(self.0.load(std::sync::atomic::Ordering::Relaxed))
+    }
+
+    /// Clears for a new step.
+    pub fn clear(&self) {
+        self.0.store(0, std::sync::atomic::Ordering::Relaxed);
+    }
+}
+
 /// Puts [`integrate_glide`] in [`SimSystems::Dynamics`].
 #[derive(Default)]
 pub struct AircraftPlugin;
@@ -173,6 +226,7 @@ pub struct AircraftPlugin;
 impl Plugin for AircraftPlugin {
     fn build(&self, app: &mut App) {
         app.init_resource::<AircraftTable>();
+        app.init_resource::<StepSummary>();
         app.add_systems(
             crate::sim::SimSchedule,
             integrate_glide.in_set(SimSystems::Dynamics),
@@ -203,7 +257,7 @@ pub fn integrate_glide(
     clock: Res<SimClock>,
     cfg: Res<SimConfig>,
     status: Res<crate::sim::SimStatus>,
-    summary: Res<crate::sim::StepSummary>,
+    summary: Res<StepSummary>,
     table: Res<AircraftTable>,
     maps: Query<(&MapId, &MapGrid)>,
     mut q: Query<DynamicsQuery, With<Active>>,
@@ -292,9 +346,14 @@ fn split(c: DynamicsItem<'_>) -> DynamicsCols<'_> {
     }
 }
 
-fn cast<A, B>(s: &mut [A]) -> &mut [B] {
-    debug_assert_eq!(std::mem::size_of::<A>(), std::mem::size_of::<B>());
-    // SAFETY: only called with `repr(transparent)` newtypes over B.
+/// Reinterprets a column of `repr(transparent)` newtypes as its inner scalars.
+///
+/// # Safety
+/// `A` must be a `#[repr(transparent)]` wrapper of `B` (same size, alignment and validity).
+unsafe fn cast<A, B>(s: &mut [A]) -> &mut [B] {
+    assert_eq!(std::mem::size_of::<A>(), std::mem::size_of::<B>());
+    assert_eq!(std::mem::align_of::<A>(), std::mem::align_of::<B>());
+    // SAFETY: the caller guarantees the layouts match; the length and lifetime carry over.
     unsafe { std::slice::from_raw_parts_mut(s.as_mut_ptr() as *mut B, s.len()) }
 }
 
@@ -327,8 +386,8 @@ fn advance_runs(
     table: &[GlideParams],
     dt: f32,
     z_max: f32,
-) -> u8 {
-    let mut any = 0u8;
+) -> StepFlags {
+    let mut any = StepFlags::empty();
     let n = c.x.len();
     let (mut x, mut y, mut z, mut dx, mut dy) = (c.x, c.y, c.z, c.dx, c.dy);
     let (mut phase, mut aux, mut cmd, mut surface, mut flags) =
@@ -352,14 +411,17 @@ fn advance_runs(
             (x1, y1, z1, dx1, dy1, p1, a1, c1, s1, f1);
         if let Some(Some(grid)) = grids.get(m.0 as usize) {
             let ctx = lanes::LaneCtx::for_map(grid, &table[t.0 as usize], dt, z_max);
+            // SAFETY: PosX … DirY are `repr(transparent)` over f32.
+            let (x0, y0, z0, dx0, dy0) =
+                unsafe { (cast(x0), cast(y0), cast(z0), cast(dx0), cast(dy0)) };
             any |= lanes::advance(
                 &ctx,
                 lanes::Lanes {
-                    x: cast(x0),
-                    y: cast(y0),
-                    z: cast(z0),
-                    dx: cast(dx0),
-                    dy: cast(dy0),
+                    x: x0,
+                    y: y0,
+                    z: z0,
+                    dx: dx0,
+                    dy: dy0,
                     phase: p0,
                     aux: a0,
                     cmd: c0,
@@ -373,28 +435,16 @@ fn advance_runs(
     any
 }
 
-/// The components of one aircraft.
+/// The aircraft's own components. The plugins that work on aircraft attach theirs when
+/// [`Active`] is inserted (required components: `Contact` by collision, `Health` and
+/// `DestroyedCrops` by health), so leaving a plugin out leaves its components out too.
 pub type AircraftBundle = (
     (PosX, PosY, PosZ, DirX, DirY, Phase, GlideAux, StepFlags),
-    (
-        ControlInput,
-        AircraftType,
-        Surface,
-        crate::collision::Contact,
-        crate::health::Health,
-        crate::health::DestroyedCrops,
-        MapId,
-    ),
-    (
-        Goal,
-        AircraftId,
-        AircraftRng,
-        Active,
-        crate::scenario::ControllerSpec,
-    ),
+    (ControlInput, AircraftType, Surface, MapId),
+    (Goal, AircraftId, AircraftRng, Active),
 );
 
-/// Everything needed to spawn one aircraft.
+/// Everything the aircraft module needs to spawn one aircraft.
 #[derive(Clone, Debug)]
 pub struct AircraftSpawn {
     /// Initial kinematic state.
@@ -405,10 +455,6 @@ pub struct AircraftSpawn {
     pub map: MapId,
     /// Its goal.
     pub goal: Goal,
-    /// Health points.
-    pub health: i32,
-    /// Its controller.
-    pub controller: crate::scenario::ControllerSpec,
     /// Identity.
     pub id: AircraftId,
     /// Seed of its random stream.
@@ -428,9 +474,6 @@ impl AircraftSpawn {
                 ControlInput::default(),
                 self.ty,
                 Surface(self.surface),
-                crate::collision::Contact::default(),
-                crate::health::Health::new(self.health),
-                crate::health::DestroyedCrops::default(),
                 self.map,
             ),
             (
@@ -438,15 +481,13 @@ impl AircraftSpawn {
                 self.id,
                 AircraftRng(rand_pcg::Pcg64Mcg::seed_from_u64(self.rng_seed)),
                 Active,
-                self.controller,
             ),
         )
     }
 }
 
-/// Spawns one aircraft (and counts it as active).
-pub fn spawn_aircraft(world: &mut World, a: AircraftSpawn) -> Entity {
-    let e = world.spawn(a.bundle()).id();
-    world.get_resource_or_init::<crate::sim::SimStatus>().active += 1;
-    e
+/// Spawns one aircraft with `extra` components (its health, its controller's config); the
+/// episode plugin's hooks on [`Active`] count it.
+pub fn spawn_aircraft(world: &mut World, a: AircraftSpawn, extra: impl Bundle) -> Entity {
+    world.spawn((a.bundle(), extra)).id()
 }

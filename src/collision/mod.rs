@@ -1,15 +1,14 @@
 //! Collision: swept obstacle and water contacts.
 //!
 //! [`CollisionPlugin`] puts [`detect_collisions`] in [`SimSystems::Collision`]. It visits only
-//! the aircraft the dynamics pass flagged [`LOW`] (below the tallest obstacle of their map, or
+//! the aircraft the dynamics pass flagged [`StepFlags::LOW`] (below the tallest obstacle of their map, or
 //! on the ground) and walks every tile the last step's segment crossed (an exact grid traversal, so a 35 m step never tunnels through
 //! a 16 m tile). An obstacle is hit when the aircraft is in its tile below its height; water is
 //! hit when the aircraft is on the ground (touchdown or roll) in a water tile. Each hit is a
 //! [`Collided`] message for the damage system. Flying over water or obstacles is fine.
 
 use crate::aircraft::dynamics::Phase;
-use crate::aircraft::lanes::LOW;
-use crate::aircraft::{Active, GlideAux, PosX, PosY, PosZ, StepFlags};
+use crate::aircraft::{Active, GlideAux, PosX, PosY, PosZ, StepFlags, StepSummary};
 use crate::sim::SimSystems;
 use crate::terrain::{MapGrid, MapId, ObstacleKind, TerrainKind};
 use bevy_app::{App, Plugin};
@@ -56,13 +55,15 @@ impl Default for Contact {
     }
 }
 
-/// Registers the [`Collided`] message and [`detect_collisions`].
+/// Registers the [`Collided`] message and [`detect_collisions`], and gives every aircraft its
+/// [`Contact`] (a component required by `Active`).
 #[derive(Default)]
 pub struct CollisionPlugin;
 
 impl Plugin for CollisionPlugin {
     fn build(&self, app: &mut App) {
         app.add_message::<Collided>();
+        app.register_required_components::<Active, Contact>();
         app.add_systems(
             crate::sim::SimSchedule,
             detect_collisions.in_set(SimSystems::Collision),
@@ -191,15 +192,15 @@ pub type CollisionQuery = (
     &'static mut Contact,
 );
 
-/// Detects obstacle and water contacts of the aircraft flagged [`LOW`] by the dynamics pass:
+/// Detects obstacle and water contacts of the aircraft flagged [`StepFlags::LOW`] by the dynamics pass:
 /// a scan of one byte per aircraft, then the swept check for the few near the ground.
 pub fn detect_collisions(
     maps: Query<(&MapId, &MapGrid)>,
     mut aircraft: Query<CollisionQuery, With<Active>>,
     mut out: MessageWriter<Collided>,
-    summary: Res<crate::sim::StepSummary>,
+    summary: Res<StepSummary>,
 ) {
-    if summary.get() & LOW == 0 {
+    if !summary.get().contains(StepFlags::LOW) {
         return;
     }
     let grids = crate::terrain::grids_by_id(&maps);
@@ -207,12 +208,12 @@ pub fn detect_collisions(
         unreachable!("aircraft components are table-stored, so the query is dense")
     };
     for (es, fl, xs, ys, zs, ph, aux, ms, mut cont) in it {
-        if !fl.iter().fold(false, |a, f| a | (f.0 & LOW != 0)) {
+        if !fl.iter().fold(false, |a, f| a | f.contains(StepFlags::LOW)) {
             continue;
         }
         let cont = cont.bypass_change_detection();
         for i in 0..es.len() {
-            if fl[i].0 & LOW == 0 {
+            if !fl[i].contains(StepFlags::LOW) {
                 continue;
             }
             let Some(Some(grid)) = grids.get(ms[i].0 as usize) else {

@@ -7,14 +7,15 @@
 //! <root>/deadstick/<name>-v0/data/<i>/metadata.json    {"id", "total_steps", "seed", ...}
 //! ```
 //!
-//! Observations are float32 vectors of [`OBS_DIM`]: the state (x, y, z, θ) and the
-//! goal-relative features of PAPER §3 (dx, dy to the goal, sin θ, cos θ, previous bank); the
-//! layout is also written into the dataset metadata (`observation_layout`). Actions are the
+//! Observations are the float32 vectors of [`crate::observation`] (the one builder that the
+//! dataset job, the learned controllers and the Python environment share); the layout is also
+//! written into the dataset metadata (`observation_layout`). Actions are the
 //! applied bank (rad). Every file is written to a temporary name and renamed, and the dataset
 //! metadata last, so an interrupted job leaves only whole episodes, which [`existing_episodes`]
 //! finds when the job resumes.
 
 use crate::fsutil::write_atomic;
+use crate::observation::{OBS_DIM, OBS_LAYOUT, ObsBounds};
 use arrow_array::{
     Array, BooleanArray, FixedSizeListArray, Float32Array, Float64Array, RecordBatch,
 };
@@ -22,21 +23,6 @@ use arrow_schema::{DataType, Field, Schema};
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
-
-/// Observation size.
-pub const OBS_DIM: usize = 9;
-/// Names of the observation entries, in order.
-pub const OBS_LAYOUT: [&str; OBS_DIM] = [
-    "x_m",
-    "y_m",
-    "z_m",
-    "theta_rad",
-    "dx_goal_m",
-    "dy_goal_m",
-    "sin_theta",
-    "cos_theta",
-    "prev_bank_rad",
-];
 
 /// Dataset errors, naming the file.
 #[derive(Debug, thiserror::Error)]
@@ -98,28 +84,6 @@ pub struct Episode {
     pub terminations: Vec<bool>,
     /// T truncation flags.
     pub truncations: Vec<bool>,
-}
-
-/// The observation of a state.
-pub fn observation(
-    x: f32,
-    y: f32,
-    z: f32,
-    theta: f32,
-    goal: [f32; 2],
-    prev_bank: f32,
-) -> [f32; OBS_DIM] {
-    [
-        x,
-        y,
-        z,
-        theta,
-        goal[0] - x,
-        goal[1] - y,
-        theta.sin(),
-        theta.cos(),
-        prev_bank,
-    ]
 }
 
 /// Where the data of dataset `name` lives under `root`.
@@ -370,39 +334,4 @@ pub fn write_metadata(
             .as_bytes(),
     )
     .map_err(io(&p))
-}
-
-/// Finite observation bounds: the map and altitude limits, ±π, the bank limit.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct ObsBounds {
-    /// Lower bounds.
-    pub low: [f32; OBS_DIM],
-    /// Upper bounds.
-    pub high: [f32; OBS_DIM],
-    /// Bank limit, rad.
-    pub bank_limit: f32,
-}
-
-impl ObsBounds {
-    /// Bounds for a map of side `extent` (m), ceiling `z_max` (m) and bank limit (rad).
-    pub fn new(extent: f32, z_max: f32, bank_limit: f32) -> Self {
-        let pi = std::f32::consts::PI;
-        ObsBounds {
-            low: [
-                0.0,
-                0.0,
-                0.0,
-                -pi,
-                -extent,
-                -extent,
-                -1.0,
-                -1.0,
-                -bank_limit,
-            ],
-            high: [
-                extent, extent, z_max, pi, extent, extent, 1.0, 1.0, bank_limit,
-            ],
-            bank_limit,
-        }
-    }
 }

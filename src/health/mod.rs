@@ -5,17 +5,33 @@
 //! damage rules of PAPER §1: a tree or water is a crash (health to 0); a rock or a stump costs
 //! 1 health; a crop costs 1 health and is destroyed — for that aircraft only (its own
 //! [`DestroyedCrops`]) unless the scenario opted into [`SharedDestruction`].
+//!
+//! Health owns what a crash is: the [`CrashCause`] of the last damage, and the
+//! [`StepFlags::DEAD`] flag it raises when the points run out, which the episode's
+//! termination pass turns into an outcome. [`Health`] and [`DestroyedCrops`] are components
+//! required by `Active`, so every aircraft has them (one point of health unless its spawner
+//! gives another).
 
-use crate::aircraft::StepFlags;
-use crate::aircraft::lanes::DEAD;
+use crate::aircraft::{Active, StepFlags, StepSummary};
 use crate::collision::{Collided, HitKind};
-use crate::episode::CrashCause;
 use crate::sim::SimSystems;
 use crate::terrain::ObstacleKind;
 use bevy_app::{App, Plugin};
 use bevy_ecs::message::Messages;
 use bevy_ecs::prelude::*;
+use serde::{Deserialize, Serialize};
 use std::collections::HashSet;
+
+/// Why an aircraft crashed.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize, PartialOrd, Ord)]
+pub enum CrashCause {
+    /// Hit a tree.
+    Tree,
+    /// Touched down or rolled into water.
+    Water,
+    /// Health exhausted by rocks, stumps or crops.
+    Damage,
+}
 
 /// Health points; the trial ends as a crash when they reach 0.
 #[derive(Component, Clone, Copy, Debug, PartialEq, Eq)]
@@ -26,6 +42,12 @@ pub struct Health {
     pub max: i32,
     /// Cause of the last damage taken.
     pub last_cause: Option<CrashCause>,
+}
+
+impl Default for Health {
+    fn default() -> Self {
+        Health::new(1)
+    }
 }
 
 impl Health {
@@ -47,12 +69,15 @@ pub struct DestroyedCrops(pub Vec<u32>);
 #[derive(Resource, Clone, Debug, Default)]
 pub struct SharedDestruction(pub HashSet<(u16, u32)>);
 
-/// Registers [`apply_damage`].
+/// Registers [`apply_damage`] and gives every aircraft its [`Health`] and
+/// [`DestroyedCrops`].
 #[derive(Default)]
 pub struct HealthPlugin;
 
 impl Plugin for HealthPlugin {
     fn build(&self, app: &mut App) {
+        app.register_required_components::<Active, Health>();
+        app.register_required_components::<Active, DestroyedCrops>();
         app.add_systems(
             crate::sim::SimSchedule,
             apply_damage.in_set(SimSystems::Damage),
@@ -65,7 +90,7 @@ pub fn apply_damage(
     mut msgs: ResMut<Messages<Collided>>,
     mut q: Query<(&mut Health, &mut DestroyedCrops, &mut StepFlags)>,
     mut shared: Option<ResMut<SharedDestruction>>,
-    summary: Res<crate::sim::StepSummary>,
+    summary: Res<StepSummary>,
 ) {
     for c in msgs.drain() {
         let Ok((mut h, mut crops, mut flags)) = q.get_mut(c.aircraft) else {
@@ -112,8 +137,8 @@ pub fn apply_damage(
             }
         }
         if h.hp <= 0 {
-            flags.0 |= DEAD;
-            summary.add(DEAD);
+            flags.insert(StepFlags::DEAD);
+            summary.add(StepFlags::DEAD);
         }
     }
 }

@@ -22,7 +22,7 @@
 //! finite gets no plan (`false` in the result) and the others are unaffected.
 
 use super::{LearnError, Net};
-use crate::dataset::OBS_DIM;
+use crate::observation::OBS_DIM;
 use candle_core::{Device, Tensor};
 
 /// Trajectories rolled out together (see [`trajopt`]).

@@ -23,6 +23,8 @@
 //! its dense layers keep their weights transposed and contiguous, so each layer is a single
 //! `gemm` call plus a fused bias-and-ReLU pass.
 
+mod config;
+mod data;
 pub mod mbop;
 pub mod train;
 
@@ -95,15 +97,15 @@ impl ModelKind {
     /// Input width.
     pub fn in_dim(self) -> usize {
         match self {
-            ModelKind::Dynamics => crate::dataset::OBS_DIM + 1,
-            _ => crate::dataset::OBS_DIM,
+            ModelKind::Dynamics => crate::observation::OBS_DIM + 1,
+            _ => crate::observation::OBS_DIM,
         }
     }
 
     /// Output width.
     pub fn out_dim(self) -> usize {
         match self {
-            ModelKind::Dynamics => crate::dataset::OBS_DIM + 1,
+            ModelKind::Dynamics => crate::observation::OBS_DIM + 1,
             _ => 1,
         }
     }

@@ -8,8 +8,9 @@
 use super::{GoalSpec, HeadingSpec, Scenario, ScenarioError};
 use crate::aircraft::dynamics::GliderState;
 use crate::aircraft::{AircraftId, AircraftSpawn, AircraftTable, AircraftType, Goal};
-use crate::health::SharedDestruction;
-use crate::sim::{GroupNames, SimStatus};
+use crate::health::{Health, SharedDestruction};
+use crate::seed::mix;
+use crate::sim::GroupNames;
 use crate::terrain::{MapGrid, MapId, TerrainKind, generate, poi, spawn_map};
 use bevy_ecs::prelude::*;
 use glam::{Vec2, Vec3};
@@ -17,17 +18,8 @@ use rand::{RngExt, SeedableRng};
 use rand_pcg::Pcg64Mcg;
 use rayon::prelude::*;
 
-/// A goal resolved on a map.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct ResolvedGoal {
-    /// Goal point, m.
-    pub pos: Vec2,
-    /// Target field id.
-    pub field: u32,
-}
-
 /// Resolves a goal on a map; the error says why it cannot be used.
-pub fn resolve_goal(grid: &MapGrid, spec: &GoalSpec) -> Result<ResolvedGoal, String> {
+pub fn resolve_goal(grid: &MapGrid, spec: &GoalSpec) -> Result<Goal, String> {
     let pos = match spec {
         GoalSpec::Poi | GoalSpec::PoiAnyGrass => {
             let mask = grid.grass_mask();
@@ -54,18 +46,10 @@ pub fn resolve_goal(grid: &MapGrid, spec: &GoalSpec) -> Result<ResolvedGoal, Str
             pos.x, pos.y, grid.name
         ));
     }
-    Ok(ResolvedGoal {
+    Ok(Goal {
         pos,
         field: grid.field_at(pos.x, pos.y),
     })
-}
-
-/// Mixes seeds (splitmix64 finaliser).
-pub fn mix(a: u64, b: u64) -> u64 {
-    let mut z = a ^ b.wrapping_mul(0x9E37_79B9_7F4A_7C15).rotate_left(17);
-    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-    z ^ (z >> 31)
 }
 
 const SALT_START: u64 = 0x5354_4152_5400_0001;
@@ -106,7 +90,7 @@ pub struct Spawned {
     /// Map entities in scenario order.
     pub maps: Vec<Entity>,
     /// Resolved goal per group.
-    pub goals: Vec<ResolvedGoal>,
+    pub goals: Vec<Goal>,
     /// Aircraft spawned.
     pub aircraft: usize,
 }
@@ -159,29 +143,28 @@ pub fn spawn_scenario(world: &mut World, s: &Scenario) -> Result<Spawned, Scenar
                 let ix = ((st.pos.x * inv) as i32).clamp(0, size - 1);
                 let iy = ((st.pos.y * inv) as i32).clamp(0, size - 1);
                 let surface = kinds[(iy * size + ix) as usize];
-                AircraftSpawn {
+                let a = AircraftSpawn {
                     state: st,
                     ty,
                     map: MapId(mi as u16),
-                    goal: Goal {
-                        pos: goal.pos,
-                        field: goal.field,
-                    },
-                    health: g.health,
-                    controller: g.controller.clone(),
+                    goal,
                     id: AircraftId {
                         group: gi as u16,
                         index: i,
                     },
                     rng_seed: mix(s.seed ^ SALT_AIRCRAFT, ((gi as u64) << 32) | i as u64),
                     surface,
-                }
-                .bundle()
+                };
+                (a.bundle(), Health::new(g.health))
             })
             .collect();
-        let first = world.spawn_batch(batch).collect::<Vec<Entity>>();
+        let spawned = world.spawn_batch(batch).collect::<Vec<Entity>>();
+        // Each controller plugin and the camera attach their own components.
+        for &e in &spawned {
+            g.controller.attach(&mut world.entity_mut(e));
+        }
         if let Some(cam) = &g.camera {
-            for e in first {
+            for &e in &spawned {
                 world.entity_mut(e).insert((
                     crate::vision::Camera(cam.clone()),
                     crate::vision::CameraImage::default(),
@@ -199,7 +182,6 @@ pub fn spawn_scenario(world: &mut World, s: &Scenario) -> Result<Spawned, Scenar
     if !camera_maps.is_empty() {
         crate::vision::prepare_base_images(world, &camera_maps);
     }
-    world.get_resource_or_init::<SimStatus>().active += total;
     world.insert_resource(GroupNames(
         s.groups.iter().map(|g| g.name.clone()).collect(),
     ));

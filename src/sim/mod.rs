@@ -15,7 +15,8 @@
 use bevy_app::{App, AppExit, Plugin, Update};
 use bevy_ecs::prelude::*;
 use bevy_ecs::schedule::ScheduleLabel;
-use bevy_ecs::schedule::SingleThreadedExecutor;
+use bevy_ecs::schedule::{IntoScheduleConfigs, ScheduleConfigs, SingleThreadedExecutor};
+use bevy_ecs::system::ScheduleSystem;
 
 /// The schedule that advances the simulation by one step.
 #[derive(ScheduleLabel, Clone, Debug, PartialEq, Eq, Hash)]
@@ -28,7 +29,8 @@ pub enum SimSystems {
     Spawn,
     /// Observation building (cameras, features).
     Observe,
-    /// Controllers write `ControlInput`.
+    /// Controllers write `ControlInput`; each controller adds its systems with [`in_control`]
+    /// (they write the commands of disjoint aircraft and need no order among themselves).
     Control,
     /// The glide kernel moves aircraft.
     Dynamics,
@@ -87,33 +89,13 @@ impl Default for SimConfig {
 /// more than it saves).
 pub const PAR_THRESHOLD: usize = 32768;
 
-/// Bitwise OR of every aircraft's step flags this step (dynamics and damage write it; the
-/// collision and termination passes skip the step when their bits are clear).
-#[derive(Resource, Debug, Default)]
-pub struct StepSummary(pub std::sync::atomic::AtomicU8);
-
-impl StepSummary {
-    /// Adds flags.
-    pub fn add(&self, f: u8) {
-        self.0.fetch_or(f, std::sync::atomic::Ordering::Relaxed);
-    }
-
-    /// The flags so far.
-    pub fn get(&self) -> u8 {
-        self.0.load(std::sync::atomic::Ordering::Relaxed)
-    }
-
-    /// Clears for a new step.
-    pub fn clear(&self) {
-        self.0.store(0, std::sync::atomic::Ordering::Relaxed);
-    }
-}
-
 /// Names of the aircraft groups, in group order (set when a scenario is spawned).
 #[derive(Resource, Clone, Debug, Default)]
 pub struct GroupNames(pub Vec<String>);
 
-/// Live counts kept by spawning and termination (no per-step scan of the world).
+/// Live counts of trials, the driver's stop condition. Its one writer is the episode plugin
+/// ([`crate::episode`]): hooks on the aircraft's `Active` marker count a trial in when it is
+/// inserted and out when it is removed, so no spawner or terminator updates it by hand.
 #[derive(Resource, Clone, Copy, Debug, Default, PartialEq, Eq)]
 pub struct SimStatus {
     /// Whether per-aircraft systems should split their work over threads this step.
@@ -164,7 +146,6 @@ impl Plugin for SimPlugin {
             t: 0.0,
         });
         app.init_resource::<SimStatus>();
-        app.init_resource::<StepSummary>();
         app.insert_resource(cfg);
         app.add_systems(Update, drive_sim);
     }
@@ -197,6 +178,18 @@ pub fn drive_sim(world: &mut World) {
     if done && world.resource::<SimConfig>().exit_when_done {
         world.write_message(AppExit::Success);
     }
+}
+
+/// Puts a controller's systems in [`SimSystems::Control`], free of order against the other
+/// controllers' systems: each aircraft carries exactly one controller config, so controllers
+/// write the commands of disjoint aircraft (bevy's ambiguity check cannot see that from the
+/// queries, so this declares it).
+pub fn in_control<M>(
+    systems: impl IntoScheduleConfigs<ScheduleSystem, M>,
+) -> ScheduleConfigs<ScheduleSystem> {
+    systems
+        .in_set(SimSystems::Control)
+        .ambiguous_with(SimSystems::Control)
 }
 
 /// Runs the step schedule once on a world (benches and tests).

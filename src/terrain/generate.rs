@@ -44,7 +44,7 @@ const SALT_FIELDS: u64 = 0x6669_656c_6400_0002;
 const SALT_OBJECTS: u64 = 0x6f62_6a65_6374_0003;
 
 fn rng(seed: u64, salt: u64) -> Pcg64Mcg {
-    Pcg64Mcg::seed_from_u64(crate::scenario::mix(seed, salt))
+    Pcg64Mcg::seed_from_u64(crate::seed::mix(seed, salt))
 }
 
 /// Generates a map. Deterministic: the same params and seed give the same map.

@@ -63,3 +63,35 @@ pub fn encode_png(img: &RgbImage) -> Result<Vec<u8>, image::ImageError> {
     img.write_to(&mut out, image::ImageFormat::Png)?;
     Ok(out.into_inner())
 }
+
+/// Draws each path (points in m, consecutive points joined by straight lines) over a map
+/// image made by [`render_map`] at `scale`, path `k` in its own colour; pixels off the image
+/// are skipped.
+pub fn draw_paths(
+    img: &mut RgbImage,
+    grid: &MapGrid,
+    scale: u32,
+    paths: impl IntoIterator<Item = Vec<Vec2>>,
+) {
+    let size = img.height() as f32;
+    let px_per_m = grid.inv_tile * scale.max(1) as f32;
+    let to_px = |p: Vec2| (p.x * px_per_m, size - p.y * px_per_m);
+    for (k, path) in paths.into_iter().enumerate() {
+        let c = [
+            255,
+            (40 + (k * 37) % 180) as u8,
+            (200 - (k * 53) % 160) as u8,
+        ];
+        for w in path.windows(2) {
+            let (a, b) = (to_px(w[0]), to_px(w[1]));
+            let n = ((b.0 - a.0).abs().max((b.1 - a.1).abs()).ceil() as i32).max(1);
+            for i in 0..=n {
+                let t = i as f32 / n as f32;
+                let (x, y) = (a.0 + (b.0 - a.0) * t, a.1 + (b.1 - a.1) * t);
+                if x >= 0.0 && y >= 0.0 && (x as u32) < img.width() && (y as u32) < img.height() {
+                    img.put_pixel(x as u32, y as u32, Rgb(c));
+                }
+            }
+        }
+    }
+}

@@ -3,7 +3,9 @@
 
 use deadstick::aircraft::{AircraftId, AircraftSpawn, AircraftTable, spawn_aircraft};
 use deadstick::app::DeadstickPlugins;
+use deadstick::health::Health;
 use deadstick::prelude::*;
+use deadstick::scenario::ControllerSpec;
 use deadstick::terrain::{MapData, ObstacleData, TerrainParams, spawn_map};
 
 /// A headless engine app (single thread) with a step limit.
@@ -99,7 +101,7 @@ pub fn add_aircraft_with(
         t.0.push(params);
         AircraftType((t.0.len() - 1) as u16)
     };
-    spawn_aircraft(
+    let e = spawn_aircraft(
         w,
         AircraftSpawn {
             state,
@@ -109,13 +111,14 @@ pub fn add_aircraft_with(
                 pos: Vec2::new(0.0, 0.0),
                 field: 0,
             },
-            health,
-            controller,
             id: AircraftId { group: 0, index },
             rng_seed: index as u64,
             surface: 0,
         },
-    )
+        Health::new(health),
+    );
+    controller.attach(&mut w.entity_mut(e));
+    e
 }
 
 /// The outcome of an aircraft, panicking with a clear message if it has none yet.

@@ -1,5 +1,9 @@
 //! `engine dataset`: IS-MCTS demonstrations as a Minari dataset (PAPER §5).
 //!
+//! The planner is [`crate::plugins::mcts::plan`]; the replays fly in an engine world with the
+//! MCTS plugin's [`ReplayPlugin`]; the episodes are written in the format of
+//! [`crate::dataset`], with observations from the one builder, [`crate::observation`].
+//!
 //! Starts are drawn from the scenario's start distribution (attempt i uses the i-th start and
 //! its own planner seed), planned in parallel over attempts, then replayed in the full
 //! simulation — a real engine world with ground roll, obstacles, crops and water, where each
@@ -9,16 +13,19 @@
 //! batch the whole episodes and `job.json` are on disk: an interrupted job resumes where it
 //! stopped, without duplicating or losing episodes.
 
-use super::{ReplayBanks, TrajectoryLog, plan};
 use crate::aircraft::{AircraftId, AircraftSpawn, AircraftTable, spawn_aircraft};
 use crate::app::{DeadstickPlugins, RunOptions};
 use crate::dataset::{
-    Episode, JobStats, ObsBounds, data_dir, existing_episodes, observation, write_episode,
-    write_metadata,
+    Episode, JobStats, data_dir, existing_episodes, write_episode, write_metadata,
 };
 use crate::fsutil::write_atomic;
+use crate::observation::{ObsBounds, observation};
+use crate::plugins::mcts::{
+    MctsConfig, Plan, ReplayBanks, ReplayPlugin, ScenarioProblem, TrajectoryLog, plan,
+};
 use crate::prelude::*;
-use crate::scenario::{MctsConfig, mix, spawn_start};
+use crate::scenario::{ControllerSpec, Scenario, spawn_start};
+use crate::seed::mix;
 use crate::sim::SimStatus;
 use crate::terrain::spawn_map;
 use rand::SeedableRng;
@@ -85,11 +92,7 @@ pub fn generate_dataset(
             .ok_or_else(|| {
                 DatasetJobError::Other(format!("no group named `{name}` in the scenario"))
             })?,
-        None => s
-            .groups
-            .iter()
-            .position(|g| matches!(g.controller, ControllerSpec::Mcts(_)))
-            .unwrap_or(0),
+        None => first_mcts_group(s).unwrap_or(0),
     };
     let group = &s.groups[gi];
     let mcfg = match &group.controller {
@@ -98,7 +101,7 @@ pub fn generate_dataset(
     };
     let mi = s.map_index(group).unwrap_or(0);
     let m = &s.maps[mi];
-    let sp = super::ScenarioProblem::new(s, gi)?;
+    let sp = ScenarioProblem::new(s, gi)?;
     let (grid, goal, params) = (&sp.grid, sp.goal, sp.params);
     let data = data_dir(&job.root, &job.name);
     std::fs::create_dir_all(&data)
@@ -142,7 +145,7 @@ pub fn generate_dataset(
     while stats.kept < job.episodes && stats.tried < job.max_attempts {
         let first = stats.tried;
         let last = (first + job.batch).min(job.max_attempts);
-        let plans: Vec<(u64, u64, GliderState, super::Plan)> = pool.install(|| {
+        let plans: Vec<(u64, u64, GliderState, Plan)> = pool.install(|| {
             (first..last)
                 .into_par_iter()
                 .map(|i| {
@@ -232,15 +235,18 @@ fn replay(
     params: &GlideParams,
     goal: Vec2,
     field: u32,
-    plans: Vec<(u64, u64, GliderState, super::Plan)>,
+    plans: Vec<(u64, u64, GliderState, Plan)>,
     threads: usize,
 ) -> Vec<Attempt> {
     let mut opts = RunOptions::single(64);
     opts.threads = threads;
     let mut app = App::new();
-    app.add_plugins(DeadstickPlugins {
-        sim: crate::app::sim_config(s, &opts),
-    });
+    app.add_plugins((
+        DeadstickPlugins {
+            sim: crate::app::sim_config(s, &opts),
+        },
+        ReplayPlugin,
+    ));
     app.finish();
     app.cleanup();
     let w = app.world_mut();
@@ -256,8 +262,6 @@ fn replay(
                 ty: AircraftType(0),
                 map: MapId(mi as u16),
                 goal: Goal { pos: goal, field },
-                health: 1,
-                controller: ControllerSpec::Constant(0.0),
                 id: AircraftId {
                     group: 0,
                     index: k as u32,
@@ -265,9 +269,8 @@ fn replay(
                 rng_seed: seed,
                 surface,
             },
+            (ReplayBanks(p.banks), TrajectoryLog::default()),
         );
-        w.entity_mut(e)
-            .insert((ReplayBanks(p.banks), TrajectoryLog::default()));
         meta.push((e, i, seed, start, p.predicted_in_field));
     }
     while app.world().resource::<SimStatus>().active > 0 {
@@ -291,6 +294,13 @@ fn replay(
             }
         })
         .collect()
+}
+
+/// The index of the scenario's first `Mcts` group.
+pub fn first_mcts_group(s: &Scenario) -> Option<usize> {
+    s.groups
+        .iter()
+        .position(|g| matches!(g.controller, ControllerSpec::Mcts(_)))
 }
 
 /// The default dataset root and name for a scenario.

@@ -8,10 +8,11 @@
 //! and writes observations, rewards and the termination and truncation flags into buffers the
 //! caller owns. The Python side hands in its numpy arrays, so nothing is copied per step.
 //!
-//! * **Observation** ([`OBS_DIM`] floats, the dataset's layout,
-//!   [`crate::dataset::OBS_LAYOUT`]): x, y, z, θ, the goal-relative dx, dy, sin θ, cos θ and
-//!   the previous applied bank (PAPER §3). sin θ and cos θ are the heading vector itself, equal
-//!   to the dataset's values to within f32 rounding. With `camera`, [`VecEnv::step`] also
+//! * **Observation** ([`OBS_DIM`] floats, [`crate::observation::OBS_LAYOUT`]): x, y, z, θ,
+//!   the goal-relative dx, dy, sin θ, cos θ and the previous applied bank (PAPER §3), from
+//!   the one builder the dataset and the learned controllers use
+//!   ([`crate::observation::observation`]), so they are the dataset's values bit for bit.
+//!   With `camera`, [`VecEnv::step`] also
 //!   renders each environment's downward frame (the group's `camera` settings) into an
 //!   `n × height × width × 3` byte buffer.
 //! * **Reward** ([`Reward`]): the paper's sparse reward (1 when the aircraft stops safely on
@@ -39,6 +40,10 @@
 //! [`VecEnv::ends`] lists the episodes that ended in the last step with their outcome,
 //! success, distance to the goal and length.
 
+mod options;
+
+pub use options::{AutoReset, Buffers, EnvError, EnvOptions, EpisodeEnd, Reward};
+
 use crate::aircraft::dynamics::{GlideParams, GliderState, Phase};
 use crate::aircraft::lanes::applied_bank;
 use crate::aircraft::{
@@ -46,13 +51,12 @@ use crate::aircraft::{
     PosZ, spawn_aircraft,
 };
 use crate::app::{DeadstickPlugins, RunOptions, sim_config};
-use crate::dataset::OBS_DIM;
-use crate::episode::{EndedThisStep, Outcome, OutcomeRecord};
-use crate::health::DestroyedCrops;
-use crate::scenario::{
-    ControllerSpec, Scenario, ScenarioError, StartSpec, mix, sample_start_in, spawn_scenario,
-};
-use crate::sim::{SimSchedule, SimStatus};
+use crate::episode::{EndedThisStep, Outcome, OutcomeRecord, end_trial, trial_record};
+use crate::health::{DestroyedCrops, Health};
+use crate::observation::{OBS_DIM, observation};
+use crate::scenario::{ControllerSpec, Scenario, StartSpec, sample_start_in, spawn_scenario};
+use crate::seed::mix;
+use crate::sim::SimSchedule;
 use crate::terrain::{MapGrid, MapId};
 use crate::vision::{BaseImage, BaseImages, CameraSpec, render_frame};
 use bevy_app::App;
@@ -60,131 +64,6 @@ use bevy_ecs::prelude::*;
 use bevy_ecs::query::QueryState;
 use glam::{Vec2, Vec3};
 use std::sync::Arc;
-
-/// When an environment whose episode ended starts its next one (Gymnasium 1.x's modes).
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum AutoReset {
-    /// In the next step, which ignores its action (Gymnasium's default).
-    NextStep,
-    /// In the same step; the final observation goes to [`VecEnv::final_obs`].
-    SameStep,
-    /// Never by itself: [`VecEnv::reset`] with a mask starts the next episode.
-    Disabled,
-}
-
-impl AutoReset {
-    /// Parses Gymnasium's names (`next_step`, `same_step`, `disabled`).
-    pub fn parse(s: &str) -> Result<Self, EnvError> {
-        match s.to_ascii_lowercase().as_str() {
-            "next_step" | "nextstep" => Ok(AutoReset::NextStep),
-            "same_step" | "samestep" => Ok(AutoReset::SameStep),
-            "disabled" => Ok(AutoReset::Disabled),
-            other => Err(EnvError::Invalid(format!(
-                "autoreset_mode `{other}`: expected `next_step`, `same_step` or `disabled`"
-            ))),
-        }
-    }
-}
-
-/// The reward of a step.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub enum Reward {
-    /// The paper's sparse reward: 1 when the aircraft stops safely on the ground, else 0.
-    Sparse,
-    /// 1 only for a safe stop inside the target field (the task's success), else 0.
-    Success,
-    /// [`Reward::Sparse`] plus (d_before − d_after) / `scale_m`, d the horizontal distance to
-    /// the goal: potential-based shaping, so the optimal policy is unchanged.
-    Shaped {
-        /// Metres per unit of shaping reward.
-        scale_m: f32,
-    },
-}
-
-impl Reward {
-    /// Parses `sparse`, `success` or `shaped` (scale 1 000 m).
-    pub fn parse(s: &str) -> Result<Self, EnvError> {
-        match s.to_ascii_lowercase().as_str() {
-            "sparse" => Ok(Reward::Sparse),
-            "success" => Ok(Reward::Success),
-            "shaped" => Ok(Reward::Shaped { scale_m: 1000.0 }),
-            other => Err(EnvError::Invalid(format!(
-                "reward `{other}`: expected `sparse`, `success` or `shaped`"
-            ))),
-        }
-    }
-}
-
-/// How to build a [`VecEnv`].
-#[derive(Clone, Debug)]
-pub struct EnvOptions {
-    /// The scenario group whose map, goal, start distribution, aircraft and health the
-    /// environments use (default: the first group).
-    pub group: Option<String>,
-    /// Auto-reset mode.
-    pub autoreset: AutoReset,
-    /// Reward.
-    pub reward: Reward,
-    /// Episode step limit (default: the scenario's `limits.max_steps`).
-    pub max_steps: Option<u64>,
-    /// Render the group's camera frame into the image buffer every step.
-    pub camera: bool,
-    /// Engine worker threads (1: the step runs on the calling thread).
-    pub threads: usize,
-}
-
-impl Default for EnvOptions {
-    fn default() -> Self {
-        EnvOptions {
-            group: None,
-            autoreset: AutoReset::NextStep,
-            reward: Reward::Sparse,
-            max_steps: None,
-            camera: false,
-            threads: 1,
-        }
-    }
-}
-
-/// Why an environment call was refused.
-#[derive(Debug, thiserror::Error)]
-pub enum EnvError {
-    /// The scenario could not be used.
-    #[error(transparent)]
-    Scenario(#[from] ScenarioError),
-    /// A bad argument; the message names it.
-    #[error("{0}")]
-    Invalid(String),
-}
-
-/// How one environment's episode ended (see [`VecEnv::ends`]).
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct EpisodeEnd {
-    /// Environment index.
-    pub env: usize,
-    /// How it ended.
-    pub outcome: Outcome,
-    /// A safe stop inside the target field.
-    pub success: bool,
-    /// Horizontal distance from the final position to the goal, m.
-    pub distance_to_goal: f32,
-    /// Steps in the episode.
-    pub steps: u64,
-}
-
-/// The buffers a step or reset writes into (`n` rows each).
-pub struct Buffers<'a> {
-    /// Observations, `n × OBS_DIM`.
-    pub obs: &'a mut [f32],
-    /// Rewards (float64, as Gymnasium's vector environments return them).
-    pub reward: &'a mut [f64],
-    /// Terminated flags.
-    pub terminated: &'a mut [bool],
-    /// Truncated flags.
-    pub truncated: &'a mut [bool],
-    /// Camera frames, `n × height × width × 3` (when the environment has a camera).
-    pub image: Option<&'a mut [u8]>,
-}
 
 /// Salt of the environments' start streams.
 const SALT_ENV: u64 = 0x454e_5653_5452_0003;
@@ -406,10 +285,10 @@ impl VecEnv {
     }
 
     /// Bounds of every observation entry (the observation space): the dataset's
-    /// ([`crate::dataset::ObsBounds`]), with x, y, dx and dy widened by two steps of flight,
+    /// ([`crate::observation::ObsBounds`]), with x, y, dx and dy widened by two steps of flight,
     /// since the final observation of an aircraft that left the map lies just outside it.
     pub fn obs_bounds(&self) -> ([f32; OBS_DIM], [f32; OBS_DIM]) {
-        let b = crate::dataset::ObsBounds::new(self.grid.extent, self.z_max, self.bank_limit);
+        let b = crate::observation::ObsBounds::new(self.grid.extent, self.z_max, self.bank_limit);
         let m = 2.0 * (self.params.airspeed + self.params.wind.length()) * self.dt;
         let (mut lo, mut hi) = (b.low, b.high);
         for k in [0, 1, 4, 5] {
@@ -467,14 +346,11 @@ impl VecEnv {
         )
     }
 
-    /// Replaces environment `i`'s aircraft by a new one at `st`.
+    /// Replaces environment `i`'s aircraft by a new one at `st` (the episode plugin's hooks
+    /// count the old one out and the new one in).
     fn respawn(&mut self, i: usize, st: GliderState) {
         let old = self.entities[i];
         if old != Entity::PLACEHOLDER {
-            if self.world.get::<Active>(old).is_some() {
-                let mut status = self.world.resource_mut::<SimStatus>();
-                status.active = status.active.saturating_sub(1);
-            }
             self.world.despawn(old);
         }
         let surface = self.grid.data.kinds[self.grid.cell_clamped(st.pos.x, st.pos.y)];
@@ -486,8 +362,6 @@ impl VecEnv {
                 ty: self.ty,
                 map: MapId(0),
                 goal: self.goal,
-                health: self.health,
-                controller: ControllerSpec::External,
                 id: AircraftId {
                     group: 0,
                     index: i as u32,
@@ -495,6 +369,7 @@ impl VecEnv {
                 rng_seed: mix(mix(self.seeds[i], SALT_ENV), ep),
                 surface,
             },
+            Health::new(self.health),
         );
         self.elapsed[i] = 0;
         self.prev_bank[i] = 0.0;
@@ -697,21 +572,10 @@ impl VecEnv {
                     self.world.get::<PosY>(e).map_or(0.0, |v| v.0),
                     self.world.get::<PosZ>(e).map_or(0.0, |v| v.0),
                 );
-                let d = p.truncate().distance(self.goal.pos);
-                self.world
-                    .entity_mut(e)
-                    .remove::<Active>()
-                    .insert(OutcomeRecord {
-                        outcome: Outcome::TimedOut,
-                        steps: self.elapsed[i],
-                        stop: p,
-                        distance_to_goal: d,
-                        in_target_field: false,
-                        reward: 0.0,
-                    });
-                let mut status = self.world.resource_mut::<SimStatus>();
-                status.active = status.active.saturating_sub(1);
-                status.ended += 1;
+                let rec = trial_record(Outcome::TimedOut, self.elapsed[i], p, &self.goal, None);
+                let d = rec.distance_to_goal;
+                end_trial(&mut self.world.commands(), e, rec);
+                self.world.flush();
                 self.ends.push(EpisodeEnd {
                     env: i,
                     outcome: Outcome::TimedOut,
@@ -866,79 +730,9 @@ impl VecEnv {
     }
 }
 
+/// Writes the observation of the state (x, y, z, cos θ, sin θ) into `row`.
 #[inline]
 fn write_obs(row: &mut [f32], s: [f32; 5], goal: Vec2, prev: f32) {
     let [x, y, z, cx, sy] = s;
-    row.copy_from_slice(&[
-        x,
-        y,
-        z,
-        atan2(sy, cx),
-        goal.x - x,
-        goal.y - y,
-        sy.clamp(-1.0, 1.0),
-        cx.clamp(-1.0, 1.0),
-        prev,
-    ]);
-}
-
-/// atan2(y, x) without libm: a degree-15 odd polynomial for atan on [0, 1] (coefficients
-/// fitted to minimise the largest error), then the octant. Within 5e-7 rad of libm's (two
-/// f32 rounding steps at π); a third of the observation pass's time went to libm's
-/// atan2 before.
-#[inline(always)]
-pub fn atan2(y: f32, x: f32) -> f32 {
-    use std::f32::consts::{FRAC_PI_2, PI};
-    const C: [f32; 8] = [
-        0.999_999_34,
-        -0.333_298_6,
-        0.199_465_65,
-        -0.139_086_28,
-        0.096_421_93,
-        -0.055_912_26,
-        0.021_862_91,
-        -0.004_054_55,
-    ];
-    let (ax, ay) = (x.abs(), y.abs());
-    let swap = ay > ax;
-    let num = if swap { ax } else { ay };
-    let den = if swap { ay } else { ax };
-    let t = num / den.max(f32::MIN_POSITIVE);
-    let t2 = t * t;
-    let mut p = C[7];
-    for &c in C[..7].iter().rev() {
-        p = p * t2 + c;
-    }
-    let r = t * p;
-    let r = if swap { FRAC_PI_2 - r } else { r };
-    let r = if x.is_sign_negative() { PI - r } else { r };
-    r.copysign(y)
-}
-
-#[cfg(test)]
-mod tests {
-    use super::atan2;
-
-    #[test]
-    fn atan2_matches_libm_to_f32_rounding() {
-        let mut worst = 0f32;
-        for i in 0..20_000 {
-            let a = i as f32 * (std::f32::consts::TAU / 20_000.0) - std::f32::consts::PI;
-            for r in [1e-3f32, 0.5, 1.0, 7.0] {
-                let (y, x) = (r * a.sin(), r * a.cos());
-                worst = worst.max((atan2(y, x) - y.atan2(x)).abs());
-            }
-        }
-        assert!(worst < 5e-7, "largest error {worst} rad");
-        for (y, x) in [
-            (0.0f32, 1.0f32),
-            (0.0, -1.0),
-            (-0.0, -1.0),
-            (1.0, 0.0),
-            (-1.0, 0.0),
-        ] {
-            assert!((atan2(y, x) - y.atan2(x)).abs() < 5e-7, "atan2({y}, {x})");
-        }
-        assert_eq!(atan2(0.0, 0.0), 0.0);
-    }
+    row.copy_from_slice(&observation(x, y, z, sy.atan2(cx), goal.into(), prev));
 }

@@ -15,9 +15,10 @@
 //! [`summary_csv`], [`table`] and [`chart`] present it; `engine run` writes them as
 //! `summary.csv` and `success.png` beside `results.json`, which also holds the rows.
 
-use crate::episode::{CrashCause, Outcome};
+use super::RunReport;
+use crate::episode::Outcome;
+use crate::health::CrashCause;
 use crate::plot::Bar;
-use crate::results::RunReport;
 use serde::{Deserialize, Serialize};
 
 /// One (condition, controller) cell of the report, pooled over seeds.
@@ -124,7 +125,7 @@ pub fn evaluate(r: &RunReport) -> Vec<EvalRow> {
         .collect();
     keys.into_iter()
         .filter_map(|(cond, ctrl)| {
-            let rows: Vec<(u32, &crate::results::AircraftResult)> = r
+            let rows: Vec<(u32, &super::AircraftResult)> = r
                 .aircraft
                 .iter()
                 .filter_map(|a| {

@@ -1,12 +1,22 @@
 //! Results of a run: one record per aircraft, a summary per group, `results.json`, and the
 //! printed table.
 //!
+//! The evaluation report over those results (Wilson intervals, seed statistics, crash causes)
+//! is [`evaluation`]; writing a run folder and merging the folders of `--shard` runs is
+//! `merge.rs`.
+//!
 //! `results.json` holds only simulation results and the resolved scenario (no wall times, no
 //! thread counts), so the same scenario and seed give byte-identical files whatever the
 //! thread count.
 
+pub mod evaluation;
+mod merge;
+
+pub use merge::{OutputError, merge_shards, write_report};
+
 use crate::aircraft::{AircraftId, Goal, KinematicsQuery, glider_state};
-use crate::episode::{CrashCause, Outcome, OutcomeRecord};
+use crate::episode::{Outcome, OutcomeRecord, trial_record};
+use crate::health::CrashCause;
 use crate::scenario::Scenario;
 use bevy_ecs::prelude::*;
 use serde::{Deserialize, Serialize};
@@ -85,9 +95,9 @@ pub struct RunReport {
     pub summary: Vec<GroupSummary>,
     /// Per aircraft, by group then index.
     pub aircraft: Vec<AircraftResult>,
-    /// The evaluation report (per condition × controller; see [`crate::report`]).
+    /// The evaluation report (per condition × controller; see [`evaluation`]).
     #[serde(default)]
-    pub evaluation: Vec<crate::report::EvalRow>,
+    pub evaluation: Vec<evaluation::EvalRow>,
     /// The slice of the groups this run flew (`--shard I/N`), if any.
     #[serde(default)]
     pub shard: Option<(u32, u32)>,
@@ -108,14 +118,9 @@ pub fn collect_report(world: &mut World, s: &Scenario) -> RunReport {
                 id.index,
                 s.maps[mi].terrain.tile_m,
             );
-            let rec = rec.copied().unwrap_or(OutcomeRecord {
-                outcome: Outcome::TimedOut,
-                steps: 0,
-                stop: st.pos,
-                distance_to_goal: st.pos.truncate().distance(goal.pos),
-                in_target_field: false,
-                reward: 0.0,
-            });
+            let rec = rec
+                .copied()
+                .unwrap_or_else(|| trial_record(Outcome::TimedOut, 0, st.pos, goal, None));
             (
                 *id,
                 AircraftResult {
@@ -169,7 +174,7 @@ impl RunReport {
             evaluation: Vec::new(),
             shard,
         };
-        r.evaluation = crate::report::evaluate(&r);
+        r.evaluation = evaluation::evaluate(&r);
         r
     }
 }

@@ -1,0 +1,758 @@
+//! The IS-MCTS planner (PAPER §5, Algorithm 3).
+//!
+//! [`plan`] is a library function over the pure glide kernel — it never steps the World. Each
+//! of `steps` iterations draws `samples` vertices with probability proportional to their
+//! weight and rolls each out `horizon` steps with the bank following a clamped random walk
+//! u_t ~ N(u_{t−1}, σ); every roll-out state inside f_constr (on the map, 0 < z < z_max)
+//! becomes a vertex, and a roll-out stops at its first violation. At the end the best vertex
+//! is backtracked to the root.
+//!
+//! The tree is an array of 32-byte vertices (state, bank, cost, parent) with append-only
+//! prefix sums of their weights, so a draw is a search (`tree.rs`). An iteration's roll-outs
+//! run side by side in vector lanes (`rollout.rs`) and are appended in sample order; the
+//! one-at-a-time roll-out (`roll_one`) serves the starts and problems the lanes do not
+//! cover, and the two give the same plan bit for bit.
+//!
+//! **Value.** The paper's weight 1 / (1 + d) with d the 3D distance to the goal is far too
+//! flat: measured with the numpy reference, its best vertex stays hundreds of metres up and the
+//! demonstrations never reach the ground. Here the cost of a vertex accounts for the height
+//! still to lose on the fixed glide: it is the distance from the goal to the point where the
+//! aircraft would *stop* if it flew straight on from that vertex (glide to the ground at V/Ż,
+//! then the ground roll), plus a penalty of [`OFF_FIELD_PENALTY_M`] when that touchdown or
+//! stopping point lies outside the target field. Vertices are drawn with weight
+//! exp(−(cost − cost_root) / τ) (a softmax of −cost / τ, τ = 1000 m by default): sharp enough to
+//! dive on the few states whose straight glide ends in the field, while the random walk keeps
+//! exploring. The plan is the path to the cheapest vertex followed by wings-level flight.
+//!
+
+use super::config::MctsConfig;
+use super::rollout::{Batch, Kernel};
+use super::tree::{self, PrefixSums, Vertex};
+use crate::aircraft::dynamics::{clamp_bank, fly};
+use crate::prelude::*;
+use rand::{Rng, RngExt};
+use rand_distr::{Distribution, StandardNormal};
+
+/// Cost added when the straight-glide touchdown or stop lies outside the target field, m.
+pub const OFF_FIELD_PENALTY_M: f32 = 300.0;
+
+/// Everything the planner needs to know about the problem.
+#[derive(Clone, Copy, Debug)]
+pub struct PlanProblem<'a> {
+    /// Start state.
+    pub start: GliderState,
+    /// Aircraft parameters.
+    pub params: &'a GlideParams,
+    /// The map (field look-ups and bounds).
+    pub grid: &'a MapGrid,
+    /// Goal on the ground, m.
+    pub goal: Vec2,
+    /// Target field id.
+    pub field: u32,
+    /// Ceiling of f_constr, m.
+    pub z_max: f32,
+    /// Step length, s.
+    pub dt: f32,
+}
+
+/// A scenario group's planning problem without its start: the map, goal and aircraft.
+#[derive(Clone, Debug)]
+pub struct ScenarioProblem {
+    /// The group's map.
+    pub grid: MapGrid,
+    /// Its goal.
+    pub goal: Goal,
+    /// Its aircraft.
+    pub params: GlideParams,
+    /// Tile size of the map, m (start boxes are in tiles).
+    pub tile_m: f32,
+    /// Ceiling of f_constr, m.
+    pub z_max: f32,
+    /// Step length, s.
+    pub dt: f32,
+}
+
+impl ScenarioProblem {
+    /// The problem from `start`.
+    pub fn from(&self, start: GliderState) -> PlanProblem<'_> {
+        PlanProblem {
+            start,
+            params: &self.params,
+            grid: &self.grid,
+            goal: self.goal.pos,
+            field: self.goal.field,
+            z_max: self.z_max,
+            dt: self.dt,
+        }
+    }
+}
+
+/// A planned trajectory.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Plan {
+    /// Bank per step from the start to the best vertex, rad.
+    pub banks: Vec<f32>,
+    /// States along the plan, the start first (one more than `banks`).
+    pub states: Vec<GliderState>,
+    /// Cost of the best vertex, m (see the module docs).
+    pub cost: f32,
+    /// Predicted stopping point when flying straight on after the plan, m.
+    pub predicted_stop: Vec2,
+    /// Whether that stop and its touchdown lie in the target field.
+    pub predicted_in_field: bool,
+    /// Vertices in the tree.
+    pub tree_size: usize,
+    /// Roll-out steps simulated.
+    pub rollout_steps: u64,
+}
+
+#[inline(always)]
+fn in_field(p: &PlanProblem, q: Vec2) -> bool {
+    let g = p.grid;
+    if !g.contains(q.x, q.y) {
+        return false;
+    }
+    let c = g.cell_clamped(q.x, q.y);
+    g.data.fields[c] == p.field && g.data.kinds[c] == TerrainKind::Grass as u8
+}
+
+/// Cost of a state (see the module docs) and its straight-glide stopping point.
+#[inline(always)]
+pub fn state_cost(p: &PlanProblem, x: f32, y: f32, z: f32, cx: f32, sy: f32) -> (f32, Vec2, bool) {
+    state_cost_within(p, f32::INFINITY, x, y, z, cx, sy)
+}
+
+/// Farthest tile centre of the target field from the goal, plus half a tile diagonal: no
+/// point farther from the goal can be in the field.
+pub fn field_radius(p: &PlanProblem) -> f32 {
+    let g = p.grid;
+    let mut r2 = 0f32;
+    for (cell, (&f, &k)) in g.data.fields.iter().zip(&g.data.kinds).enumerate() {
+        if f == p.field && k == TerrainKind::Grass as u8 {
+            let c = g.tile_centre(cell as u32 % g.size, cell as u32 / g.size);
+            r2 = r2.max(c.distance_squared(p.goal));
+        }
+    }
+    r2.sqrt() + g.tile_m * std::f32::consts::FRAC_1_SQRT_2
+}
+
+/// Where the straight glide from a state ends: the distances from the goal to the stopping
+/// point and to the touchdown, and the two points. The one formula for the scalar and the
+/// lockstep roll-outs, so both round alike.
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn glide_stop(
+    prm: &GlideParams,
+    goal: Vec2,
+    x: f32,
+    y: f32,
+    z: f32,
+    cx: f32,
+    sy: f32,
+) -> (f32, f32, Vec2, Vec2) {
+    let ground_speed = prm.airspeed + prm.wind.x * cx + prm.wind.y * sy;
+    let glide = z.max(0.0) * ground_speed / prm.sink_rate;
+    let dir = Vec2::new(cx, sy);
+    let touchdown = Vec2::new(x, y) + dir * glide;
+    let stop = touchdown + dir * (ground_speed * ground_speed / (2.0 * prm.roll_decel));
+    (
+        stop.distance(goal),
+        touchdown.distance(goal),
+        touchdown,
+        stop,
+    )
+}
+
+/// [`state_cost`] that skips the field look-ups for points farther than `radius` from the goal
+/// (they cannot be in the field), with the same result.
+#[inline(always)]
+fn state_cost_within(
+    p: &PlanProblem,
+    radius: f32,
+    x: f32,
+    y: f32,
+    z: f32,
+    cx: f32,
+    sy: f32,
+) -> (f32, Vec2, bool) {
+    let (d, d_touchdown, touchdown, stop) = glide_stop(p.params, p.goal, x, y, z, cx, sy);
+    let ok = d <= radius && d_touchdown <= radius && in_field(p, stop) && in_field(p, touchdown);
+    let cost = d + if ok { 0.0 } else { OFF_FIELD_PENALTY_M };
+    (cost, stop, ok)
+}
+
+/// e^x for |x| ≤ 80 without libm: 2^(x log₂e) split into an exponent and a degree-5
+/// polynomial on [-½, ½] (relative error < 1e-5). Deterministic everywhere, which is all the selection
+/// weights need.
+#[inline(always)]
+pub fn fast_exp(x: f32) -> f32 {
+    let t = x.clamp(-80.0, 80.0) * std::f32::consts::LOG2_E;
+    // Round to the nearest integer without a libm call, so the fraction is in [-0.5, 0.5]
+    // where the polynomial is accurate.
+    let h = t + 0.5;
+    // `h as i32` without the saturation checks, which keep a vectorised loop from using
+    // packed conversions. SAFETY: |h| < 117 after the clamp, or h is NaN, which becomes 0
+    // exactly as `as` would make it.
+    let tr = unsafe { (if h.is_nan() { 0.0 } else { h }).to_int_unchecked::<i32>() } as f32;
+    let i = if tr > h { tr - 1.0 } else { tr };
+    let f = t - i;
+    let p = 1.0
+        + f * (std::f32::consts::LN_2
+            + f * (0.240_226_5 + f * (0.055_504_11 + f * (0.009_618_129 + f * 0.001_333_355))));
+    // SAFETY: i is a whole number in [-116, 116] (0 for NaN).
+    let e = unsafe { i.to_int_unchecked::<i32>() };
+    f32::from_bits(((e + 127) as u32) << 23) * p
+}
+
+/// A thread's planning memory, reused from plan to plan (a fresh 80 MB tree per
+/// demonstration spends its time in page faults).
+struct Workspace {
+    tree: Vec<Vertex>,
+    sums: PrefixSums,
+    batch: Batch,
+    /// This iteration's drawn vertices: (index, vertex).
+    draws: Vec<(usize, Vertex)>,
+    /// Per sample of a batch: steps rolled out and vertices kept.
+    lens: Vec<(usize, usize)>,
+    /// This iteration's uniforms and the prefix-sum blocks they fall in (in the end, the
+    /// drawn vertex).
+    us: Vec<(f64, usize)>,
+    /// The target-field mask of the map (see [`Kernel`]).
+    target: Vec<u32>,
+}
+
+thread_local! {
+    static WORKSPACE: std::cell::RefCell<Workspace> = std::cell::RefCell::new(Workspace {
+        tree: Vec::new(),
+        sums: PrefixSums::new(),
+        batch: Batch::default(),
+        draws: Vec::new(),
+        lens: Vec::new(),
+        us: Vec::new(),
+        target: Vec::new(),
+    });
+}
+
+/// Plans from `p.start` (deterministic in `rng`).
+pub fn plan(p: &PlanProblem, cfg: &MctsConfig, rng: &mut impl Rng) -> Plan {
+    WORKSPACE.with(|w| plan_dispatch(p, cfg, rng, &mut w.borrow_mut(), true))
+}
+
+/// [`plan`] with the one-at-a-time roll-out only: the reference the lockstep roll-outs must
+/// equal bit for bit.
+#[cfg(test)]
+fn plan_scalar(p: &PlanProblem, cfg: &MctsConfig, rng: &mut impl Rng) -> Plan {
+    WORKSPACE.with(|w| plan_dispatch(p, cfg, rng, &mut w.borrow_mut(), false))
+}
+
+/// What one plan's roll-outs add to: the tree, its prefix sums, the best vertex and the
+/// step count.
+struct Growth<'a> {
+    tree: &'a mut Vec<Vertex>,
+    sums: &'a mut PrefixSums,
+    best: (f32, usize),
+    rollout_steps: u64,
+    c0: f32,
+    inv_tau: f32,
+}
+
+impl Growth<'_> {
+    #[inline(always)]
+    fn weight(&self, c: f32) -> f32 {
+        fast_exp((self.c0 - c) * self.inv_tau)
+    }
+
+    /// Appends a vertex of cost `c` and weight `w`; returns its index.
+    #[inline(always)]
+    fn push(&mut self, v: Vertex, w: f32) -> usize {
+        let id = self.tree.len();
+        self.tree.push(v);
+        // f32 is enough for the weight itself (cost differences of tens of τ at most); the
+        // prefix sums accumulate in f64.
+        self.sums.push(w as f64);
+        if v.cost < self.best.0 {
+            self.best = (v.cost, id);
+        }
+        id
+    }
+}
+
+/// [`plan_in`] compiled for AVX2 where the CPU has it (the draws' block counts use it; the
+/// roll-outs pick their own vector width, see [`Batch::roll`]).
+fn plan_dispatch(
+    p: &PlanProblem,
+    cfg: &MctsConfig,
+    rng: &mut impl Rng,
+    ws: &mut Workspace,
+    lanes: bool,
+) -> Plan {
+    #[cfg(target_arch = "x86_64")]
+    if std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("popcnt") {
+        // SAFETY: the CPU has the features the function was compiled for.
+        return unsafe { plan_avx2(p, cfg, rng, ws, lanes) };
+    }
+    plan_in(p, cfg, rng, ws, lanes)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,popcnt")]
+unsafe fn plan_avx2(
+    p: &PlanProblem,
+    cfg: &MctsConfig,
+    rng: &mut impl Rng,
+    ws: &mut Workspace,
+    lanes: bool,
+) -> Plan {
+    plan_in(p, cfg, rng, ws, lanes)
+}
+
+#[inline(always)]
+fn plan_in(
+    p: &PlanProblem,
+    cfg: &MctsConfig,
+    rng: &mut impl Rng,
+    ws: &mut Workspace,
+    lanes: bool,
+) -> Plan {
+    let cap = 1 + cfg.steps as usize * cfg.samples as usize * cfg.horizon as usize;
+    let Workspace {
+        tree,
+        sums,
+        batch,
+        draws,
+        lens,
+        us,
+        target,
+    } = ws;
+    tree.clear();
+    tree::reserve_huge(tree, cap);
+    sums.reset(cap);
+    let s0 = p.start;
+    let radius = field_radius(p);
+    let (c0, _, _) = state_cost(p, s0.pos.x, s0.pos.y, s0.pos.z, s0.dir.x, s0.dir.y);
+    let mut g = Growth {
+        tree,
+        sums,
+        best: (c0, 0),
+        rollout_steps: 0,
+        c0,
+        inv_tau: 1.0 / cfg.tau_m,
+    };
+    let root = Vertex {
+        x: s0.pos.x,
+        y: s0.pos.y,
+        z: s0.pos.z,
+        cx: s0.dir.x,
+        sy: s0.dir.y,
+        bank: s0.bank,
+        cost: c0,
+        parent: u32::MAX,
+    };
+    g.push(root, g.weight(c0));
+    let horizon = cfg.horizon as usize;
+    let kernel = if lanes {
+        Kernel::new(p, target, cfg.sigma_rad, horizon, radius, c0, g.inv_tau)
+    } else {
+        None
+    };
+    for _ in 0..cfg.steps {
+        // Draw all of this iteration's vertices from the tree as it stands (Algorithm 3's
+        // multinomial), then fetch them: the searches and loads are independent, so their
+        // cache misses overlap instead of queueing one behind the other.
+        let total = g.sums.total();
+        draws.clear();
+        us.clear();
+        for _ in 0..cfg.samples {
+            let u = rng.random::<f64>() * total;
+            us.push((u, g.sums.find_top(u)));
+        }
+        // One pass per level: each pass's loads were prefetched by the one before.
+        for j in (1..PrefixSums::DEPTH).rev() {
+            for (u, b) in us.iter_mut() {
+                *b = g.sums.find_down(j, *b, *u);
+            }
+        }
+        for (u, b) in us.iter_mut() {
+            *b = g.sums.find_down(0, *b, *u);
+            tree::prefetch::<false, _>(&g.tree[*b]);
+        }
+        draws.extend(us.iter().map(|&(_, i)| (i, g.tree[i])));
+        // Runs of starts clear of the map's edges go through the lanes, the others one at a
+        // time, in sample order either way.
+        let mut k = 0;
+        while k < draws.len() {
+            let mut e = k;
+            if let Some(kern) = &kernel {
+                while e < draws.len() && kern.clear_of_edges(&draws[e].1) {
+                    e += 1;
+                }
+                if e > k {
+                    roll_batch(kern, &draws[k..e], batch, lens, &mut g, rng);
+                }
+            }
+            if e < draws.len() {
+                roll_one(p, cfg, radius, draws[e], &mut g, rng);
+                e += 1;
+            }
+            k = e;
+        }
+    }
+    // Backtrack.
+    let (tree, best) = (&*g.tree, g.best);
+    let mut path = Vec::new();
+    let mut i = best.1;
+    while i != u32::MAX as usize {
+        path.push(i);
+        i = tree[i].parent as usize;
+    }
+    path.reverse();
+    let states: Vec<GliderState> = path
+        .iter()
+        .map(|&i| {
+            let t = tree[i];
+            GliderState {
+                pos: Vec3::new(t.x, t.y, t.z),
+                dir: Vec2::new(t.cx, t.sy),
+                prev: Vec3::new(t.x, t.y, t.z),
+                bank: t.bank,
+                speed: 0.0,
+                phase: Phase::Flying,
+            }
+        })
+        .collect();
+    let banks = path.iter().skip(1).map(|&i| tree[i].bank).collect();
+    let b = tree[best.1];
+    let (cost, stop, ok) = state_cost(p, b.x, b.y, b.z, b.cx, b.sy);
+    Plan {
+        banks,
+        states,
+        cost,
+        predicted_stop: stop,
+        predicted_in_field: ok,
+        tree_size: tree.len(),
+        rollout_steps: g.rollout_steps,
+    }
+}
+
+/// Rolls one sample out the plain way: a step at a time, a normal drawn per step, stopping at
+/// the first state outside f_constr.
+#[inline(always)]
+fn roll_one(
+    p: &PlanProblem,
+    cfg: &MctsConfig,
+    radius: f32,
+    (mut v, start): (usize, Vertex),
+    g: &mut Growth,
+    rng: &mut impl Rng,
+) {
+    #[cfg(test)]
+    tests::ROUTED.with(|r| r.set((r.get().0, r.get().1 + 1)));
+    let (extent, z_max, limit, dt) = (p.grid.extent, p.z_max, p.params.bank_limit, p.dt);
+    let Vertex {
+        mut x,
+        mut y,
+        mut z,
+        mut cx,
+        mut sy,
+        bank: mut ph,
+        ..
+    } = start;
+    for _ in 0..cfg.horizon {
+        let n: f32 = StandardNormal.sample(rng);
+        ph = clamp_bank(ph + cfg.sigma_rad * n, limit);
+        (x, y, z, cx, sy) = fly(x, y, z, cx, sy, ph, p.params, dt);
+        g.rollout_steps += 1;
+        if !(x > 0.0 && x < extent && y > 0.0 && y < extent && z > 0.0 && z < z_max) {
+            break;
+        }
+        let (c, _, _) = state_cost_within(p, radius, x, y, z, cx, sy);
+        let vertex = Vertex {
+            x,
+            y,
+            z,
+            cx,
+            sy,
+            bank: ph,
+            cost: c,
+            parent: v as u32,
+        };
+        v = g.push(vertex, g.weight(c));
+    }
+}
+
+/// How far ahead of the tree's end the appends prefetch, in vertices (about one iteration's
+/// worth; see [`tree::prefetch`]).
+const AHEAD: usize = 512;
+
+/// Rolls a run of samples out in lockstep (see [`rollout`]) and appends their vertices in
+/// sample order.
+#[inline(always)]
+fn roll_batch(
+    kern: &Kernel,
+    draws: &[(usize, Vertex)],
+    batch: &mut Batch,
+    lens: &mut Vec<(usize, usize)>,
+    g: &mut Growth,
+    rng: &mut impl Rng,
+) {
+    #[cfg(test)]
+    tests::ROUTED.with(|r| r.set((r.get().0 + draws.len() as u64, r.get().1)));
+    batch.resize(draws.len(), kern.horizon);
+    let lanes = batch.lanes;
+    lens.clear();
+    kern.z_steps(draws, lens);
+    batch.assign(lens.iter().map(|l| l.0), kern.horizon);
+    // The normals in the one-at-a-time order: the first sample's steps, then the next's.
+    let n: usize = lens.iter().map(|l| l.0).sum();
+    g.rollout_steps += n as u64;
+    let h = kern.horizon;
+    batch.drawn.resize(n + h, 0.0);
+    for x in &mut batch.drawn[..n] {
+        *x = StandardNormal.sample(rng);
+    }
+    let mut off = 0;
+    for (k, &(_, v)) in draws.iter().enumerate() {
+        let lane = batch.lane_of[k];
+        for (col, value) in batch
+            .start
+            .iter_mut()
+            .zip([v.x, v.y, v.z, v.cx, v.sy, v.bank])
+        {
+            col[lane] = value;
+        }
+        // A whole horizon each, whatever the sample's length: the steps past it are ignored,
+        // and a fixed count keeps the loop free of mispredicted exits.
+        for (t, &x) in batch.drawn[off..off + h].iter().enumerate() {
+            batch.noise[t * lanes + lane] = x;
+        }
+        off += lens[k].0;
+    }
+    batch.roll(kern);
+    // Append in sample order: the vertices and the best, then their weights' prefix sums.
+    let o = &batch.out;
+    let base = g.tree.len();
+    let total: usize = lens.iter().map(|l| l.1).sum();
+    g.tree.reserve(total);
+    let tree_ptr = g.tree.as_ptr();
+    let spare = &mut g.tree.spare_capacity_mut()[..total];
+    let mut best = g.best;
+    let mut j = 0;
+    for (k, (&(v0, _), &(_, kept))) in draws.iter().zip(lens.iter()).enumerate() {
+        let lane = batch.lane_of[k];
+        for t in 0..kept {
+            let r = t * lanes + lane;
+            let cost = o[6][r];
+            if cost < best.0 {
+                best = (cost, base + j);
+            }
+            // Fetch the lines AHEAD vertices on, one at a time, as the tree grows.
+            let next = base + j + AHEAD;
+            if next.is_multiple_of(2) {
+                tree::prefetch::<true, _>(tree_ptr.wrapping_add(next));
+                if next.is_multiple_of(8) {
+                    g.sums.prefetch_write(next);
+                }
+            }
+            spare[j].write(Vertex {
+                x: o[0][r],
+                y: o[1][r],
+                z: o[2][r],
+                cx: o[3][r],
+                sy: o[4][r],
+                bank: o[5][r],
+                cost,
+                parent: if t == 0 { v0 } else { base + j - 1 } as u32,
+            });
+            j += 1;
+        }
+    }
+    // SAFETY: the loop above initialised exactly the first `total` spare slots.
+    unsafe { g.tree.set_len(base + total) };
+    g.best = best;
+    for (&(_, kept), &lane) in lens.iter().zip(&batch.lane_of) {
+        g.sums
+            .extend((0..kept).map(|t| o[7][t * lanes + lane] as f64));
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::scenario::{Scenario, spawn_start};
+    use rand::SeedableRng;
+    use std::cell::Cell;
+
+    thread_local! {
+        /// Samples this thread rolled out in lanes and one at a time.
+        pub(super) static ROUTED: Cell<(u64, u64)> = const { Cell::new((0, 0)) };
+    }
+
+    fn default_problem() -> (Scenario, ScenarioProblem) {
+        let s = Scenario::load("scenarios/default.ron").expect("default.ron");
+        let sp = ScenarioProblem::new(&s, 0).expect("problem");
+        (s, sp)
+    }
+
+    /// The bits of everything a plan holds.
+    fn bits(p: &Plan) -> Vec<u64> {
+        let f = |x: f32| x.to_bits() as u64;
+        let mut v = vec![
+            p.tree_size as u64,
+            p.rollout_steps,
+            f(p.cost),
+            p.predicted_in_field as u64,
+        ];
+        v.extend([f(p.predicted_stop.x), f(p.predicted_stop.y)]);
+        v.extend(p.banks.iter().map(|&b| f(b)));
+        for s in &p.states {
+            v.extend([s.pos.x, s.pos.y, s.pos.z, s.dir.x, s.dir.y, s.bank].map(f));
+        }
+        v
+    }
+
+    /// Plans both ways from the same seed and requires plans equal bit for bit; returns how
+    /// many samples the lane planner rolled out in lanes and one at a time.
+    fn assert_same(
+        sp: &ScenarioProblem,
+        start: GliderState,
+        cfg: &MctsConfig,
+        seed: u64,
+    ) -> (u64, u64) {
+        let p = sp.from(start);
+        ROUTED.with(|r| r.set((0, 0)));
+        let lanes = plan(&p, cfg, &mut rand_pcg::Pcg64Mcg::seed_from_u64(seed));
+        let routed = ROUTED.with(|r| r.get());
+        let scalar = plan_scalar(&p, cfg, &mut rand_pcg::Pcg64Mcg::seed_from_u64(seed));
+        assert_eq!(bits(&lanes), bits(&scalar), "start {start:?}, cfg {cfg:?}");
+        // Only a start above the ceiling by more than a step's sink grows no tree.
+        assert_eq!(
+            lanes.tree_size > 1,
+            start.pos.z < p.z_max + 3.85,
+            "{start:?}"
+        );
+        routed
+    }
+
+    /// Plans of the planner that wrote the shipped dataset (`models/default` was trained on
+    /// it), so a change shared by both roll-out paths cannot slip through either.
+    #[test]
+    fn plans_match_the_recorded_ones() {
+        let (s, sp) = default_problem();
+        for (i, tau, tree, steps, cost, len, banks) in [
+            (
+                0u32,
+                1000.0f32,
+                147745usize,
+                148186u64,
+                0x439e209bu32,
+                256usize,
+                [0xbe35e205u32, 0xbe57662c, 0x3e8c436c, 0x3e8e9b92],
+            ),
+            (
+                3,
+                40.0,
+                147949,
+                148375,
+                0x44a17806,
+                188,
+                [0x3db4944c, 0x3e62ef63, 0x3e8058dd, 0xbd0ce468],
+            ),
+        ] {
+            let cfg = MctsConfig {
+                steps: 150,
+                tau_m: tau,
+                ..Default::default()
+            };
+            let p = sp.from(spawn_start(&s, 0, i, sp.tile_m));
+            let r = plan(&p, &cfg, &mut rand_pcg::Pcg64Mcg::seed_from_u64(i as u64));
+            assert_eq!(
+                (
+                    r.tree_size,
+                    r.rollout_steps,
+                    r.cost.to_bits(),
+                    r.banks.len()
+                ),
+                (tree, steps, cost, len)
+            );
+            assert_eq!(
+                r.banks[..4].iter().map(|b| b.to_bits()).collect::<Vec<_>>(),
+                banks
+            );
+        }
+    }
+
+    #[test]
+    fn lockstep_rollouts_plan_exactly_as_one_at_a_time() {
+        let (s, sp) = default_problem();
+        let cfg = MctsConfig {
+            steps: 150,
+            ..Default::default()
+        };
+        // Paper starts, with the default and a sharp temperature: nearly all in lanes.
+        for i in 0..3 {
+            let start = spawn_start(&s, 0, i, sp.tile_m);
+            let (in_lanes, alone) = assert_same(&sp, start, &cfg, i as u64);
+            assert!(in_lanes > 20 * alone, "{in_lanes} {alone}");
+            let sharp = MctsConfig {
+                tau_m: 40.0,
+                ..cfg.clone()
+            };
+            assert!(assert_same(&sp, start, &sharp, 7 + i as u64).0 > 0);
+        }
+        // Sample counts that leave the last chunk of lanes part-filled, long and short horizons.
+        let start = spawn_start(&s, 0, 5, sp.tile_m);
+        for (samples, horizon) in [(7, 10), (33, 1), (100, 25)] {
+            let c = MctsConfig {
+                samples,
+                horizon,
+                steps: 60,
+                ..cfg.clone()
+            };
+            assert!(assert_same(&sp, start, &c, 3).0 > 0);
+        }
+        // Low down, so roll-outs end on the ground; above the ceiling by more than a step's
+        // sink, so the first step leaves f_constr; near a corner of the map, so starts near the
+        // edges go one at a time between runs of lanes; with wind.
+        let e = sp.grid.extent;
+        let mut windy = sp.clone();
+        windy.params.wind = Vec2::new(6.0, -4.0);
+        for (problem, pos, mixed) in [
+            (&sp, Vec3::new(0.5 * e, 0.5 * e, 40.0), false),
+            (&sp, Vec3::new(0.5 * e, 0.5 * e, sp.z_max + 10.0), false),
+            (&sp, Vec3::new(60.0, 80.0, 300.0), true),
+            (&windy, spawn_start(&s, 0, 1, sp.tile_m).pos, false),
+        ] {
+            let start = GliderState::new(pos, 0.7);
+            let (in_lanes, alone) = assert_same(problem, start, &cfg, 11);
+            assert!(alone > 0 || !mixed, "{pos}: {in_lanes} {alone}");
+            if pos.z < sp.z_max {
+                assert!(in_lanes > 0, "{pos}: {in_lanes} {alone}");
+            }
+        }
+        // A start near the west edge whose heading vector is not of unit length (the kernel
+        // renormalises it on the way).
+        let mut odd = GliderState::new(Vec3::new(370.0, 0.5 * e, 500.0), 0.0);
+        odd.dir = Vec2::new(-2.0, 0.3);
+        assert!(assert_same(&sp, odd, &cfg, 12).1 > 0);
+    }
+
+    #[test]
+    fn problems_the_lanes_do_not_cover_plan_one_at_a_time() {
+        let (s, sp) = default_problem();
+        let cfg = MctsConfig {
+            steps: 60,
+            ..Default::default()
+        };
+        let start = spawn_start(&s, 0, 2, sp.tile_m);
+        // A sink that grows with the bank, and a bank limit that turns more than 0.5 rad a step.
+        let mut load = sp.clone();
+        load.params.sink_model = SinkModel::LoadFactor;
+        let mut steep = sp.clone();
+        steep.params.c_phi = 2.0;
+        steep.params.bank_limit = 80f32.to_radians();
+        for problem in [&load, &steep] {
+            let (in_lanes, alone) = assert_same(problem, start, &cfg, 4);
+            assert!(in_lanes == 0 && alone > 0);
+        }
+    }
+}

@@ -1,0 +1,87 @@
+//! Replaying recorded plans in the full simulation: [`ReplayPlugin`] lets an aircraft that
+//! carries [`ReplayBanks`] fly them step by step (then wings level) and logs every step's
+//! state into its [`TrajectoryLog`]. The dataset job ([`crate::jobs::dataset`]) adds it to its
+//! replay worlds; no other world carries these systems.
+//!
+//! Both systems are in [`ReplaySystems`]: the bank is written in `SimSystems::Control`, and the
+//! log is taken after the dynamics and before the termination pass removes `Active` from the
+//! aircraft that end in this step (so their last step is logged too).
+
+use crate::aircraft::Active;
+use crate::aircraft::KinematicsQuery;
+use crate::prelude::*;
+
+/// The replay systems.
+#[derive(SystemSet, Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub enum ReplaySystems {
+    /// Writes the replayed bank (inside `SimSystems::Control`).
+    Fly,
+    /// Logs the step's state (after `SimSystems::Dynamics`, before `SimSystems::Termination`).
+    Log,
+}
+
+/// Registers [`fly_replay`] and [`log_trajectories`].
+pub struct ReplayPlugin;
+
+impl Plugin for ReplayPlugin {
+    fn build(&self, app: &mut App) {
+        app.configure_sets(
+            SimSchedule,
+            (
+                ReplaySystems::Fly.in_set(SimSystems::Control),
+                ReplaySystems::Log
+                    .after(SimSystems::Dynamics)
+                    .before(SimSystems::Termination),
+            ),
+        );
+        app.add_systems(
+            SimSchedule,
+            (
+                // Replayed aircraft have no controller config: their commands are disjoint from
+                // every controller's.
+                crate::sim::in_control(fly_replay).in_set(ReplaySystems::Fly),
+                log_trajectories.in_set(ReplaySystems::Log),
+            ),
+        );
+    }
+}
+
+/// A fixed bank sequence to fly (one per step from the start), then wings level: how the
+/// dataset job replays plans in the full simulation.
+#[derive(Component, Clone, Debug, Default, PartialEq)]
+pub struct ReplayBanks(pub Vec<f32>);
+
+/// Every step's (x, y, z, θ, applied bank) of an aircraft that carries it.
+#[derive(Component, Clone, Debug, Default, PartialEq)]
+pub struct TrajectoryLog(pub Vec<[f32; 5]>);
+
+/// Writes the replayed bank of this step.
+pub fn fly_replay(
+    clock: Res<SimClock>,
+    mut q: Query<(&ReplayBanks, &mut ControlInput), With<Active>>,
+) {
+    let i = clock.step as usize;
+    for (b, mut input) in &mut q {
+        input.bank = b.0.get(i).copied().unwrap_or(0.0);
+    }
+}
+
+/// Appends this step's state to each trajectory log.
+pub fn log_trajectories(
+    table: Res<AircraftTable>,
+    mut q: Query<
+        (
+            KinematicsQuery,
+            &ControlInput,
+            &AircraftType,
+            &mut TrajectoryLog,
+        ),
+        With<Active>,
+    >,
+) {
+    for (k, u, ty, mut log) in &mut q {
+        let s = k.state();
+        let bank = crate::aircraft::lanes::applied_bank(u.bank, &table.0[ty.0 as usize], s.phase);
+        log.0.push([s.pos.x, s.pos.y, s.pos.z, s.heading(), bank]);
+    }
+}

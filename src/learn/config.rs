@@ -1,0 +1,165 @@
+//! [`TrainConfig`]: a training run as a RON file (`engine train FILE`): the dataset, the
+//! output folder, which models, the network sizes and the optimiser's settings, with
+//! defaults and checks.
+
+use super::{LearnError, ModelKind, NetConfig};
+use serde::{Deserialize, Serialize};
+use std::collections::HashMap;
+use std::path::Path;
+
+/// A training run (RON file).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TrainConfig {
+    /// Dataset: its root (as given to `engine dataset --out`) or its `data` folder. Relative
+    /// paths are relative to the training file.
+    pub dataset: String,
+    /// Output folder of the models (relative to the training file).
+    pub out: String,
+    /// Models to train.
+    #[serde(default = "d_models")]
+    pub models: Vec<ModelKind>,
+    /// Network sizes of every model.
+    #[serde(default)]
+    pub net: NetConfig,
+    /// Per-model overrides of `net`.
+    #[serde(default)]
+    pub nets: HashMap<ModelKind, NetConfig>,
+    /// Minibatch size.
+    #[serde(default = "d_batch")]
+    pub batch: usize,
+    /// AdamW learning rate.
+    #[serde(default = "d_lr")]
+    pub lr: f64,
+    /// AdamW weight decay.
+    #[serde(default = "d_wd")]
+    pub weight_decay: f64,
+    /// Training steps per model at most.
+    #[serde(default = "d_steps")]
+    pub max_steps: u64,
+    /// Steps between validation passes (and checkpoints).
+    #[serde(default = "d_eval")]
+    pub eval_every: u64,
+    /// Evaluations without improvement before stopping early.
+    #[serde(default = "d_patience")]
+    pub patience: u32,
+    /// Fraction of episodes held out for validation.
+    #[serde(default = "d_val")]
+    pub val_fraction: f32,
+    /// Value horizon H, steps.
+    #[serde(default = "d_h")]
+    pub value_horizon: usize,
+    /// Seed of the split, the initialisation and the minibatches.
+    #[serde(default)]
+    pub seed: u64,
+}
+
+fn d_models() -> Vec<ModelKind> {
+    ModelKind::ALL.to_vec()
+}
+fn d_batch() -> usize {
+    512
+}
+fn d_lr() -> f64 {
+    1e-3
+}
+fn d_wd() -> f64 {
+    1e-4
+}
+fn d_steps() -> u64 {
+    5000
+}
+fn d_eval() -> u64 {
+    250
+}
+fn d_patience() -> u32 {
+    6
+}
+fn d_val() -> f32 {
+    0.1
+}
+fn d_h() -> usize {
+    10
+}
+
+impl TrainConfig {
+    /// A configuration for `dataset` → `out` with every default.
+    pub fn new(dataset: impl Into<String>, out: impl Into<String>) -> Self {
+        TrainConfig {
+            dataset: dataset.into(),
+            out: out.into(),
+            models: d_models(),
+            net: NetConfig::default(),
+            nets: HashMap::new(),
+            batch: d_batch(),
+            lr: d_lr(),
+            weight_decay: d_wd(),
+            max_steps: d_steps(),
+            eval_every: d_eval(),
+            patience: d_patience(),
+            val_fraction: d_val(),
+            value_horizon: d_h(),
+            seed: 0,
+        }
+    }
+
+    /// Reads a training file; errors name the file, line, column and field.
+    pub fn load(path: &Path) -> Result<Self, LearnError> {
+        let text = std::fs::read_to_string(path).map_err(|source| LearnError::Io {
+            path: path.to_path_buf(),
+            source,
+        })?;
+        let cfg: TrainConfig = ron::from_str(&text).map_err(|e| {
+            LearnError::Input(format!(
+                "{}:{}:{}: {}",
+                path.display(),
+                e.span.start.line,
+                e.span.start.col,
+                e.code
+            ))
+        })?;
+        cfg.validate()
+            .map_err(|m| LearnError::Input(format!("{}: {m}", path.display())))?;
+        Ok(cfg)
+    }
+
+    /// Checks the ranges of every field.
+    pub fn validate(&self) -> Result<(), String> {
+        let bad = |f: &str, m: &str| Err(format!("field `{f}`: {m}"));
+        if self.models.is_empty() {
+            return bad("models", "names no model");
+        }
+        for (k, n) in
+            std::iter::once((None, &self.net)).chain(self.nets.iter().map(|(k, n)| (Some(k), n)))
+        {
+            let f = k.map_or("net".to_string(), |k| format!("nets[{k:?}]"));
+            if n.ensemble == 0 {
+                return bad(&f, "ensemble must be at least 1");
+            }
+            if n.hidden.contains(&0) {
+                return bad(&f, "hidden layer widths must be positive");
+            }
+        }
+        if self.batch == 0 {
+            return bad("batch", "must be positive");
+        }
+        if !(self.lr > 0.0 && self.lr.is_finite()) {
+            return bad("lr", "must be a positive number");
+        }
+        if self.eval_every == 0 {
+            return bad("eval_every", "must be positive");
+        }
+        if !(self.val_fraction > 0.0 && self.val_fraction < 1.0) {
+            return bad("val_fraction", "must lie strictly between 0 and 1");
+        }
+        if self.value_horizon == 0 {
+            return bad("value_horizon", "must be positive");
+        }
+        Ok(())
+    }
+
+    /// Network sizes of `kind`.
+    pub fn net_of(&self, kind: ModelKind) -> &NetConfig {
+        self.nets.get(&kind).unwrap_or(&self.net)
+    }
+}

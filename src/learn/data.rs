@@ -1,0 +1,221 @@
+//! The training data: a dataset's episodes split 90/10 by episode into training and
+//! validation, and turned into each model's (input, target) tuples (see `train.rs` for the
+//! targets).
+
+use super::config::TrainConfig;
+use super::{LearnError, ModelKind};
+use crate::dataset::read_episode;
+use crate::observation::OBS_DIM;
+use rand::{RngExt, SeedableRng};
+use std::collections::HashMap;
+use std::path::{Path, PathBuf};
+
+/// Inputs and targets of one model, row-major.
+#[derive(Clone, Debug, Default)]
+pub struct Tuples {
+    /// Inputs.
+    pub x: Vec<f32>,
+    /// Targets.
+    pub y: Vec<f32>,
+}
+
+/// The dataset split into training and validation tuples per model kind.
+pub struct Split {
+    /// Training tuples per kind.
+    pub train: HashMap<ModelKind, Tuples>,
+    /// Validation tuples per kind.
+    pub val: HashMap<ModelKind, Tuples>,
+    /// Action scale (bank limit), rad.
+    pub action_scale: f32,
+    /// Dataset id and folder.
+    pub dataset: String,
+    /// Episodes (train, validation).
+    pub episodes: (usize, usize),
+}
+
+/// Finds the `data` folder of a dataset given its root or the folder itself.
+pub fn find_data_dir(path: &Path) -> Result<PathBuf, LearnError> {
+    if path.join("metadata.json").exists() {
+        return Ok(path.to_path_buf());
+    }
+    let ns = path.join("deadstick");
+    if let Ok(rd) = std::fs::read_dir(&ns) {
+        let mut found: Vec<PathBuf> = rd
+            .filter_map(|e| e.ok())
+            .map(|e| e.path().join("data"))
+            .filter(|d| d.join("metadata.json").exists())
+            .collect();
+        found.sort();
+        if found.len() == 1 {
+            return Ok(found.remove(0));
+        }
+        if found.len() > 1 {
+            return Err(LearnError::Input(format!(
+                "{}: holds {} datasets; name one of their data folders",
+                path.display(),
+                found.len()
+            )));
+        }
+    }
+    Err(LearnError::Input(format!(
+        "{}: no dataset here (no data/metadata.json; make one with `engine dataset`)",
+        path.display()
+    )))
+}
+
+fn wrap_pi(a: f32) -> f32 {
+    let t = std::f32::consts::TAU;
+    let mut v = a % t;
+    if v > std::f32::consts::PI {
+        v -= t;
+    } else if v <= -std::f32::consts::PI {
+        v += t;
+    }
+    v
+}
+
+/// Reads a dataset and builds every model's tuples (see the module docs).
+pub fn load_split(data: &Path, cfg: &TrainConfig) -> Result<Split, LearnError> {
+    let meta_path = data.join("metadata.json");
+    let text = std::fs::read_to_string(&meta_path).map_err(|source| LearnError::Io {
+        path: meta_path.clone(),
+        source,
+    })?;
+    let meta: serde_json::Value =
+        serde_json::from_str(&text).map_err(|e| super::model_err(&meta_path, e))?;
+    let n = meta["total_episodes"]
+        .as_u64()
+        .ok_or_else(|| super::model_err(&meta_path, "no total_episodes"))?;
+    let act: serde_json::Value = meta["action_space"]
+        .as_str()
+        .and_then(|s| serde_json::from_str(s).ok())
+        .ok_or_else(|| super::model_err(&meta_path, "no action_space"))?;
+    let action_scale = act["high"][0]
+        .as_f64()
+        .ok_or_else(|| super::model_err(&meta_path, "action_space has no high bound"))?
+        as f32;
+    if n < 2 {
+        return Err(LearnError::Input(format!(
+            "{}: {n} episode(s); training needs at least 2 (one for validation)",
+            data.display()
+        )));
+    }
+    let mut ids: Vec<u64> = (0..n).collect();
+    let mut rng = rand_pcg::Pcg64Mcg::seed_from_u64(cfg.seed ^ SPLIT_SALT);
+    for i in (1..ids.len()).rev() {
+        let j = rng.random_range(0..=i);
+        ids.swap(i, j);
+    }
+    let n_val = ((n as f32 * cfg.val_fraction).ceil() as usize).clamp(1, n as usize - 1);
+    let (val_ids, train_ids) = ids.split_at(n_val);
+    let mut train = HashMap::new();
+    let mut val = HashMap::new();
+    for (ids, out) in [(train_ids, &mut train), (val_ids, &mut val)] {
+        let mut sorted = ids.to_vec();
+        sorted.sort_unstable();
+        for &k in &ModelKind::ALL {
+            out.insert(k, Tuples::default());
+        }
+        for id in sorted {
+            let ep = read_episode(data, id).map_err(|e| LearnError::Input(e.to_string()))?;
+            append_episode(&ep, action_scale, cfg.value_horizon, out);
+        }
+    }
+    let dataset = format!(
+        "{} ({})",
+        meta["dataset_id"].as_str().unwrap_or("?"),
+        data.display()
+    );
+    Ok(Split {
+        train,
+        val,
+        action_scale,
+        dataset,
+        episodes: (train_ids.len(), val_ids.len()),
+    })
+}
+
+/// Mixed into the split seed, so the split and the minibatch stream differ.
+const SPLIT_SALT: u64 = 0x5eed_5011_7000_0001;
+
+pub(crate) fn append_episode(
+    ep: &crate::dataset::Episode,
+    scale: f32,
+    horizon: usize,
+    out: &mut HashMap<ModelKind, Tuples>,
+) {
+    let t_len = ep.actions.len();
+    for t in 0..t_len {
+        let s = &ep.observations[t];
+        let s1 = &ep.observations[t + 1];
+        let a = ep.actions[t] / scale;
+        let p = out.get_mut(&ModelKind::Policy).expect("policy");
+        p.x.extend_from_slice(s);
+        p.y.push(a);
+        let d = out.get_mut(&ModelKind::Dynamics).expect("dynamics");
+        d.x.extend_from_slice(s);
+        d.x.push(a);
+        for i in 0..OBS_DIM {
+            let mut v = s1[i] - s[i];
+            if i == 3 {
+                v = wrap_pi(v);
+            }
+            d.y.push(v);
+        }
+        d.y.push(ep.rewards[t] as f32);
+        let v = out.get_mut(&ModelKind::Value).expect("value");
+        v.x.extend_from_slice(s);
+        let end = (t + horizon).min(t_len);
+        v.y.push(ep.rewards[t..end].iter().sum::<f64>() as f32);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn value_targets_sum_the_next_h_rewards_and_stop_at_the_episode_end() {
+        let t = 5;
+        let ep = crate::dataset::Episode {
+            id: 0,
+            attempt: 0,
+            seed: 0,
+            start: [0.0; 4],
+            goal: [0.0; 2],
+            map: ("m".into(), 0),
+            observations: (0..=t).map(|i| [i as f32; OBS_DIM]).collect(),
+            actions: vec![0.26; t],
+            rewards: vec![0.0, 0.0, 0.0, 0.0, 1.0],
+            terminations: vec![false, false, false, false, true],
+            truncations: vec![false; t],
+        };
+        let mut out = HashMap::new();
+        for k in ModelKind::ALL {
+            out.insert(k, Tuples::default());
+        }
+        append_episode(&ep, 0.52, 3, &mut out);
+        append_episode(&ep, 0.52, 3, &mut out);
+        // Two episodes back to back: the second's rewards never leak into the first.
+        assert_eq!(
+            out[&ModelKind::Value].y,
+            vec![0.0, 0.0, 1.0, 1.0, 1.0, 0.0, 0.0, 1.0, 1.0, 1.0]
+        );
+        assert_eq!(out[&ModelKind::Policy].y, vec![0.5; 10]);
+        let d = &out[&ModelKind::Dynamics];
+        assert_eq!(d.x.len(), 10 * (OBS_DIM + 1));
+        assert_eq!(d.y[..OBS_DIM], [1.0; OBS_DIM]);
+        assert_eq!(
+            d.y[4 * (OBS_DIM + 1) + OBS_DIM],
+            1.0,
+            "reward of the last step"
+        );
+    }
+
+    #[test]
+    fn heading_differences_are_wrapped() {
+        assert!((wrap_pi(6.2) - (6.2 - std::f32::consts::TAU)).abs() < 1e-6);
+        assert!((wrap_pi(-6.2) - (-6.2 + std::f32::consts::TAU)).abs() < 1e-6);
+        assert_eq!(wrap_pi(0.5), 0.5);
+    }
+}

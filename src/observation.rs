@@ -1,0 +1,97 @@
+//! The observation of an aircraft (observation v1, PAPER §3): the one builder that the dataset
+//! job, the learned controllers and the Python environment all call, so a policy sees in
+//! flight exactly the features it was trained on.
+//!
+//! An observation is [`OBS_DIM`] float32 values ([`OBS_LAYOUT`]): the state (x, y, z, θ), the
+//! goal-relative dx, dy, sin θ, cos θ and the previous applied bank. [`ObsBounds`] gives
+//! finite bounds for a map.
+
+use crate::aircraft::dynamics::GliderState;
+use glam::Vec2;
+
+/// Observation size.
+pub const OBS_DIM: usize = 9;
+
+/// Names of the observation entries, in order.
+pub const OBS_LAYOUT: [&str; OBS_DIM] = [
+    "x_m",
+    "y_m",
+    "z_m",
+    "theta_rad",
+    "dx_goal_m",
+    "dy_goal_m",
+    "sin_theta",
+    "cos_theta",
+    "prev_bank_rad",
+];
+
+/// The observation at position (x, y, z), heading θ (rad), with the goal and the previous
+/// applied bank (rad).
+pub fn observation(
+    x: f32,
+    y: f32,
+    z: f32,
+    theta: f32,
+    goal: [f32; 2],
+    prev_bank: f32,
+) -> [f32; OBS_DIM] {
+    [
+        x,
+        y,
+        z,
+        theta,
+        goal[0] - x,
+        goal[1] - y,
+        theta.sin(),
+        theta.cos(),
+        prev_bank,
+    ]
+}
+
+/// The observation of a glider state.
+#[inline]
+pub fn observe(s: &GliderState, goal: Vec2, prev_bank: f32) -> [f32; OBS_DIM] {
+    observation(
+        s.pos.x,
+        s.pos.y,
+        s.pos.z,
+        s.heading(),
+        goal.into(),
+        prev_bank,
+    )
+}
+
+/// Finite observation bounds: the map and altitude limits, ±π, the bank limit.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ObsBounds {
+    /// Lower bounds.
+    pub low: [f32; OBS_DIM],
+    /// Upper bounds.
+    pub high: [f32; OBS_DIM],
+    /// Bank limit, rad.
+    pub bank_limit: f32,
+}
+
+impl ObsBounds {
+    /// Bounds for a map of side `extent` (m), ceiling `z_max` (m) and bank limit (rad).
+    pub fn new(extent: f32, z_max: f32, bank_limit: f32) -> Self {
+        let pi = std::f32::consts::PI;
+        ObsBounds {
+            low: [
+                0.0,
+                0.0,
+                0.0,
+                -pi,
+                -extent,
+                -extent,
+                -1.0,
+                -1.0,
+                -bank_limit,
+            ],
+            high: [
+                extent, extent, z_max, pi, extent, extent, 1.0, 1.0, bank_limit,
+            ],
+            bank_limit,
+        }
+    }
+}
