@@ -15,7 +15,9 @@ fi
 export DEADSTICK_RERUN="$VENV/bin/rerun"
 export DEADSTICK_PYTHON="$VENV/bin/python"
 "$DEADSTICK_RERUN" analytics disable >/dev/null 2>&1 || true
-export CARGO_TARGET_DIR="${CARGO_TARGET_DIR:-$HOME/.cache/deadstick-target}"
+# The same build as the README's run command (`cargo run --release` builds into ./target), so
+# a fresh machine compiles every crate once; CI points CARGO_TARGET_DIR at a folder it keeps.
+export CARGO_TARGET_DIR="${CARGO_TARGET_DIR:-$PWD/target}"
 cargo test --release "$@"
 
 if [ "${DEADSTICK_SKIP_PYTHON:-0}" = 1 ]; then

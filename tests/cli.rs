@@ -112,3 +112,168 @@ fn bad_scenarios_exit_non_zero_with_file_line_and_field() {
     assert!(!err.contains("panicked"), "{err}");
     assert!(!dir.join("runs").exists());
 }
+
+/// A small valid scenario (the default map, two constant-bank aircraft), built here.
+fn small(name: &str, extra: &str) -> String {
+    format!(
+        r#"Scenario(
+    name: "{name}",
+    groups: [GroupSpec(name: "g", count: 2, controller: Constant(0.0))],
+    {extra}
+)"#
+    )
+}
+
+fn run_text(dir: &std::path::Path, text: &str, args: &[&str]) -> std::process::Output {
+    std::fs::create_dir_all(dir).expect("dir");
+    let file = dir.join("s.ron");
+    std::fs::write(&file, text).expect("write");
+    engine()
+        .current_dir(dir)
+        .arg("run")
+        .arg(&file)
+        .args(["--quiet"])
+        .args(args)
+        .output()
+        .expect("engine runs")
+}
+
+#[test]
+fn names_and_folders_that_would_escape_the_run_folder_are_refused() {
+    let dir = tmp("names");
+    let cases = [
+        (small("../../outside", ""), "field `name`"),
+        (small("a/b", ""), "field `name`"),
+        (small(".hidden", ""), "field `name`"),
+        (
+            small("ok", "outputs: Outputs(dir: Some(\"../elsewhere\")),"),
+            "field `outputs.dir`",
+        ),
+        (
+            small("ok", "outputs: Outputs(dir: Some(\"/tmp/abs\")),"),
+            "field `outputs.dir`",
+        ),
+        (
+            small("ok", "").replace("name: \"g\"", "name: \"../g\""),
+            "field `groups[0].name`",
+        ),
+        (
+            small("ok", "maps: [MapSpec(name: \"m/../x\")],"),
+            "field `maps[0].name`",
+        ),
+    ];
+    for (text, field) in cases {
+        let out = run_text(&dir, &text, &[]);
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{err}");
+        assert!(
+            err.contains(field) && err.contains("s.ron:"),
+            "{field}: {err}"
+        );
+    }
+    let parent = dir.parent().expect("tmp has a parent");
+    assert!(!parent.join("outside").exists(), "nothing written outside");
+    assert!(
+        !dir.join("runs").exists(),
+        "nothing written for a refused scenario"
+    );
+    // A plain name runs, under runs/<name>.
+    let out = run_text(&dir, &small("fine-1.0", ""), &[]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(dir.join("runs/fine-1.0/results.json").exists());
+}
+
+#[test]
+fn a_byte_order_mark_is_accepted_and_os_errors_are_printed_once() {
+    let dir = tmp("bom");
+    let out = run_text(&dir, &format!("\u{feff}{}", small("bom", "")), &[]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let out = engine()
+        .args(["run", "no/such/file.ron"])
+        .output()
+        .expect("engine runs");
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2));
+    assert!(err.contains("no/such/file.ron"), "{err}");
+    assert_eq!(err.matches("os error 2").count(), 1, "{err}");
+}
+
+#[test]
+fn a_recording_goes_into_a_new_folder_or_the_run_does_not_start() {
+    let dir = tmp("rrd");
+    let out = run_text(
+        &dir,
+        &small("rec", ""),
+        &["--rrd", "missing-folder/deeper/x.rrd"],
+    );
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let rrd = dir.join("missing-folder/deeper/x.rrd");
+    assert!(
+        std::fs::metadata(&rrd).expect("the recording").len() > 1000,
+        "a whole recording"
+    );
+    // A folder that cannot be made (a file is in the way): refused before flying, exit 2.
+    std::fs::write(dir.join("blocker"), b"x").expect("write");
+    let out = run_text(&dir, &small("rec2", ""), &["--rrd", "blocker/x.rrd"]);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{err}");
+    assert!(err.contains("cannot record"), "{err}");
+    assert!(
+        !dir.join("runs/rec2").exists(),
+        "no run without its recording"
+    );
+}
+
+#[test]
+fn runs_that_would_not_fit_in_memory_are_refused_before_allocating() {
+    let dir = tmp("mem");
+    let huge = small("huge", "").replace("count: 2,", "count: 4000000000,");
+    let out = run_text(&dir, &huge, &[]);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{err}");
+    assert!(
+        err.contains("field `groups[0].count`") && err.contains("TB of memory"),
+        "{err}"
+    );
+    assert!(!err.contains("memory allocation"), "{err}");
+    // A 8192² map with tile entities on an 8 GB budget (a 16 GB laptop): refused, naming the
+    // map and the way out; without tile entities it fits the same budget.
+    let big = small(
+        "big",
+        "maps: [MapSpec(terrain: TerrainParams(size: 8192))],",
+    );
+    let file = dir.join("big.ron");
+    std::fs::write(&file, &big).expect("write");
+    let out = engine()
+        .current_dir(&dir)
+        .env("DEADSTICK_MEMORY_BUDGET_MB", "8000")
+        .args(["run", "--quiet"])
+        .arg(&file)
+        .output()
+        .expect("engine runs");
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{err}");
+    assert!(
+        err.contains("field `maps[0].terrain.size`") && err.contains("tile_entities: false"),
+        "{err}"
+    );
+    let s = deadstick::scenario::Scenario::from_str_named(
+        &big.replace("size: 8192", "size: 8192, tile_entities: false"),
+        std::path::Path::new("big.ron"),
+    )
+    .expect("valid");
+    let e = deadstick::scenario::memory::estimate(&s);
+    assert!(e.bytes < 8000 << 20, "{e:?}");
+}

@@ -1,5 +1,6 @@
 //! The step schedule's structure: every pair of systems that touch the same data in
-//! conflicting ways is ordered (bevy's ambiguity detection, as an error), and each plugin
+//! conflicting ways is ordered (bevy's ambiguity detection, as an error), no set membership is
+//! redundant (hierarchy detection, as an error), and each plugin
 //! registers its own components, so an app without a plugin has none of that plugin's parts.
 use bevy_ecs::schedule::{LogLevel, ScheduleBuildSettings, Schedules};
 use deadstick::aircraft::{AircraftId, AircraftSpawn, AircraftTable, Goal, spawn_aircraft};
@@ -25,13 +26,14 @@ fn engine_app() -> App {
 }
 
 #[test]
-fn the_step_schedule_has_no_ambiguous_system_pair() {
+fn the_step_schedule_has_no_ambiguous_system_pair_and_no_redundant_edge() {
     let mut app = engine_app();
     let world = app.world_mut();
     let result = world.resource_scope(|world, mut schedules: Mut<Schedules>| {
         let schedule = schedules.get_mut(SimSchedule).expect("the sim schedule");
         schedule.set_build_settings(ScheduleBuildSettings {
             ambiguity_detection: LogLevel::Error,
+            hierarchy_detection: LogLevel::Error,
             ..Default::default()
         });
         let built = schedule.initialize(world).map(|_| ());

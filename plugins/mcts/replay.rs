@@ -39,7 +39,9 @@ impl Plugin for ReplayPlugin {
             (
                 // Replayed aircraft have no controller config: their commands are disjoint from
                 // every controller's.
-                crate::sim::in_control(fly_replay).in_set(ReplaySystems::Fly),
+                fly_replay
+                    .in_set(ReplaySystems::Fly)
+                    .ambiguous_with(SimSystems::Control),
                 log_trajectories.in_set(ReplaySystems::Log),
             ),
         );

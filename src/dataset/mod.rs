@@ -169,16 +169,57 @@ pub fn write_episode(data: &Path, ep: &Episode) -> Result<(), DatasetError> {
     write_atomic(&meta_path, meta.to_string().as_bytes()).map_err(io(&meta_path))
 }
 
+/// Checks that every block an Arrow IPC file's footer names lies inside the file, so that a
+/// corrupted length cannot make the reader allocate more than the file holds.
+fn check_blocks(bytes: &[u8]) -> Result<(), String> {
+    let n = bytes.len();
+    if n < 10 {
+        return Err("too short for an Arrow file".into());
+    }
+    let mut tail = [0u8; 10];
+    tail.copy_from_slice(&bytes[n - 10..]);
+    let footer_len = arrow_ipc::reader::read_footer_length(tail).map_err(|e| e.to_string())?;
+    let start = (n - 10)
+        .checked_sub(footer_len)
+        .ok_or("the footer is longer than the file")?;
+    let footer = arrow_ipc::root_as_footer(&bytes[start..n - 10]).map_err(|e| e.to_string())?;
+    let blocks = footer
+        .recordBatches()
+        .into_iter()
+        .flatten()
+        .chain(footer.dictionaries().into_iter().flatten());
+    for b in blocks {
+        let (off, meta, body) = (b.offset(), b.metaDataLength() as i64, b.bodyLength());
+        let end = off.checked_add(meta).and_then(|e| e.checked_add(body));
+        if off < 0 || meta < 0 || body < 0 || end.is_none_or(|e| e > start as i64) {
+            return Err(format!(
+                "a block ({off}, {meta}, {body}) lies outside the file's {n} bytes"
+            ));
+        }
+    }
+    Ok(())
+}
+
 /// Reads one episode back (with its metadata).
 pub fn read_episode(data: &Path, id: u64) -> Result<Episode, DatasetError> {
+    // The Arrow reader can panic on a corrupted file: that is an error naming the file too.
+    crate::fsutil::catch_quietly(|| read_episode_unguarded(data, id)).unwrap_or_else(|msg| {
+        let arrow = data.join(id.to_string()).join("part-0.arrow");
+        Err(fmt(&arrow, format!("corrupted file: {msg}")))
+    })
+}
+
+fn read_episode_unguarded(data: &Path, id: u64) -> Result<Episode, DatasetError> {
     let dir = data.join(id.to_string());
     let meta_path = dir.join("metadata.json");
     let text = std::fs::read_to_string(&meta_path).map_err(io(&meta_path))?;
     let m: serde_json::Value = serde_json::from_str(&text).map_err(|e| fmt(&meta_path, e))?;
     let arrow_path = dir.join("part-0.arrow");
-    let f = std::fs::File::open(&arrow_path).map_err(io(&arrow_path))?;
-    let reader =
-        arrow_ipc::reader::FileReader::try_new(f, None).map_err(|e| fmt(&arrow_path, e))?;
+    let bytes = std::fs::read(&arrow_path).map_err(io(&arrow_path))?;
+    let file_len = bytes.len() as u64;
+    check_blocks(&bytes).map_err(|m| fmt(&arrow_path, format!("corrupted file: {m}")))?;
+    let reader = arrow_ipc::reader::FileReader::try_new(std::io::Cursor::new(bytes), None)
+        .map_err(|e| fmt(&arrow_path, e))?;
     let mut ep = Episode {
         id,
         attempt: m["attempt"].as_u64().unwrap_or(0),
@@ -215,6 +256,19 @@ pub fn read_episode(data: &Path, id: u64) -> Result<Episode, DatasetError> {
     }
     for batch in reader {
         let b = batch.map_err(|e| fmt(&arrow_path, e))?;
+        // A row holds at least its observation's bytes: a corrupted length that claims more
+        // rows than the file has bytes is refused before anything is read.
+        if (b.num_rows() as u64).saturating_mul((OBS_DIM * 4) as u64) > file_len
+            || b.columns().iter().any(|c| c.len() != b.num_rows())
+        {
+            return Err(fmt(
+                &arrow_path,
+                format!(
+                    "corrupted file: {} rows claimed in {file_len} bytes",
+                    b.num_rows()
+                ),
+            ));
+        }
         let col = |name: &str| {
             b.column_by_name(name)
                 .cloned()

@@ -84,6 +84,8 @@ pub fn generate_dataset(
     threads: usize,
     mut progress: impl FnMut(&JobStats),
 ) -> Result<JobStats, DatasetJobError> {
+    crate::scenario::validate::check_name(&job.name)
+        .map_err(|m| DatasetJobError::Other(format!("dataset name: {m}")))?;
     let gi = match &job.group {
         Some(name) => s
             .groups

@@ -133,11 +133,8 @@ impl TrainConfig {
             std::iter::once((None, &self.net)).chain(self.nets.iter().map(|(k, n)| (Some(k), n)))
         {
             let f = k.map_or("net".to_string(), |k| format!("nets[{k:?}]"));
-            if n.ensemble == 0 {
-                return bad(&f, "ensemble must be at least 1");
-            }
-            if n.hidden.contains(&0) {
-                return bad(&f, "hidden layer widths must be positive");
+            if let Err(m) = n.check() {
+                return bad(&f, &m);
             }
         }
         if self.batch == 0 {

@@ -159,6 +159,35 @@ pub struct NetConfig {
     pub ensemble: usize,
 }
 
+/// The largest ensemble a model may have.
+pub const MAX_ENSEMBLE: usize = 64;
+/// The widest hidden layer a model may have.
+pub const MAX_WIDTH: usize = 65_536;
+/// The most hidden layers a model may have.
+pub const MAX_LAYERS: usize = 32;
+
+impl NetConfig {
+    /// Checks the sizes (before anything is allocated for them); the error says which.
+    pub fn check(&self) -> Result<(), String> {
+        if !(1..=MAX_ENSEMBLE).contains(&self.ensemble) {
+            return Err(format!(
+                "ensemble {} must be 1 to {MAX_ENSEMBLE}",
+                self.ensemble
+            ));
+        }
+        if self.hidden.len() > MAX_LAYERS {
+            return Err(format!(
+                "{} hidden layers: at most {MAX_LAYERS}",
+                self.hidden.len()
+            ));
+        }
+        if let Some(w) = self.hidden.iter().find(|w| !(1..=MAX_WIDTH).contains(*w)) {
+            return Err(format!("hidden layer width {w} must be 1 to {MAX_WIDTH}"));
+        }
+        Ok(())
+    }
+}
+
 fn default_hidden() -> Vec<usize> {
     vec![500, 500]
 }
@@ -408,6 +437,7 @@ impl Net {
                 format!("format {} is not supported (1 is)", meta.format),
             ));
         }
+        meta.net.check().map_err(|m| model_err(&meta_path, m))?;
         let wpath = dir.join(format!("{}.safetensors", kind.stem()));
         let bytes = std::fs::read(&wpath).map_err(|source| LearnError::Io {
             path: wpath.clone(),

@@ -112,27 +112,32 @@ pub fn evaluate(r: &RunReport) -> Vec<EvalRow> {
             None => (g.name.clone(), g.name.clone(), g.controller.label(), 0),
         })
         .collect();
+    // Keys in first-seen order, and every aircraft's row under its key, in one pass each (a
+    // matrix may have very many cells).
     let mut keys: Vec<(String, String)> = Vec::new();
+    let mut key_index: std::collections::HashMap<(&str, &str), usize> =
+        std::collections::HashMap::new();
     for (_, cond, ctrl, _) in &cells {
-        let k = (cond.clone(), ctrl.clone());
-        if !keys.contains(&k) {
-            keys.push(k);
+        key_index
+            .entry((cond.as_str(), ctrl.as_str()))
+            .or_insert_with(|| {
+                keys.push((cond.clone(), ctrl.clone()));
+                keys.len() - 1
+            });
+    }
+    let cell_of: std::collections::HashMap<&str, (usize, u32)> = cells
+        .iter()
+        .map(|(g, c, k, s)| (g.as_str(), (key_index[&(c.as_str(), k.as_str())], *s)))
+        .collect();
+    let mut rows_of: Vec<Vec<(u32, &super::AircraftResult)>> = vec![Vec::new(); keys.len()];
+    for a in &r.aircraft {
+        if let Some(&(k, s)) = cell_of.get(a.group.as_str()) {
+            rows_of[k].push((s, a));
         }
     }
-    let cell_of: std::collections::HashMap<&str, (&str, &str, u32)> = cells
-        .iter()
-        .map(|(g, c, k, s)| (g.as_str(), (c.as_str(), k.as_str(), *s)))
-        .collect();
     keys.into_iter()
-        .filter_map(|(cond, ctrl)| {
-            let rows: Vec<(u32, &super::AircraftResult)> = r
-                .aircraft
-                .iter()
-                .filter_map(|a| {
-                    let &(c, k, s) = cell_of.get(a.group.as_str())?;
-                    (c == cond && k == ctrl).then_some((s, a))
-                })
-                .collect();
+        .zip(rows_of)
+        .filter_map(|((cond, ctrl), rows)| {
             if rows.is_empty() {
                 return None;
             }

@@ -61,6 +61,12 @@ pub fn merge_shards(dirs: &[std::path::PathBuf]) -> Result<RunReport, OutputErro
             dirs[0].display()
         ))
     })?;
+    if n == 0 || n as usize > 1 << 20 {
+        return Err(bad(format!(
+            "{}: shard count {n} is out of range",
+            dirs[0].display()
+        )));
+    }
     let mut seen = vec![false; n as usize];
     for (d, r) in dirs.iter().zip(&parts) {
         let (i, m) = r
@@ -69,6 +75,12 @@ pub fn merge_shards(dirs: &[std::path::PathBuf]) -> Result<RunReport, OutputErro
         if m != n {
             return Err(bad(format!(
                 "{}: shard of {m}, the others are of {n}",
+                d.display()
+            )));
+        }
+        if i >= n {
+            return Err(bad(format!(
+                "{}: shard {i}/{n} is out of range",
                 d.display()
             )));
         }

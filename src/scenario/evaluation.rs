@@ -75,6 +75,9 @@ pub struct Cell {
     pub seed: u32,
 }
 
+/// The most cells (groups) an evaluation matrix may expand into.
+pub const MAX_CELLS: u64 = 100_000;
+
 impl Evaluation {
     /// The groups of the matrix, condition-major, then seed, then controller. The start seed
     /// of a (condition, seed) pair is derived from the scenario seed, so every controller of
@@ -126,21 +129,34 @@ impl Evaluation {
         if self.per_cell == 0 {
             return err("per_cell", "must be at least 1");
         }
+        let cells = (self.conditions.len() as u64)
+            .saturating_mul(self.controllers.len() as u64)
+            .saturating_mul(self.seeds as u64);
+        if cells > MAX_CELLS {
+            return Err((
+                "evaluation.seeds".into(),
+                format!(
+                    "the matrix has {cells} cells (conditions × controllers × seeds); at most \
+                     {MAX_CELLS} (run larger studies as several scenarios or seeds)"
+                ),
+            ));
+        }
+        // Sets, not pairwise scans: a file may list very many names.
+        let mut names = std::collections::HashSet::new();
         for (i, c) in self.conditions.iter().enumerate() {
-            if self.conditions[..i].iter().any(|o| o.name == c.name) || c.name.contains('/') {
-                return Err((
-                    format!("evaluation.conditions[{i}].name"),
-                    "condition names must be unique and contain no '/'".into(),
-                ));
+            let field = || format!("evaluation.conditions[{i}].name");
+            super::validate::check_name(&c.name).map_err(|m| (field(), m))?;
+            if !names.insert(c.name.as_str()) {
+                return Err((field(), "condition names must be unique".into()));
             }
         }
         let mut checked = std::collections::HashSet::new();
+        let mut names = std::collections::HashSet::new();
         for (i, c) in self.controllers.iter().enumerate() {
-            if self.controllers[..i].iter().any(|o| o.name == c.name) || c.name.contains('/') {
-                return Err((
-                    format!("evaluation.controllers[{i}].name"),
-                    "controller names must be unique and contain no '/'".into(),
-                ));
+            let field = || format!("evaluation.controllers[{i}].name");
+            super::validate::check_name(&c.name).map_err(|m| (field(), m))?;
+            if !names.insert(c.name.as_str()) {
+                return Err((field(), "controller names must be unique".into()));
             }
             c.controller
                 .check_model(&mut checked)

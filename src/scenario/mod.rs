@@ -14,16 +14,18 @@
 //! * `evaluation.rs`: evaluation matrices and their expansion into groups;
 //! * `validate.rs`: [`Scenario::validate`];
 //! * `locate.rs`: finding a field's line and column in the source text;
+//! * `memory.rs`: the memory a scenario needs, refused before allocating when it does not fit;
 //! * `spawn.rs`: spawning maps and aircraft into a world; `problem.rs`: a group's planning
 //!   problem for the IS-MCTS planner.
 
 pub mod controller;
 pub mod evaluation;
 pub mod locate;
+pub mod memory;
 mod problem;
 pub mod schema;
 mod spawn;
-mod validate;
+pub mod validate;
 
 pub use controller::ControllerSpec;
 pub use evaluation::{Cell, Condition, EvalController, Evaluation};
@@ -154,8 +156,10 @@ impl Scenario {
         Scenario::from_str_named(&text, path)
     }
 
-    /// Parses and validates scenario text; `file` names it in errors.
+    /// Parses and validates scenario text; `file` names it in errors. A UTF-8 byte-order mark
+    /// at the start is ignored.
     pub fn from_str_named(text: &str, file: &Path) -> Result<Scenario, ScenarioError> {
+        let text = text.strip_prefix('\u{feff}').unwrap_or(text);
         let mut s: Scenario =
             ron::Options::default()
                 .from_str(text)

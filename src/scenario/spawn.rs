@@ -97,6 +97,7 @@ pub struct Spawned {
 
 /// Spawns the scenario's maps and aircraft into `world`.
 pub fn spawn_scenario(world: &mut World, s: &Scenario) -> Result<Spawned, ScenarioError> {
+    super::memory::check(s)?;
     let grids: Vec<MapGrid> = s
         .maps
         .par_iter()

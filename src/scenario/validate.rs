@@ -13,11 +13,55 @@
 use super::{GoalSpec, HeadingSpec, Scenario};
 use glam::Vec2;
 
+/// Checks a name that becomes part of a file path (a run folder, a dataset folder) or of a
+/// Rerun entity path (maps, groups, conditions, controllers): 1 to 100 characters of letters,
+/// digits, `_`, `-` and `.`, not starting with `.` (so never `..`, a hidden file, a path
+/// separator or a control character). A scenario shared by someone else can therefore never
+/// make a run write outside its folder.
+pub fn check_name(name: &str) -> Result<(), String> {
+    let ok_char = |c: char| c.is_ascii_alphanumeric() || matches!(c, '_' | '-' | '.');
+    if name.is_empty() || name.len() > 100 {
+        return Err(format!(
+            "`{}` must have 1 to 100 characters",
+            name.escape_debug()
+        ));
+    }
+    if name.starts_with('.') || !name.chars().all(ok_char) {
+        return Err(format!(
+            "`{}` may hold only letters, digits, `_`, `-` and `.`, and may not start with `.` \
+             (names become file and entity paths)",
+            name.escape_debug()
+        ));
+    }
+    Ok(())
+}
+
 impl Scenario {
     /// Checks every value; the error is `(field path, message)`.
     pub fn validate(&self) -> Result<(), (String, String)> {
         fn err<T>(field: impl Into<String>, msg: impl Into<String>) -> Result<T, (String, String)> {
             Err((field.into(), msg.into()))
+        }
+        if let Err(m) = check_name(&self.name) {
+            return err("name", m);
+        }
+        if let Some(dir) = &self.outputs.dir
+            && (dir.is_absolute()
+                || dir.components().any(|c| {
+                    !matches!(
+                        c,
+                        std::path::Component::Normal(_) | std::path::Component::CurDir
+                    )
+                }))
+        {
+            return err(
+                "outputs.dir",
+                format!(
+                    "`{}` must be a relative path below the working directory, without `..` \
+                     (give any other folder with --out)",
+                    dir.display()
+                ),
+            );
         }
         if self.maps.is_empty() {
             return err("maps", "at least one map is needed");
@@ -25,10 +69,15 @@ impl Scenario {
         if self.maps.len() > u16::MAX as usize {
             return err("maps", "too many maps");
         }
+        // Sets, not pairwise scans: a scenario may hold very many maps or groups.
+        let mut map_names = std::collections::HashSet::new();
         for (i, m) in self.maps.iter().enumerate() {
             let f = |n: &str| format!("maps[{i}].terrain.{n}");
             let t = &m.terrain;
-            if self.maps[..i].iter().any(|o| o.name == m.name) {
+            if let Err(msg) = check_name(&m.name) {
+                return err(format!("maps[{i}].name"), msg);
+            }
+            if !map_names.insert(m.name.as_str()) {
                 return err(
                     format!("maps[{i}].name"),
                     format!("duplicate map name `{}`", m.name),
@@ -99,9 +148,24 @@ impl Scenario {
             return err("groups", "at least one aircraft group is needed");
         }
         let mut checked_models = std::collections::HashSet::new();
+        let mut group_names = std::collections::HashSet::new();
+        let map_index: std::collections::HashMap<&str, usize> = self
+            .maps
+            .iter()
+            .enumerate()
+            .rev()
+            .map(|(i, m)| (m.name.as_str(), i))
+            .collect();
         for (i, g) in self.groups.iter().enumerate() {
             let f = |n: &str| format!("groups[{i}].{n}");
-            if self.groups[..i].iter().any(|o| o.name == g.name) {
+            // The groups of an evaluation matrix are named condition/controller/seed from
+            // names checked in the matrix.
+            if g.cell.is_none()
+                && let Err(m) = check_name(&g.name)
+            {
+                return err(f("name"), m);
+            }
+            if !group_names.insert(g.name.as_str()) {
                 return err(f("name"), format!("duplicate group name `{}`", g.name));
             }
             if g.count == 0 {
@@ -110,7 +174,11 @@ impl Scenario {
             if g.health < 1 {
                 return err(f("health"), format!("must be at least 1, got {}", g.health));
             }
-            let Some(mi) = self.map_index(g) else {
+            let mi = match &g.map {
+                None => Some(0),
+                Some(name) => map_index.get(name.as_str()).copied(),
+            };
+            let Some(mi) = mi else {
                 return err(
                     f("map"),
                     format!("no map named `{}`", g.map.as_deref().unwrap_or("")),

@@ -1,0 +1,158 @@
+//! Crash consistency: `engine run` and `engine dataset` killed with SIGKILL at random moments,
+//! then run again (a run starts over; a dataset job resumes). No file is ever partial under its
+//! final name, and the final outputs are byte for byte those of an uninterrupted run.
+use rand::{RngExt, SeedableRng};
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+use std::process::{Command, Stdio};
+use std::time::{Duration, Instant};
+
+fn engine() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_engine"))
+}
+
+fn tmp(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("deadstick-kill-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).expect("tmp dir");
+    d
+}
+
+/// Every file under `dir` (relative path → bytes).
+fn tree(dir: &Path) -> BTreeMap<PathBuf, Vec<u8>> {
+    fn walk(root: &Path, d: &Path, out: &mut BTreeMap<PathBuf, Vec<u8>>) {
+        let Ok(rd) = std::fs::read_dir(d) else {
+            return;
+        };
+        for e in rd {
+            let p = e.expect("entry").path();
+            if p.is_dir() {
+                walk(root, &p, out);
+            } else {
+                let rel = p.strip_prefix(root).expect("inside").to_path_buf();
+                out.insert(rel, std::fs::read(&p).expect("read"));
+            }
+        }
+    }
+    let mut out = BTreeMap::new();
+    walk(dir, dir, &mut out);
+    out
+}
+
+fn is_temporary(p: &Path) -> bool {
+    p.file_name().is_some_and(|n| {
+        n.to_string_lossy().starts_with('.') && n.to_string_lossy().contains(".tmp")
+    })
+}
+
+/// Runs `args` to the end; returns how long it took.
+fn run_to_end(args: &[&str], out: &Path) -> Duration {
+    let t = Instant::now();
+    let st = engine()
+        .args(args)
+        .arg(out)
+        .stdout(Stdio::null())
+        .status()
+        .expect("engine runs");
+    assert!(st.success(), "{args:?} failed");
+    t.elapsed()
+}
+
+/// Starts `args`, kills it with SIGKILL after `after`, and waits for it.
+fn run_and_kill(args: &[&str], out: &Path, after: Duration) {
+    let mut child = engine()
+        .args(args)
+        .arg(out)
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .expect("engine starts");
+    std::thread::sleep(after);
+    let _ = child.kill();
+    let _ = child.wait();
+}
+
+/// Kills `args` (ending in `--out`) `kills` times at random moments of its run, checking after
+/// each that every file under a final name is whole (equal to the reference), then runs it to
+/// the end: the outputs equal the reference's, and no temporary file is left.
+fn check(name: &str, args: &[&str], kills: usize) {
+    let reference = tmp(&format!("{name}-ref"));
+    let took = run_to_end(args, &reference);
+    let want = tree(&reference);
+    assert!(!want.is_empty());
+    let out = tmp(name);
+    let mut r = rand_pcg::Pcg64Mcg::seed_from_u64(0x6b11 + name.len() as u64);
+    for k in 0..kills {
+        let after = took.mul_f64(r.random_range(0.05..1.1));
+        run_and_kill(args, &out, after);
+        for (p, bytes) in tree(&out) {
+            if is_temporary(&p) {
+                continue;
+            }
+            let expected = want
+                .get(&p)
+                .unwrap_or_else(|| panic!("{name}: kill {k}: unexpected file {}", p.display()));
+            if p.file_name().is_some_and(|n| n == "job.json") {
+                // The job's progress, rewritten after every batch: whole JSON, not yet the end.
+                assert!(
+                    serde_json::from_slice::<serde_json::Value>(&bytes).is_ok(),
+                    "{name}: kill {k}: {} is not whole",
+                    p.display()
+                );
+                continue;
+            }
+            // Any other file may be missing (not written yet), never partial or different.
+            assert!(
+                &bytes == expected,
+                "{name}: kill {k} after {after:?}: {} is not whole",
+                p.display()
+            );
+        }
+    }
+    run_to_end(args, &out);
+    let got = tree(&out);
+    let temps: Vec<_> = got.keys().filter(|p| is_temporary(p)).collect();
+    assert!(temps.is_empty(), "{name}: temporary files left: {temps:?}");
+    assert_eq!(
+        got.keys().collect::<Vec<_>>(),
+        want.keys().collect::<Vec<_>>(),
+        "{name}: the same files"
+    );
+    for (p, bytes) in &want {
+        assert!(&got[p] == bytes, "{name}: {} differs", p.display());
+    }
+}
+
+#[test]
+fn a_killed_run_leaves_no_partial_file_and_its_rerun_is_identical() {
+    check(
+        "run",
+        &[
+            "run",
+            "tests/fixtures/kill_run.ron",
+            "--quiet",
+            "--threads",
+            "1",
+            "--out",
+        ],
+        6,
+    );
+}
+
+#[test]
+fn a_killed_dataset_job_resumes_without_losing_or_duplicating_episodes() {
+    check(
+        "dataset",
+        &[
+            "dataset",
+            "tests/fixtures/dataset_mcts300.ron",
+            "--quiet",
+            "--episodes",
+            "150",
+            "--threads",
+            "1",
+            "--out",
+        ],
+        8,
+    );
+}
