@@ -10,8 +10,9 @@
 //! aircraft flies its planned banks and then wings level — and only safe landings inside the
 //! target field are kept, in attempt order, until the requested number of episodes. Attempts
 //! run in fixed batches, so the kept episodes do not depend on the thread count. After every
-//! batch the whole episodes and `job.json` are on disk: an interrupted job resumes where it
-//! stopped, without duplicating or losing episodes.
+//! batch the whole episodes and `job.json` are on disk: an interrupted job resumes from the
+//! last batch in `job.json` (episodes written after it are written again, identically), so its
+//! dataset and `job.json` end byte for byte as an uninterrupted job's.
 
 use crate::aircraft::{AircraftId, AircraftSpawn, AircraftTable, spawn_aircraft};
 use crate::app::{DeadstickPlugins, RunOptions};
@@ -122,20 +123,12 @@ pub fn generate_dataset(
         .ok()
         .and_then(|t| serde_json::from_str(&t).ok())
         .unwrap_or_default();
-    let have = existing_episodes(&data);
-    if have != stats.kept {
-        // Episodes beyond the job file (written just before an interruption) are whole; count
-        // them and resume after the last one's attempt.
-        let mut steps = 0;
-        let mut last_attempt = None;
-        for id in 0..have {
-            let ep = crate::dataset::read_episode(&data, id)?;
-            steps += ep.actions.len() as u64;
-            last_attempt = Some(ep.attempt);
-        }
-        stats.kept = have;
-        stats.steps = steps;
-        stats.tried = stats.tried.max(last_attempt.map_or(0, |a| a + 1));
+    // The job file is written after every batch. Episodes written after it (just before an
+    // interruption) are planned and written again, byte for byte the same (every attempt is
+    // keyed by its index), so the counts stay exactly those of an uninterrupted job. Fewer
+    // episodes on disk than the job file says (some were removed) means starting over.
+    if existing_episodes(&data) < stats.kept {
+        stats = JobStats::default();
     }
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(threads.max(1))
