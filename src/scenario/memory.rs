@@ -34,6 +34,13 @@ pub struct Estimate {
 /// The memory `s` needs when it is flown.
 pub fn estimate(s: &Scenario) -> Estimate {
     let mut parts: Vec<(String, u64)> = Vec::new();
+    // The maps cameras fly over, found once (not once per map).
+    let camera_maps: std::collections::HashSet<usize> = s
+        .groups
+        .iter()
+        .filter(|g| g.camera.is_some())
+        .filter_map(|g| s.map_index(g))
+        .collect();
     for (i, m) in s.maps.iter().enumerate() {
         let tiles = (m.terrain.size as u64).pow(2);
         let per = TILE_BYTES
@@ -42,10 +49,7 @@ pub fn estimate(s: &Scenario) -> Estimate {
             } else {
                 0
             };
-        let cameras = s
-            .groups
-            .iter()
-            .any(|g| g.camera.is_some() && s.map_index(g) == Some(i));
+        let cameras = camera_maps.contains(&i);
         // The base image the cameras see: 3 bytes per pixel.
         let px = crate::vision::tile_px_for(m.terrain.size) as u64;
         let base = if cameras { tiles * px * px * 3 } else { 0 };
