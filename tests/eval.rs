@@ -168,6 +168,54 @@ fn every_controller_of_a_cell_flies_the_same_starts() {
 }
 
 #[test]
+fn a_cell_flies_the_same_whatever_else_the_matrix_holds() {
+    // Streams are keyed by what identifies a trial (condition, controller, seed, index), not
+    // by the cell's position: adding a controller and a condition and reordering both must
+    // not move any trial of the cells that did not change.
+    let dir = tmp("keyed");
+    let small = matrix_with("per_cell: 4", "per_cell: 3");
+    let grown = small
+        .replace(
+            "conditions: [\n            Condition(name: \"cube\"),",
+            "conditions: [\n            Condition(name: \"low\", start: Some(StartSpec(centre_tiles: (128.0, 128.0, 40.0), half_xy_tiles: (10.0, 10.0), depth_tiles: 5.0, heading_deg: Uniform(0.0, 360.0)))),\n            Condition(name: \"cube\"),",
+        )
+        .replace(
+            "controllers: [\n",
+            "controllers: [\n            EvalController(name: \"mcts_light\", controller: Mcts(MctsConfig(steps: 50))),\n",
+        );
+    assert_ne!(grown, small, "the matrix grew");
+    let records = |text: &str, name: &str| -> Vec<serde_json::Value> {
+        let file = dir.join(format!("{name}.ron"));
+        std::fs::write(&file, text).expect("write");
+        let out = dir.join(name);
+        let o = run(&file, &out, &[]);
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        json(&out.join("results.json"))["aircraft"]
+            .as_array()
+            .expect("aircraft")
+            .clone()
+    };
+    let a = records(&small, "small");
+    let b = records(&grown, "grown");
+    assert_eq!(b.len(), 3 * 4 * 2 * 3);
+    let mut compared = 0;
+    for r in &a {
+        let same = b
+            .iter()
+            .find(|x| x["group"] == r["group"] && x["index"] == r["index"])
+            .unwrap_or_else(|| {
+                panic!(
+                    "{} {} missing from the grown matrix",
+                    r["group"], r["index"]
+                )
+            });
+        assert_eq!(r, same, "{} {} moved", r["group"], r["index"]);
+        compared += 1;
+    }
+    assert_eq!(compared, 2 * 3 * 2 * 3);
+}
+
+#[test]
 fn bad_matrices_and_shards_are_refused_before_flying() {
     let dir = tmp("bad");
     let cases = [

@@ -206,12 +206,50 @@ fn mbop_decisions_do_not_depend_on_batching() {
             .iter()
             .zip(&together[b * p.horizon..(b + 1) * p.horizon])
         {
-            assert!(
-                (x - y).abs() < 1e-5,
+            assert_eq!(
+                x.to_bits(),
+                y.to_bits(),
                 "aircraft {b}: {x} alone vs {y} in the batch"
             );
         }
     }
+}
+
+#[test]
+fn a_rows_prediction_is_bit_identical_whatever_the_batch_and_threads() {
+    // The shipped sizes (2 × 256), an ensemble, and batches that cross inference blocks.
+    let net = NetConfig {
+        hidden: vec![256, 256],
+        ensemble: 2,
+    };
+    let pi = random_net(ModelKind::Policy, &net, 11).expect("pi");
+    let d = pi.in_dim();
+    let n = 3 * deadstick::learn::BLOCK + 17;
+    let rows: Vec<f32> = (0..n * d).map(|i| (i as f32 * 0.618).sin() * 3.0).collect();
+    let all = pi.predict_rows(&rows).expect("batch");
+    assert_eq!(all.len(), n);
+    let alone: Vec<f32> = rows
+        .chunks(d)
+        .map(|r| pi.predict_rows(r).expect("one")[0])
+        .collect();
+    let reversed: Vec<f32> = {
+        let rev: Vec<f32> = rows.chunks(d).rev().flatten().copied().collect();
+        let mut o = pi.predict_rows(&rev).expect("reversed");
+        o.reverse();
+        o
+    };
+    let one_thread = rayon::ThreadPoolBuilder::new()
+        .num_threads(1)
+        .build()
+        .expect("pool")
+        .install(|| pi.predict_rows(&rows).expect("1 thread"));
+    let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+    assert_eq!(bits(&all), bits(&alone), "alone vs in a batch of {n}");
+    assert_eq!(bits(&all), bits(&reversed), "another position in the batch");
+    assert_eq!(bits(&all), bits(&one_thread), "1 thread vs the pool");
+    assert!(all.iter().all(|v| v.is_finite()));
+    let e = pi.predict_rows(&rows[..d + 1]).expect_err("a partial row");
+    assert!(e.to_string().contains("not rows of 9"), "{e}");
 }
 
 #[test]
@@ -279,6 +317,18 @@ fn training_writes_models_and_curves_and_resumes_where_it_stopped() {
     let net =
         deadstick::learn::Net::load(&models, ModelKind::Policy).expect("trained policy loads");
     assert_eq!(net.meta.step, st.best_step);
+    // The interrupted and resumed run wrote the bytes an uninterrupted one writes (AdamW's
+    // moments are in the checkpoint).
+    let mut straight = cfg.clone();
+    straight.out = "straight".into();
+    deadstick::learn::train(&straight, &dir, &mut |_| true).expect("uninterrupted run");
+    // (The checkpoint's metadata names the `out` folder, so only the weights compare.)
+    let a = std::fs::read(models.join("policy.safetensors")).expect("resumed");
+    let b = std::fs::read(dir.join("straight/policy.safetensors")).expect("uninterrupted");
+    assert!(
+        a == b,
+        "the resumed run's weights differ from the uninterrupted one's"
+    );
     // A finished model is not trained again; another configuration in the folder is refused.
     let again = deadstick::learn::train(&cfg, &dir, &mut |_| true).expect("again");
     assert_eq!(again[0].1, *st);

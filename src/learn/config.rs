@@ -143,6 +143,9 @@ impl TrainConfig {
         if !(self.lr > 0.0 && self.lr.is_finite()) {
             return bad("lr", "must be a positive number");
         }
+        if self.max_steps == 0 {
+            return bad("max_steps", "must be positive");
+        }
         if self.eval_every == 0 {
             return bad("eval_every", "must be positive");
         }

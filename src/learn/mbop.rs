@@ -3,9 +3,9 @@
 //! For B aircraft, N trajectories each, horizon H: the B · N trajectories are rolled out in
 //! chunks of about [`CHUNK`] rows (at least two), each through all H steps, so the activations
 //! stay a few MB and are reused from cache. Chunks run in parallel on the rayon pool, and at
-//! every horizon step the policy and the dynamics run once on the whole chunk: one `gemm` per
-//! layer (which splits over the pool as well, so both cores stay busy between the layers'
-//! synchronisation points). The small per-row work (noise, mixing,
+//! every horizon step the policy and the dynamics run once on the whole chunk, in blocks of
+//! [`BLOCK`] rows (so a trajectory's numbers do not depend on the chunking, the number of
+//! aircraft or the thread count). The small per-row work (noise, mixing,
 //! clipping, the state update) is plain Rust between the batched layers. With normalised
 //! actions (bank / bank limit):
 //!
@@ -21,9 +21,8 @@
 //! aircraft are batched or on the thread count. An aircraft whose returns or actions are not
 //! finite gets no plan (`false` in the result) and the others are unaffected.
 
-use super::{LearnError, Net};
+use super::{BLOCK, LearnError, Net, Scratch};
 use crate::observation::OBS_DIM;
-use candle_core::{Device, Tensor};
 
 /// Trajectories rolled out together (see [`trajopt`]).
 pub const CHUNK: usize = 4096;
@@ -114,7 +113,6 @@ pub fn trajopt(
     assert_eq!(plans.len(), b * h, "plans: B x H");
     assert_eq!(noise.len(), b * n * h, "noise: B x N x H");
     let rows = b * n;
-    let dev = Device::Cpu;
     let mut actions = vec![0f32; rows * h];
     let mut ret = vec![0f32; rows];
     // Trajectories are independent: roll them out in chunks of about CHUNK rows, each
@@ -122,10 +120,10 @@ pub fn trajopt(
     // At least two chunks when there are enough rows (one decision for one aircraft is only
     // N = 100 rows), so both cores work. The layout never depends on the thread count.
     let chunks = rows.div_ceil(CHUNK).max((rows / 48).clamp(1, 2));
-    let per = rows.div_ceil(chunks);
+    // Whole inference blocks per chunk, so no chunk but the last pads a block.
+    let per = rows.div_ceil(chunks).next_multiple_of(BLOCK);
     let (d_pi, d_f) = (OBS_DIM + 1, OBS_DIM + 2);
-    // Chunks run in parallel too (each gemm also splits over the pool), so both cores stay
-    // busy between the layers' synchronisation points.
+    // Chunks run in parallel; each is single-threaded.
     let roll = |ci: usize, acts: &mut [f32], rets: &mut [f32]| -> Result<(), LearnError> {
         let c0 = ci * per;
         let c1 = (c0 + per).min(rows);
@@ -137,11 +135,10 @@ pub fn trajopt(
             x_pi[k * d_pi..k * d_pi + OBS_DIM].copy_from_slice(o);
         }
         let mut x_f = vec![1f32; m * d_f];
+        let (mut pi, mut out, mut v) = (Vec::new(), Vec::new(), Vec::new());
+        let mut s = Scratch::default();
         for t in 0..h {
-            let pi = policy
-                .predict_aug(&Tensor::from_slice(&x_pi, (m, d_pi), &dev)?)?
-                .flatten_all()?
-                .to_vec1::<f32>()?;
+            policy.predict_aug_into(&x_pi, &mut pi, &mut s)?;
             for (k, r) in (c0..c1).enumerate() {
                 let plan = &plans[(r / n) * h..(r / n + 1) * h];
                 let mix = p.beta * plan[(t + 1).min(h - 1)];
@@ -152,10 +149,7 @@ pub fn trajopt(
                     .copy_from_slice(&x_pi[k * d_pi..k * d_pi + OBS_DIM]);
                 x_f[k * d_f + OBS_DIM] = a;
             }
-            let out = dynamics
-                .predict_aug(&Tensor::from_slice(&x_f, (m, d_f), &dev)?)?
-                .flatten_all()?
-                .to_vec1::<f32>()?;
+            dynamics.predict_aug_into(&x_f, &mut out, &mut s)?;
             for (k, r) in (c0..c1).enumerate() {
                 let o = &out[k * (OBS_DIM + 1)..(k + 1) * (OBS_DIM + 1)];
                 let st = &mut x_pi[k * d_pi..k * d_pi + OBS_DIM];
@@ -167,10 +161,7 @@ pub fn trajopt(
                 rets[r - c0] += o[OBS_DIM];
             }
         }
-        let v = value
-            .predict_aug(&Tensor::from_slice(&x_pi, (m, d_pi), &dev)?)?
-            .flatten_all()?
-            .to_vec1::<f32>()?;
+        value.predict_aug_into(&x_pi, &mut v, &mut s)?;
         for (k, r) in (c0..c1).enumerate() {
             rets[r - c0] += v[k];
         }

@@ -19,10 +19,12 @@
 //! tensors, so a corrupt, truncated or mismatched file is an error naming it, never a panic.
 //! [`ModelSet::load`] loads a folder.
 //!
-//! Inference uses [`Net::predict`] on one batch for every aircraft flown by the same model;
-//! its dense layers keep their weights transposed and contiguous, so each layer is a single
-//! `gemm` call plus a fused bias-and-ReLU pass.
+//! Inference uses [`Net::predict_rows`] on one batch for every aircraft flown by the same
+//! model; each layer is one augmented matrix (bias and normalisation folded in), multiplied
+//! with `gemm` in blocks of exactly [`BLOCK`] rows so that a row's output never depends on
+//! the batch it is in. Training ([`train`]) uses candle's autograd.
 
+mod adamw;
 mod config;
 mod data;
 pub mod mbop;
@@ -231,6 +233,11 @@ pub struct ModelMeta {
     pub config: serde_json::Value,
 }
 
+/// Rows per inference block: every matrix product of [`Net`]'s inference has exactly this
+/// many rows (the last block of a batch is padded with zero rows), so a row's output does not
+/// depend on the batch it is in (see [`Net`]).
+pub const BLOCK: usize = 64;
+
 /// A trained ensemble with its normalisation, ready for batched inference.
 ///
 /// For inference every layer is folded into one augmented matrix: the input standardisation
@@ -238,41 +245,75 @@ pub struct ModelMeta {
 /// into the last, and each bias into an extra input row fed by a constant-one column. Hidden
 /// layers also carry that constant column through to their output (ReLU keeps it at 1), so a
 /// layer is a single `gemm` call plus an in-place ReLU, with no bias or normalisation passes.
+///
+/// **Batch invariance.** `gemm` picks its blocking and kernels from the shape of the product,
+/// so the same row multiplied as part of 3 rows or of 3 000 can differ in its last bits; an
+/// aircraft's decisions would then depend on how many others share its model (another
+/// controller, condition or shard in the same run). Inference therefore always multiplies
+/// blocks of exactly [`BLOCK`] rows, single-threaded within a block (blocks run in parallel),
+/// and a row's output is bit for bit the same whatever else is in the batch and whatever the
+/// thread count (tested).
 #[derive(Clone, Debug)]
 pub struct Net {
     /// Its metadata.
     pub meta: ModelMeta,
     /// Per member, per layer: the augmented (in + 1) × (out [+ 1]) matrix.
-    members: Vec<Vec<Tensor>>,
+    members: Vec<Vec<Layer>>,
 }
 
-/// ReLU on a contiguous f32 tensor, in place.
-struct ReluInPlace;
+/// One augmented layer, row-major.
+#[derive(Clone, Debug)]
+struct Layer {
+    w: Vec<f32>,
+    rows: usize,
+    cols: usize,
+}
 
-impl candle_core::InplaceOp1 for ReluInPlace {
-    fn name(&self) -> &'static str {
-        "relu_in_place"
+/// Reusable activation buffers of [`Net::predict_aug_into`].
+#[derive(Default, Debug)]
+pub struct Scratch {
+    x: Vec<f32>,
+    a: Vec<f32>,
+    b: Vec<f32>,
+}
+
+/// `dst = x · w` for `BLOCK` rows of `x`, single-threaded.
+fn gemm_block(x: &[f32], w: &Layer, dst: &mut Vec<f32>) {
+    assert_eq!(x.len(), BLOCK * w.rows, "block input size");
+    dst.clear();
+    dst.resize(BLOCK * w.cols, 0.0);
+    // SAFETY: `x` is BLOCK × rows, `w.w` rows × cols and `dst` BLOCK × cols, all row-major
+    // and contiguous (checked above and by construction), and `dst` aliases neither input.
+    unsafe {
+        gemm::gemm(
+            BLOCK,
+            w.cols,
+            w.rows,
+            dst.as_mut_ptr(),
+            1,
+            w.cols as isize,
+            false,
+            x.as_ptr(),
+            1,
+            w.rows as isize,
+            w.w.as_ptr(),
+            1,
+            w.cols as isize,
+            0.0,
+            1.0,
+            false,
+            false,
+            false,
+            gemm::Parallelism::None,
+        );
     }
+}
 
-    fn cpu_fwd(
-        &self,
-        storage: &mut candle_core::CpuStorage,
-        layout: &candle_core::Layout,
-    ) -> candle_core::Result<()> {
-        let (a, b) = layout
-            .contiguous_offsets()
-            .ok_or_else(|| candle_core::Error::Msg("relu_in_place: not contiguous".into()))?;
-        match storage {
-            candle_core::CpuStorage::F32(v) => {
-                // NaN stays NaN (f32::max would hide it), so a broken model is caught.
-                for x in &mut v[a..b] {
-                    if *x < 0.0 {
-                        *x = 0.0;
-                    }
-                }
-                Ok(())
-            }
-            _ => Err(candle_core::Error::Msg("relu_in_place: not f32".into())),
+/// ReLU in place; NaN stays NaN (`f32::max` would hide it), so a broken model is caught.
+fn relu(v: &mut [f32]) {
+    for x in v {
+        if *x < 0.0 {
+            *x = 0.0;
         }
     }
 }
@@ -317,7 +358,6 @@ impl Net {
         tensors: &HashMap<String, Tensor>,
         origin: &Path,
     ) -> Result<Self, LearnError> {
-        let dev = Device::Cpu;
         if meta.net.ensemble == 0 {
             return Err(model_err(origin, "ensemble size is 0"));
         }
@@ -391,8 +431,11 @@ impl Net {
                 }
                 let carry = l < last;
                 let cols = o + carry as usize;
-                let aug = augment(&w, &b, i, o, carry);
-                layers.push(Tensor::from_vec(aug, (i + 1, cols), &dev)?);
+                layers.push(Layer {
+                    w: augment(&w, &b, i, o, carry),
+                    rows: i + 1,
+                    cols,
+                });
             }
             members.push(layers);
         }
@@ -458,34 +501,83 @@ impl Net {
         self.meta.kind.out_dim()
     }
 
-    /// Predicts raw outputs for raw inputs `x` of shape (n, in_dim).
-    pub fn predict(&self, x: &Tensor) -> Result<Tensor, LearnError> {
-        let ones = Tensor::ones((x.dim(0)?, 1), DType::F32, x.device())?;
-        self.predict_aug(&Tensor::cat(&[x, &ones], 1)?)
-    }
-
-    /// [`Net::predict`] for inputs that already end with a column of ones, (n, in_dim + 1).
-    pub fn predict_aug(&self, x1: &Tensor) -> Result<Tensor, LearnError> {
-        let mut sum: Option<Tensor> = None;
+    /// Outputs (`m` × out_dim) of `m` ≤ [`BLOCK`] input rows that end with a constant one
+    /// (`m` × (in_dim + 1)), added to `out`, which must hold zeros.
+    fn block_into(&self, x1: &[f32], m: usize, out: &mut [f32], s: &mut Scratch) {
+        let d = self.in_dim() + 1;
+        let o = self.out_dim();
+        s.x.clear();
+        s.x.extend_from_slice(&x1[..m * d]);
+        s.x.resize(BLOCK * d, 0.0);
         for layers in &self.members {
-            let mut h = x1.matmul(&layers[0])?;
+            gemm_block(&s.x, &layers[0], &mut s.a);
             for w in &layers[1..] {
-                h.inplace_op1(&ReluInPlace)?;
-                h = h.matmul(w)?;
+                relu(&mut s.a);
+                gemm_block(&s.a, w, &mut s.b);
+                std::mem::swap(&mut s.a, &mut s.b);
             }
-            sum = Some(match sum {
-                None => h,
-                Some(s) => (s + h)?,
-            });
+            for (y, v) in out[..m * o].iter_mut().zip(&s.a[..m * o]) {
+                *y += v;
+            }
         }
-        Ok(sum.expect("at least one member"))
     }
 
-    /// [`Net::predict`] on rows of plain floats (row-major, `in_dim` wide).
+    /// Outputs of rows that already end with a constant one (`n` × (in_dim + 1), row-major),
+    /// single-threaded, into `out` (resized to `n` × out_dim). For callers that parallelise
+    /// themselves (MBOP's trajectory chunks) and keep their buffers in `s`.
+    pub fn predict_aug_into(
+        &self,
+        x1: &[f32],
+        out: &mut Vec<f32>,
+        s: &mut Scratch,
+    ) -> Result<(), LearnError> {
+        let d = self.in_dim() + 1;
+        let o = self.out_dim();
+        if !x1.len().is_multiple_of(d) {
+            return Err(LearnError::Input(format!(
+                "{} inputs are not rows of {d} (a {:?} model's inputs and a one)",
+                x1.len(),
+                self.meta.kind
+            )));
+        }
+        let n = x1.len() / d;
+        out.clear();
+        out.resize(n * o, 0.0);
+        for (xb, ob) in x1.chunks(BLOCK * d).zip(out.chunks_mut(BLOCK * o)) {
+            self.block_into(xb, xb.len() / d, ob, s);
+        }
+        Ok(())
+    }
+
+    /// Raw outputs for raw input rows (row-major, `in_dim` wide), blocks in parallel on the
+    /// rayon pool. Bit for bit the same for a row whatever the other rows (see [`Net`]).
     pub fn predict_rows(&self, rows: &[f32]) -> Result<Vec<f32>, LearnError> {
-        let n = rows.len() / self.in_dim();
-        let x = Tensor::from_slice(rows, (n, self.in_dim()), &Device::Cpu)?;
-        Ok(self.predict(&x)?.flatten_all()?.to_vec1::<f32>()?)
+        use rayon::prelude::*;
+        let di = self.in_dim();
+        if !rows.len().is_multiple_of(di) {
+            return Err(LearnError::Input(format!(
+                "{} inputs are not rows of {di} (a {:?} model's inputs)",
+                rows.len(),
+                self.meta.kind
+            )));
+        }
+        let (d, o) = (di + 1, self.out_dim());
+        let n = rows.len() / di;
+        let mut out = vec![0f32; n * o];
+        out.par_chunks_mut(BLOCK * o)
+            .zip(rows.par_chunks(BLOCK * di))
+            .for_each_init(
+                || (Scratch::default(), Vec::with_capacity(BLOCK * d)),
+                |(s, x1), (ob, xb)| {
+                    x1.clear();
+                    for r in xb.chunks_exact(di) {
+                        x1.extend_from_slice(r);
+                        x1.push(1.0);
+                    }
+                    self.block_into(x1, xb.len() / di, ob, s);
+                },
+            );
+        Ok(out)
     }
 
     /// Multiply–add operations of one prediction per row, as FLOPs (2 · in · out per layer).

@@ -9,12 +9,13 @@
 //! (`<kind>.safetensors` + `<kind>.json`), and training stops early after `patience`
 //! evaluations without improvement.
 //!
-//! **Resume.** After every evaluation the latest weights (`<kind>.last.safetensors`) and the
-//! progress (`<kind>.state.json`: step, best loss, history) are written atomically; a new run
-//! with the same configuration continues from there, and a finished model is not trained
-//! again. AdamW's moment estimates are not checkpointed: a resumed run restarts them (and
-//! their bias correction) at the checkpoint. A different configuration in the same folder is
-//! refused.
+//! **Resume.** After every evaluation one checkpoint file, `<kind>.last.safetensors`, is
+//! written atomically: the latest weights, AdamW's moments ([`super::adamw`]) and, in its
+//! metadata, the progress (step, best loss, history; also copied to `<kind>.state.json` for
+//! people and plots). A new run with the same configuration continues from there exactly
+//! (minibatches are keyed by step), so a run killed at any moment and resumed writes the same
+//! bytes as an uninterrupted one. A finished model is not
+//! trained again. A different configuration in the same folder is refused.
 //!
 //! **Losses** of every model go to `losses.csv` (model, step, train, validation) and
 //! `losses.png` (the paper's Figure 8), rewritten after every evaluation.
@@ -27,9 +28,10 @@
 pub use super::config::TrainConfig;
 pub use super::data::{Split, Tuples, find_data_dir, load_split};
 
+use super::adamw::AdamW;
 use super::{LearnError, ModelKind, ModelMeta, NetConfig, Normaliser, layer_dims};
 use candle_core::{DType, Device, Tensor};
-use candle_nn::{Module, Optimizer, VarBuilder, VarMap};
+use candle_nn::{Module, VarBuilder, VarMap};
 use rand::{RngExt, SeedableRng};
 use serde::{Deserialize, Serialize};
 use std::collections::HashMap;
@@ -309,12 +311,47 @@ fn train_one(
     // Initialisation is seeded through candle's own generator only on some devices; make it
     // reproducible by overwriting the weights from our stream.
     seed_weights(&net, cfg.seed ^ ((kind as u64 + 1) * 0x9e37_79b9))?;
+    let mut opt = AdamW::new(&net.vars, cfg.lr, cfg.weight_decay)?;
     let mut state = TrainState {
         config: config_json.clone(),
         best_val: f32::INFINITY,
         ..Default::default()
     };
-    if state_path.exists() {
+    if last_path.exists() {
+        // The checkpoint holds the weights, the optimiser's moments and the progress in one
+        // file written atomically, so they always belong together.
+        let (tensors, old) = load_checkpoint(&last_path)?;
+        if &old.config != config_json {
+            return Err(LearnError::Input(format!(
+                "{}: holds a training run with another configuration; use another `out` folder or delete it",
+                out.display()
+            )));
+        }
+        // The progress file is written after the checkpoint: bring it up to date.
+        write_json(&state_path, &old)?;
+        if old.done {
+            return Ok(old);
+        }
+        {
+            let data = net.vars.data().lock().expect("varmap lock");
+            for (name, var) in data.iter() {
+                let t = tensors.get(name).ok_or_else(|| {
+                    super::model_err(&last_path, format!("cannot resume: {name} is missing"))
+                })?;
+                var.set(t).map_err(|e| {
+                    super::model_err(&last_path, format!("cannot resume: {name}: {e}"))
+                })?;
+            }
+        }
+        opt.load_state(&tensors, old.step).map_err(|m| {
+            super::model_err(
+                &last_path,
+                format!("cannot resume: {m}; delete the folder to train from the start"),
+            )
+        })?;
+        state = old;
+    } else if state_path.exists() {
+        // Progress without a checkpoint: another configuration's, or an older engine's.
         let text = std::fs::read_to_string(&state_path).map_err(|source| LearnError::Io {
             path: state_path.clone(),
             source,
@@ -327,13 +364,6 @@ fn train_one(
                 out.display()
             )));
         }
-        if old.done {
-            return Ok(old);
-        }
-        let mut vars = net.vars.clone();
-        vars.load(&last_path)
-            .map_err(|e| super::model_err(&last_path, format!("cannot resume: {e}")))?;
-        state = old;
     }
     events(TrainEvent::Start {
         kind,
@@ -342,12 +372,6 @@ fn train_one(
         train: n_train,
         val: n_val,
     });
-    let params = candle_nn::ParamsAdamW {
-        lr: cfg.lr,
-        weight_decay: cfg.weight_decay,
-        ..Default::default()
-    };
-    let mut opt = candle_nn::AdamW::new(net.vars.all_vars(), params)?;
     let batch = cfg.batch.min(n_train);
     let mut bx = vec![0f32; batch * din];
     let mut by = vec![0f32; batch * dout];
@@ -411,7 +435,9 @@ fn train_one(
                 state.since_best += 1;
             }
             state.done = state.step >= cfg.max_steps || state.since_best >= cfg.patience;
-            save_tensors(&tensors, None, &last_path)?;
+            let mut checkpoint = tensors;
+            checkpoint.extend(opt.state_tensors());
+            save_checkpoint(&checkpoint, &state, &last_path)?;
             write_json(&state_path, &state)?;
             write_loss_outputs(out, cfg)?;
             let go_on = events(TrainEvent::Eval {
@@ -428,9 +454,56 @@ fn train_one(
             }
         }
     }
-    state.done = true;
-    write_json(&state_path, &state)?;
     Ok(state)
+}
+
+/// Metadata key of the progress in a checkpoint.
+const STATE_KEY: &str = "deadstick.train_state";
+
+/// Writes a checkpoint: the tensors, with the progress as JSON in the file's metadata, to a
+/// temporary file renamed over `path`.
+fn save_checkpoint(
+    tensors: &HashMap<String, Tensor>,
+    state: &TrainState,
+    path: &Path,
+) -> Result<(), LearnError> {
+    let name = path
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_default();
+    let tmp = path.with_file_name(format!(".{name}.tmp{}", std::process::id()));
+    let meta = HashMap::from([(
+        STATE_KEY.to_string(),
+        serde_json::to_string(state).expect("serialisable"),
+    )]);
+    let mut sorted: Vec<(&String, &Tensor)> = tensors.iter().collect();
+    sorted.sort_by(|a, b| a.0.cmp(b.0));
+    safetensors::tensor::serialize_to_file(sorted, Some(meta), &tmp)
+        .map_err(|e| super::model_err(&tmp, e))?;
+    std::fs::rename(&tmp, path).map_err(|source| LearnError::Io {
+        path: path.to_path_buf(),
+        source,
+    })
+}
+
+/// Reads a checkpoint written by [`save_checkpoint`].
+fn load_checkpoint(path: &Path) -> Result<(HashMap<String, Tensor>, TrainState), LearnError> {
+    let bytes = std::fs::read(path).map_err(|source| LearnError::Io {
+        path: path.to_path_buf(),
+        source,
+    })?;
+    let bad = |m: String| super::model_err(path, format!("cannot resume: {m}"));
+    let (_, meta) = safetensors::SafeTensors::read_metadata(&bytes)
+        .map_err(|e| bad(format!("not a valid safetensors file: {e}")))?;
+    let text = meta
+        .metadata()
+        .as_ref()
+        .and_then(|m| m.get(STATE_KEY))
+        .ok_or_else(|| bad("no training progress in the checkpoint".into()))?;
+    let state: TrainState = serde_json::from_str(text).map_err(|e| bad(e.to_string()))?;
+    let tensors = candle_core::safetensors::load_buffer(&bytes, &Device::Cpu)
+        .map_err(|e| bad(format!("not a valid safetensors file: {e}")))?;
+    Ok((tensors, state))
 }
 
 /// Overwrites every weight with a Kaiming-normal draw (biases: uniform ±1/√fan_in) from a

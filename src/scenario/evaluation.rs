@@ -80,15 +80,18 @@ pub const MAX_CELLS: u64 = 100_000;
 
 impl Evaluation {
     /// The groups of the matrix, condition-major, then seed, then controller. The start seed
-    /// of a (condition, seed) pair is derived from the scenario seed, so every controller of
-    /// that pair flies the same starts.
+    /// of a (condition, seed) pair is derived from the scenario seed and the condition's
+    /// *name*, so every controller of that pair flies the same starts, and a condition flies
+    /// the same starts whatever other conditions the matrix holds. (The aircraft's own
+    /// streams are keyed by the group name, `condition/controller/seed`: see
+    /// [`super::spawn::spawn_scenario`].)
     pub fn expand(&self, scenario_seed: u64) -> Vec<GroupSpec> {
         let mut out = Vec::new();
-        for (ci, c) in self.conditions.iter().enumerate() {
+        for c in &self.conditions {
             for k in 0..self.seeds {
                 let start_seed = mix(
                     scenario_seed ^ 0xe7a1_0000_0000_0000,
-                    ((ci as u64) << 32) | k as u64,
+                    mix(crate::seed::key(&c.name), k as u64),
                 );
                 for ec in &self.controllers {
                     out.push(GroupSpec {

@@ -138,6 +138,7 @@ pub fn spawn_scenario(world: &mut World, s: &Scenario) -> Result<Spawned, Scenar
         let size = s.maps[mi].terrain.size as i32;
         let inv = 1.0 / tile_m;
         let kinds = &kinds[mi];
+        let group_key = crate::seed::key(&g.name);
         let batch: Vec<_> = (0..g.count)
             .map(|i| {
                 let st = sample_start(s, gi, i, tile_m);
@@ -153,7 +154,10 @@ pub fn spawn_scenario(world: &mut World, s: &Scenario) -> Result<Spawned, Scenar
                         group: gi as u16,
                         index: i,
                     },
-                    rng_seed: mix(s.seed ^ SALT_AIRCRAFT, ((gi as u64) << 32) | i as u64),
+                    // Keyed by the group's name (for a matrix cell: condition, controller
+                    // and seed) and the trial index, so a trial flies the same whatever
+                    // other groups the scenario holds or in which order.
+                    rng_seed: mix(s.seed ^ SALT_AIRCRAFT, mix(group_key, i as u64)),
                     surface,
                 };
                 (a.bundle(), Health::new(g.health))
