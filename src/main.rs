@@ -116,9 +116,9 @@ enum Cmd {
         /// Work folder (dataset/, models/, eval/).
         #[arg(long, default_value = "runs/pipeline")]
         out: PathBuf,
-        /// `small` (the shipped models' recipe: 500 episodes, 2 × 256 networks, 8 000 steps;
-        /// about 4 minutes on 2 cores) or `paper` (500 episodes, 2 × 500 networks, up to
-        /// 100 000 steps with early stopping).
+        /// `small` (the shipped models' recipe: 500 episodes, 2 × 256 networks, 20 000 steps
+        /// with a cosine decay; about 5 minutes on 2 cores) or `paper` (the paper's 2 × 500
+        /// networks, otherwise the same; about 3 times longer).
         #[arg(long, default_value = "small")]
         preset: String,
         /// Aircraft per controller in the evaluation.
@@ -669,6 +669,9 @@ fn train_cmd(
                 ""
             }
         );
+        if let Some(k) = st.keep_bank_val {
+            println!("          (keeping the previous bank: validation loss {k:.5})");
+        }
     }
     println!(
         "models in {} (losses.csv, losses.png), {:.1} s",
@@ -716,8 +719,8 @@ fn pipeline(
     );
     let mut cfg = deadstick::learn::TrainConfig::new("dataset", "models");
     cfg.net.hidden = hidden;
+    // The rest is the default recipe: batches of 256, a cosine decay over `steps`.
     cfg.max_steps = steps;
-    cfg.patience = 8;
     train_cmd(&cfg, &out, None, quiet)?;
     println!("[3/3] evaluation: {eval} aircraft per controller on the same starts");
     let models = out.join("models").to_string_lossy().into_owned();

@@ -79,9 +79,11 @@ fn run_and_kill(args: &[&str], out: &Path, after: Duration) {
 /// (equal to the reference), then runs it to the end: the outputs equal the reference's, and
 /// no temporary file is left.
 fn check(name: &str, args: &[&str], kills: usize) {
-    let reference = tmp(&format!("{name}-ref"));
-    let took = run_to_end(args, &reference);
-    let want = tree(&reference);
+    // The uninterrupted run, in the folder the killed runs use afterwards (outputs may name
+    // their own folder, e.g. a dataset's env_spec its scenario file).
+    let out = tmp(name);
+    let took = run_to_end(args, &out);
+    let want = tree(&out);
     assert!(!want.is_empty());
     let out = tmp(name);
     let mut r = rand_pcg::Pcg64Mcg::seed_from_u64(0x6b11 + name.len() as u64);

@@ -42,14 +42,15 @@ fn scenario_with(groups: &str) -> Scenario {
 }
 
 #[test]
-fn shipped_models_load_and_bc_lands_in_the_target_field_on_most_starts() {
+fn shipped_models_load_and_bc_lands_in_the_target_field_on_nine_starts_in_ten() {
     let set = ModelSet::load(Path::new(SHIPPED)).expect("shipped models load");
     assert!(
         set.mbop().is_ok(),
         "the shipped folder has dynamics and value"
     );
     let s = scenario_with(&format!(
-        r#"GroupSpec(name: "bc", count: 100, controller: Bc(BcConfig(model: "{SHIPPED}"))),
+        // Held-out starts (another start stream than the demonstrations').
+        r#"GroupSpec(name: "bc", count: 200, start_seed: Some(424242), controller: Bc(BcConfig(model: "{SHIPPED}"))),
            GroupSpec(name: "mbop", count: 8, controller: Mbop(MbopConfig(model: "{SHIPPED}")))"#
     ));
     let r = run_scenario(&s, &RunOptions::default()).expect("run");
@@ -59,8 +60,8 @@ fn shipped_models_load_and_bc_lands_in_the_target_field_on_most_starts() {
         .find(|g| g.group == "bc")
         .expect("bc group");
     assert!(
-        bc.success_rate > 0.5,
-        "BC lands safely in the target field on {:.0}% of in-distribution starts",
+        bc.success_rate >= 0.9,
+        "BC lands safely in the target field on {:.1}% of held-out in-distribution starts",
         100.0 * bc.success_rate
     );
     let mbop = r

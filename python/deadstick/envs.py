@@ -237,5 +237,8 @@ def register_envs() -> None:
         id=ENV_ID,
         entry_point="deadstick.envs:ForcedLandingEnv",
         vector_entry_point="deadstick.envs:VectorEnv",
+        # The built-in scenario's step limit (the environment also truncates there itself);
+        # a dataset's env_spec carries its own scenario's limit.
+        max_episode_steps=1000,
         disable_env_checker=False,
     )

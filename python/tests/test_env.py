@@ -304,3 +304,37 @@ def test_minari_dataset_replays_to_the_same_outcomes(dataset):
         assert info["outcome"][0] == "landed" and info["success"][0]
         assert t == len(ep.actions) - 1
         assert total == float(np.sum(ep.rewards)) == 1.0
+
+
+def test_minari_recovers_the_environment_from_the_datasets_env_spec(dataset, tmp_path):
+    minari = pytest.importorskip("minari")
+    path = dataset / "deadstick" / "default-v0" / "data"
+    ds = minari.MinariDataset(path)
+    spec = ds.env_spec
+    assert spec is not None, "the dataset carries an env_spec"
+    assert spec.id == deadstick.ENV_ID
+    assert spec.max_episode_steps == 1000
+    assert spec.kwargs["group"] == "mcts"
+    # From another working directory: the spec names the dataset's scenario by absolute path.
+    cwd = os.getcwd()
+    os.chdir(tmp_path)
+    try:
+        env = ds.recover_environment()
+    finally:
+        os.chdir(cwd)
+    obs, _ = env.reset(seed=3)
+    assert obs.shape == (deadstick.OBS_DIM,)
+    assert env.spec.max_episode_steps == 1000
+    # The recovered environment replays the first episode to its recorded end.
+    ep = next(iter(ds.iterate_episodes()))
+    obs, _ = env.reset(options={"start": tuple(float(v) for v in ep.observations[0][:4])})
+    assert np.allclose(obs, ep.observations[0], atol=1e-3)
+    for a in ep.actions:
+        obs, r, term, trunc, info = env.step(np.asarray(a, np.float32))
+        if term or trunc:
+            break
+    assert term and not trunc and r == 1.0
+
+
+def test_the_registration_carries_the_step_limit():
+    assert gymnasium.spec(deadstick.ENV_ID).max_episode_steps == 1000

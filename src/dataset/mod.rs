@@ -343,6 +343,35 @@ pub struct JobStats {
     pub steps: u64,
 }
 
+/// The Gymnasium environment a dataset was made in, for its `env_spec`.
+#[derive(Clone, Debug)]
+pub struct EnvOrigin {
+    /// The scenario file (the dataset's own copy, an absolute path).
+    pub scenario: PathBuf,
+    /// The group whose starts and aircraft the episodes use.
+    pub group: String,
+    /// The scenario's step limit (the environment truncates there).
+    pub max_episode_steps: u64,
+}
+
+impl EnvOrigin {
+    /// Gymnasium's `EnvSpec.to_json()` of `deadstick/ForcedLanding-v0` on this scenario and
+    /// group, formatted as Python's `json.dumps` writes it (Minari edits that text for older
+    /// Gymnasium versions, so the spacing matters).
+    pub fn env_spec_json(&self) -> String {
+        let q = |v: &str| serde_json::Value::from(v).to_string();
+        format!(
+            "{{\"id\": \"deadstick/ForcedLanding-v0\", \"entry_point\": \"deadstick.envs:ForcedLandingEnv\", \
+             \"reward_threshold\": null, \"nondeterministic\": false, \"max_episode_steps\": {}, \
+             \"order_enforce\": true, \"disable_env_checker\": false, \"kwargs\": {{\"scenario\": {}, \
+             \"group\": {}}}, \"additional_wrappers\": [], \"vector_entry_point\": \"deadstick.envs:VectorEnv\"}}",
+            self.max_episode_steps,
+            q(&self.scenario.to_string_lossy()),
+            q(&self.group)
+        )
+    }
+}
+
 /// Writes the dataset metadata (atomically) for `episodes` episodes.
 pub fn write_metadata(
     data: &Path,
@@ -350,6 +379,7 @@ pub fn write_metadata(
     episodes: u64,
     steps: u64,
     bounds: ObsBounds,
+    env: &EnvOrigin,
 ) -> Result<(), DatasetError> {
     let ns = data
         .parent()
@@ -379,6 +409,7 @@ pub fn write_metadata(
         "minari_version": "0.5.4",
         "author": "deadstick",
         "observation_layout": OBS_LAYOUT,
+        "env_spec": env.env_spec_json(),
     });
     let p = data.join("metadata.json");
     write_atomic(

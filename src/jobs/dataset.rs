@@ -17,7 +17,7 @@
 use crate::aircraft::{AircraftId, AircraftSpawn, AircraftTable, spawn_aircraft};
 use crate::app::{DeadstickPlugins, RunOptions};
 use crate::dataset::{
-    Episode, JobStats, data_dir, existing_episodes, write_episode, write_metadata,
+    EnvOrigin, Episode, JobStats, data_dir, existing_episodes, write_episode, write_metadata,
 };
 use crate::fsutil::write_atomic;
 use crate::observation::{ObsBounds, observation};
@@ -177,7 +177,12 @@ pub fn generate_dataset(
         .map_err(|e| DatasetJobError::Other(format!("{}: {e}", job_path.display())))?;
         progress(&stats);
     }
-    write_metadata(&data, &job.name, stats.kept, stats.steps, bounds)?;
+    let env = EnvOrigin {
+        scenario: std::fs::canonicalize(&scen_path).unwrap_or(scen_path.clone()),
+        group: group.name.clone(),
+        max_episode_steps: s.limits.max_steps,
+    };
+    write_metadata(&data, &job.name, stats.kept, stats.steps, bounds, &env)?;
     if stats.kept < job.episodes {
         return Err(DatasetJobError::Other(format!(
             "kept only {} of {} episodes after {} attempts (the limit): from this start distribution the goal is rarely reachable; the dataset in {} holds what was kept",

@@ -24,12 +24,12 @@ impl Preset {
             "small" => Ok(Preset {
                 episodes: 500,
                 hidden: vec![256, 256],
-                steps: 8000,
+                steps: 20_000,
             }),
             "paper" => Ok(Preset {
                 episodes: 500,
                 hidden: vec![500, 500],
-                steps: 100_000,
+                steps: 20_000,
             }),
             other => Err(format!(
                 "--preset: `{other}` is not a preset (small, paper)"

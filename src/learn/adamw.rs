@@ -54,6 +54,11 @@ impl AdamW {
         })
     }
 
+    /// Sets the learning rate of the next steps.
+    pub fn set_lr(&mut self, lr: f64) {
+        self.lr = lr;
+    }
+
     /// Back-propagates `loss` and takes one step.
     pub fn backward_step(&mut self, loss: &Tensor) -> Result<(), LearnError> {
         let grads = loss.backward()?;

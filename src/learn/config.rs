@@ -34,6 +34,9 @@ pub struct TrainConfig {
     /// AdamW weight decay.
     #[serde(default = "d_wd")]
     pub weight_decay: f64,
+    /// How the learning rate changes over the run (default: cosine).
+    #[serde(default)]
+    pub lr_schedule: LrSchedule,
     /// Training steps per model at most.
     #[serde(default = "d_steps")]
     pub max_steps: u64,
@@ -54,11 +57,42 @@ pub struct TrainConfig {
     pub seed: u64,
 }
 
+/// The learning rate over a run of `max_steps`.
+///
+/// The demonstrations' banks are noisy labels (the planner's banks are a random walk), so at a
+/// constant rate the weights keep jumping around the optimum and every checkpoint is a noisy
+/// sample of it: the validation loss hardly shows it, but the closed-loop flight does (BC
+/// landed 63% in the target field with a constant rate, 96% with the cosine, on the same
+/// data and steps; README "Training").
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub enum LrSchedule {
+    /// `lr` throughout.
+    Constant,
+    /// Half a cosine from `lr` at step 0 to 0 at `max_steps`: late steps average the
+    /// minibatch noise out instead of jumping around the optimum. With it, the last weights
+    /// are usually the best, and early stopping (`patience`) only cuts the decay short.
+    #[default]
+    Cosine,
+}
+
+impl LrSchedule {
+    /// The learning rate of step `step` (0-based) of `max_steps`, from the base `lr`.
+    pub fn lr(self, lr: f64, step: u64, max_steps: u64) -> f64 {
+        match self {
+            LrSchedule::Constant => lr,
+            LrSchedule::Cosine => {
+                let t = step as f64 / max_steps.max(1) as f64;
+                0.5 * lr * (1.0 + (std::f64::consts::PI * t).cos())
+            }
+        }
+    }
+}
+
 fn d_models() -> Vec<ModelKind> {
     ModelKind::ALL.to_vec()
 }
 fn d_batch() -> usize {
-    512
+    256
 }
 fn d_lr() -> f64 {
     1e-3
@@ -67,13 +101,13 @@ fn d_wd() -> f64 {
     1e-4
 }
 fn d_steps() -> u64 {
-    5000
+    20_000
 }
 fn d_eval() -> u64 {
-    250
+    1000
 }
 fn d_patience() -> u32 {
-    6
+    1000
 }
 fn d_val() -> f32 {
     0.1
@@ -94,6 +128,7 @@ impl TrainConfig {
             batch: d_batch(),
             lr: d_lr(),
             weight_decay: d_wd(),
+            lr_schedule: LrSchedule::default(),
             max_steps: d_steps(),
             eval_every: d_eval(),
             patience: d_patience(),
@@ -161,5 +196,21 @@ impl TrainConfig {
     /// Network sizes of `kind`.
     pub fn net_of(&self, kind: ModelKind) -> &NetConfig {
         self.nets.get(&kind).unwrap_or(&self.net)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn cosine_decays_from_lr_to_zero_and_constant_stays() {
+        let c = LrSchedule::Cosine;
+        assert_eq!(c.lr(1e-3, 0, 100), 1e-3);
+        assert!((c.lr(1e-3, 50, 100) - 5e-4).abs() < 1e-12);
+        assert!(c.lr(1e-3, 100, 100).abs() < 1e-12);
+        assert!(c.lr(1e-3, 30, 100) > c.lr(1e-3, 31, 100), "decreasing");
+        assert_eq!(LrSchedule::Constant.lr(1e-3, 99, 100), 1e-3);
+        assert_eq!(LrSchedule::default(), LrSchedule::Cosine);
     }
 }

@@ -36,7 +36,7 @@ use std::collections::HashMap;
 use std::path::{Path, PathBuf};
 
 pub use mbop::{MbopParams, trajopt};
-pub use train::{TrainConfig, train};
+pub use train::{LrSchedule, TrainConfig, train};
 
 /// Errors of model files and training, naming the file.
 #[derive(Debug, thiserror::Error)]

@@ -25,7 +25,7 @@
 //! * dynamics: (s_{t+1} − s_t, with the heading difference wrapped to (−π, π], r_t);
 //! * value: Σ r_k for k = t … min(t + H, T) − 1, never past the episode's end.
 
-pub use super::config::TrainConfig;
+pub use super::config::{LrSchedule, TrainConfig};
 pub use super::data::{Split, Tuples, find_data_dir, load_split};
 
 use super::adamw::AdamW;
@@ -54,6 +54,11 @@ pub struct TrainState {
     pub done: bool,
     /// The configuration of the run, to refuse resuming another one.
     pub config: serde_json::Value,
+    /// Policy only: the validation loss of "keep the previous bank" (the label noise a
+    /// policy's loss should be read against: a policy must do better than repeating the last
+    /// action, and the gap says how much of the labels is predictable).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub keep_bank_val: Option<f32>,
 }
 
 /// What training reports as it goes.
@@ -315,6 +320,8 @@ fn train_one(
     let mut state = TrainState {
         config: config_json.clone(),
         best_val: f32::INFINITY,
+        keep_bank_val: (kind == ModelKind::Policy)
+            .then(|| keep_bank_loss(&va.x, &yv, &output, split.action_scale)),
         ..Default::default()
     };
     if last_path.exists() {
@@ -388,6 +395,7 @@ fn train_one(
         let xt = Tensor::from_slice(&bx, (batch, din), &Device::Cpu)?;
         let yt = Tensor::from_slice(&by, (batch, dout), &Device::Cpu)?;
         let loss = net.loss(&xt, &yt)?;
+        opt.set_lr(cfg.lr_schedule.lr(cfg.lr, state.step, cfg.max_steps));
         opt.backward_step(&loss)?;
         let l = loss.to_scalar::<f32>()?;
         if !l.is_finite() {
@@ -455,6 +463,19 @@ fn train_one(
         }
     }
     Ok(state)
+}
+
+/// The standardised validation loss of predicting each action as the previous bank (the
+/// observation's last entry, rad), on the same scale as the policy's loss.
+fn keep_bank_loss(x: &[f32], y_std: &[f32], output: &Normaliser, scale: f32) -> f32 {
+    let d = ModelKind::Policy.in_dim();
+    let n = x.len() / d;
+    let mut sum = 0f64;
+    for (r, y) in x.chunks_exact(d).zip(y_std) {
+        let guess = (r[d - 1] / scale - output.mean[0]) / output.std[0];
+        sum += ((guess - y) as f64).powi(2);
+    }
+    (sum / n.max(1) as f64) as f32
 }
 
 /// Metadata key of the progress in a checkpoint.
