@@ -1,7 +1,10 @@
 //! The IS-MCTS planner: deterministic, inside f_constr, consistent with the kernel, and it
 //! reaches a safe touchdown in the target field from the paper's start cube.
+mod common;
+
 use deadstick::aircraft::dynamics::fly;
-use deadstick::plugins::mcts::{MctsConfig, ScenarioProblem, plan};
+use deadstick::plugins::mcts::{MctsConfig, PlanProblem, ScenarioProblem, plan, state_cost};
+use deadstick::prelude::*;
 use deadstick::scenario::{Scenario, spawn_start};
 use rand::SeedableRng;
 
@@ -80,4 +83,46 @@ fn fast_exp_matches_std_exp() {
         assert!(((a - b) / b).abs() < 1e-5, "exp({x}): {a} vs {b}");
         x += 0.37;
     }
+}
+
+#[test]
+fn the_cost_sees_trees_under_the_final_glide_and_in_the_ground_roll() {
+    // A 64 × 64 grass field of 16 m tiles with a north–south row of 20 m trees at tile
+    // column 30 (480–496 m). Gliding east at 35 m/s, 3.85 m/s sink (9.1 m per metre of
+    // height), a ground roll of 245 m.
+    let trees: Vec<_> = (0..64)
+        .map(|y| (30, y, ObstacleKind::ForestTree, 20.0))
+        .collect();
+    let grid = common::flat_map(64, TerrainKind::Grass, &trees);
+    let params = GlideParams::default();
+    let p = PlanProblem {
+        start: GliderState::new(Vec3::new(100.0, 512.0, 100.0), 0.0),
+        params: &params,
+        grid: &grid,
+        goal: Vec2::new(800.0, 520.0),
+        field: 0,
+        z_max: 1024.0,
+        dt: 1.0,
+    };
+    let ratio = params.airspeed / params.sink_rate;
+    // The state whose straight glide touches down at `x` m, from 30 m up.
+    let at = |x: f32| {
+        let z = 30.0;
+        state_cost(&p, x - z * ratio, 520.0, z, 1.0, 0.0)
+    };
+    let (clear_cost, _, clear) = at(740.0); // the trees are 244 m back: 26.8 m up there
+    assert!(
+        clear,
+        "a touchdown well past the trees, rolling out on grass, is a landing"
+    );
+    let (short_cost, _, short) = at(510.0); // the trees are 14–30 m back: 1.5–3.3 m up there
+    assert!(
+        !short,
+        "a final glide through the treetops is not a landing"
+    );
+    let (_, _, rolls_into) = at(300.0); // touchdown before the trees, the roll runs into them
+    assert!(!rolls_into, "a ground roll into the trees is not a landing");
+    // Every clear stop in the field ranks before every other one, however far from the goal.
+    assert!(clear_cost < short_cost);
+    assert!(short_cost > grid.extent * std::f32::consts::SQRT_2);
 }

@@ -281,3 +281,21 @@ fn group_choice_and_bad_input_are_clear() {
         .expect_err("short buffers");
     assert!(e.to_string().contains("observation buffer"), "{e}");
 }
+
+#[test]
+fn environments_that_cannot_fit_in_memory_are_refused_before_allocating() {
+    // 4e9 environments of ~2 KB each: about 8 TB, refused with the estimate, no abort.
+    let e = VecEnv::new(
+        &scenario(),
+        4_000_000_000,
+        0,
+        opts(AutoReset::NextStep, None),
+    )
+    .err()
+    .expect("refused");
+    let m = e.to_string();
+    assert!(
+        m.contains("num_envs = 4000000000") && m.contains("GB of memory"),
+        "{m}"
+    );
+}

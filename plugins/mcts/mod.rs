@@ -17,10 +17,7 @@ mod rollout;
 mod tree;
 
 pub use config::MctsConfig;
-pub use planner::{
-    OFF_FIELD_PENALTY_M, Plan, PlanProblem, ScenarioProblem, fast_exp, field_radius, plan,
-    state_cost,
-};
+pub use planner::{Plan, PlanProblem, ScenarioProblem, fast_exp, field_radius, plan, state_cost};
 pub use replay::{ReplayBanks, ReplayPlugin, ReplaySystems, TrajectoryLog};
 
 use crate::aircraft::{Active, AircraftRng, KinematicsQuery};

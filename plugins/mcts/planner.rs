@@ -18,8 +18,13 @@
 //! demonstrations never reach the ground. Here the cost of a vertex accounts for the height
 //! still to lose on the fixed glide: it is the distance from the goal to the point where the
 //! aircraft would *stop* if it flew straight on from that vertex (glide to the ground at V/Ż,
-//! then the ground roll), plus a penalty of [`OFF_FIELD_PENALTY_M`] when that touchdown or
-//! stopping point lies outside the target field. Vertices are drawn with weight
+//! then the ground roll), plus a penalty ([`off_field_penalty`], more than any distance on the
+//! map) unless that glide ends *clear* in the target field: touchdown and stop on its grass,
+//! every tile of the ground roll grass of the field with no obstacle, and no obstacle under
+//! the final glide taller than the aircraft is high there ([`end_clear`]). So every clear stop
+//! in the field ranks before every other stop, and the planner sees the trees that line a
+//! field (a plain 300 m penalty let an off-field stop beat an in-field one in fields wider
+//! than 300 m, and a final glide into the trees look like a landing). Vertices are drawn with weight
 //! exp(−(cost − cost_root) / τ) (a softmax of −cost / τ, τ = 1000 m by default): sharp enough to
 //! dive on the few states whose straight glide ends in the field, while the random walk keeps
 //! exploring. The plan is the path to the cheapest vertex followed by wings-level flight.
@@ -33,8 +38,30 @@ use crate::prelude::*;
 use rand::{Rng, RngExt};
 use rand_distr::{Distribution, StandardNormal};
 
-/// Cost added when the straight-glide touchdown or stop lies outside the target field, m.
-pub const OFF_FIELD_PENALTY_M: f32 = 300.0;
+/// What a stop outside the target field (or an end of glide that is not clear) adds to the
+/// cost: more than any distance on the map (1.5 × its side ≥ its diagonal), so every clear
+/// stop in the field ranks before every other stop, however wide the field.
+#[inline(always)]
+pub fn off_field_penalty(grid: &MapGrid) -> f32 {
+    1.5 * grid.extent
+}
+
+/// The penalty the *sampling* weights see instead, m: the ranking is lexicographic, but a
+/// weight e^(−penalty / τ) of the whole map's size would collapse the search onto the first
+/// clear vertex it finds, where a mild one keeps exploring for a better landing (measured:
+/// the median stop moved from a few metres to ~200 m from the goal with the full penalty).
+pub const EXPLORE_PENALTY_M: f32 = 300.0;
+
+/// The cost a vertex's sampling weight uses: its cost with [`EXPLORE_PENALTY_M`] in place of
+/// the full penalty. The one formula of the scalar and the lockstep roll-outs.
+#[inline(always)]
+pub(crate) fn explore_cost(cost: f32, ok: bool, penalty: f32) -> f32 {
+    if ok {
+        cost
+    } else {
+        cost - (penalty - EXPLORE_PENALTY_M)
+    }
+}
 
 /// Everything the planner needs to know about the problem.
 #[derive(Clone, Copy, Debug)]
@@ -119,7 +146,7 @@ fn in_field(p: &PlanProblem, q: Vec2) -> bool {
 /// Cost of a state (see the module docs) and its straight-glide stopping point.
 #[inline(always)]
 pub fn state_cost(p: &PlanProblem, x: f32, y: f32, z: f32, cx: f32, sy: f32) -> (f32, Vec2, bool) {
-    state_cost_within(p, f32::INFINITY, x, y, z, cx, sy)
+    state_cost_within(p, f32::INFINITY, true, x, y, z, cx, sy)
 }
 
 /// Farthest tile centre of the target field from the goal, plus half a tile diagonal: no
@@ -163,12 +190,105 @@ pub(crate) fn glide_stop(
     )
 }
 
-/// [`state_cost`] that skips the field look-ups for points farther than `radius` from the goal
-/// (they cannot be in the field), with the same result.
+/// Whether the end of a straight glide is clear: every tile of the ground roll from
+/// `touchdown` to `stop` is grass of the target field with no obstacle (`look(q)` gives
+/// "target grass" and the obstacle height at `q`), and no obstacle under the final glide is
+/// taller than the aircraft is high there (at `s` metres before the touchdown it is
+/// `s / ratio` high, `ratio` being ground metres per metre of height). Points are taken a
+/// tile apart, from the touchdown out to where the glide is above the tallest obstacle. The
+/// one check of the scalar and the lockstep roll-outs.
 #[inline(always)]
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn end_clear(
+    touchdown: Vec2,
+    stop: Vec2,
+    ratio: f32,
+    tallest: f32,
+    tile: f32,
+    clear: (f32, f32),
+    look: impl Fn(Vec2) -> (bool, f32),
+) -> bool {
+    let roll = stop - touchdown;
+    let len = roll.length();
+    let dir = if len > 0.0 { roll / len } else { Vec2::ZERO };
+    // `clear`: the map's clearance bounds at the touchdown (`MapGrid::clearance_at`). Inside
+    // a disc free of non-grass and obstacles the roll needs no walk; inside an obstacle-free
+    // disc as wide as the low part of the glide, the approach needs none.
+    let n_roll = if clear.0 >= len {
+        0
+    } else {
+        (len / tile) as u32
+    };
+    for j in 1..=n_roll {
+        let (grass, h) = look(touchdown + dir * (j as f32 * tile));
+        if !grass || h > 0.0 {
+            return false;
+        }
+    }
+    // The approach comes from the opposite side of the roll; a glide with no roll (zero
+    // ground speed) has no approach to check but its touchdown tile.
+    let reach = tallest * ratio;
+    if clear.1 >= reach {
+        return true;
+    }
+    let n_glide = if len > 0.0 && ratio.is_finite() {
+        (reach / tile).ceil().min(4096.0) as u32
+    } else {
+        0
+    };
+    for j in 0..=n_glide {
+        let s = j as f32 * tile;
+        let (_, h) = look(touchdown - dir * s);
+        if h > s / ratio {
+            return false;
+        }
+    }
+    true
+}
+
+/// Whether one glide step from (x0, y0, z0) to (x, y, z) passes above the obstacles: at its
+/// quarter points and its end (closer together than a tile at any airspeed below 64 m/s on
+/// 16 m tiles) the aircraft is higher than the obstacle of the tile below. A
+/// roll-out that fails it is dead: its vertices can be neither drawn nor the plan's end, so a
+/// plan never flies through a tree on its way down (the final glide's is [`end_clear`]). The
+/// one check of the scalar and the lockstep roll-outs.
+#[inline(always)]
+pub(crate) fn step_clear(
+    grid: &MapGrid,
+    x0: f32,
+    y0: f32,
+    z0: f32,
+    x: f32,
+    y: f32,
+    z: f32,
+) -> bool {
+    let top = grid.data.max_obstacle_height;
+    if z > top && z0 > top {
+        return true;
+    }
+    (1..=4).all(|j| {
+        let f = j as f32 * 0.25;
+        let q = Vec2::new(x0 + (x - x0) * f, y0 + (y - y0) * f);
+        z0 + (z - z0) * f > grid.obstacle_height_at(q)
+    })
+}
+
+/// Ground metres per metre of height of a straight glide on heading (cx, sy).
+#[inline(always)]
+pub(crate) fn glide_ratio(prm: &GlideParams, cx: f32, sy: f32) -> f32 {
+    (prm.airspeed + prm.wind.x * cx + prm.wind.y * sy) / prm.sink_rate
+}
+
+/// [`state_cost`] that skips the field look-ups for points farther than `radius` from the goal
+/// (they cannot be in the field), with the same result. Without `clear`, the end of the glide
+/// is only required to touch down and stop in the field (the search's cost; the tile walk of
+/// [`end_clear`] is left to the choice of the plan's end, [`clear_best`]).
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
 fn state_cost_within(
     p: &PlanProblem,
     radius: f32,
+    clear: bool,
     x: f32,
     y: f32,
     z: f32,
@@ -176,8 +296,21 @@ fn state_cost_within(
     sy: f32,
 ) -> (f32, Vec2, bool) {
     let (d, d_touchdown, touchdown, stop) = glide_stop(p.params, p.goal, x, y, z, cx, sy);
-    let ok = d <= radius && d_touchdown <= radius && in_field(p, stop) && in_field(p, touchdown);
-    let cost = d + if ok { 0.0 } else { OFF_FIELD_PENALTY_M };
+    let ok = d <= radius
+        && d_touchdown <= radius
+        && in_field(p, stop)
+        && in_field(p, touchdown)
+        && (!clear
+            || end_clear(
+                touchdown,
+                stop,
+                glide_ratio(p.params, cx, sy),
+                p.grid.data.max_obstacle_height,
+                p.grid.tile_m,
+                p.grid.clearance_at(touchdown),
+                |q| (in_field(p, q), p.grid.obstacle_height_at(q)),
+            ));
+    let cost = d + if ok { 0.0 } else { off_field_penalty(p.grid) };
     (cost, stop, ok)
 }
 
@@ -251,9 +384,37 @@ struct Growth<'a> {
     tree: &'a mut Vec<Vertex>,
     sums: &'a mut PrefixSums,
     best: (f32, usize),
+    /// The cheapest vertex whose glide ends clear in the field, and the cheapest outside it
+    /// (see [`consider_end`]).
+    best_clear: (f32, usize),
+    best_off: (f32, usize),
+    penalty: f32,
     rollout_steps: u64,
     c0: f32,
     inv_tau: f32,
+}
+
+/// Keeps the candidates for the plan's end as vertices are appended: a vertex that touches
+/// down and stops in the field (cost below the penalty) and is cheaper than the best clear one
+/// so far is checked with the tile walk ([`state_cost`] with [`end_clear`]); the cheapest
+/// vertex outside the field is the fallback. The one bookkeeping of the scalar and the
+/// lockstep appends (first of equal costs wins, in tree order).
+#[inline(always)]
+fn consider_end(
+    p: &PlanProblem,
+    penalty: f32,
+    v: &Vertex,
+    id: usize,
+    best_clear: &mut (f32, usize),
+    best_off: &mut (f32, usize),
+) {
+    if v.cost < penalty {
+        if v.cost < best_clear.0 && state_cost(p, v.x, v.y, v.z, v.cx, v.sy).2 {
+            *best_clear = (v.cost, id);
+        }
+    } else if v.cost < best_off.0 {
+        *best_off = (v.cost, id);
+    }
 }
 
 impl Growth<'_> {
@@ -264,7 +425,7 @@ impl Growth<'_> {
 
     /// Appends a vertex of cost `c` and weight `w`; returns its index.
     #[inline(always)]
-    fn push(&mut self, v: Vertex, w: f32) -> usize {
+    fn push(&mut self, p: &PlanProblem, v: Vertex, w: f32) -> usize {
         let id = self.tree.len();
         self.tree.push(v);
         // f32 is enough for the weight itself (cost differences of tens of τ at most); the
@@ -273,7 +434,27 @@ impl Growth<'_> {
         if v.cost < self.best.0 {
             self.best = (v.cost, id);
         }
+        consider_end(
+            p,
+            self.penalty,
+            &v,
+            id,
+            &mut self.best_clear,
+            &mut self.best_off,
+        );
         id
+    }
+
+    /// The plan's end: the cheapest clear vertex in the field, else the cheapest outside it,
+    /// else the search's best.
+    fn end(&self) -> (f32, usize) {
+        if self.best_clear.0.is_finite() {
+            self.best_clear
+        } else if self.best_off.0.is_finite() {
+            self.best_off
+        } else {
+            self.best
+        }
     }
 }
 
@@ -329,11 +510,16 @@ fn plan_in(
     sums.reset(cap);
     let s0 = p.start;
     let radius = field_radius(p);
-    let (c0, _, _) = state_cost(p, s0.pos.x, s0.pos.y, s0.pos.z, s0.dir.x, s0.dir.y);
+    let (c_root, _, ok_root) = state_cost(p, s0.pos.x, s0.pos.y, s0.pos.z, s0.dir.x, s0.dir.y);
+    let penalty = off_field_penalty(p.grid);
+    let c0 = explore_cost(c_root, ok_root, penalty);
     let mut g = Growth {
         tree,
         sums,
-        best: (c0, 0),
+        best: (c_root, 0),
+        best_clear: (f32::INFINITY, 0),
+        best_off: (f32::INFINITY, 0),
+        penalty,
         rollout_steps: 0,
         c0,
         inv_tau: 1.0 / cfg.tau_m,
@@ -345,10 +531,10 @@ fn plan_in(
         cx: s0.dir.x,
         sy: s0.dir.y,
         bank: s0.bank,
-        cost: c0,
+        cost: c_root,
         parent: u32::MAX,
     };
-    g.push(root, g.weight(c0));
+    g.push(p, root, g.weight(c0));
     let horizon = cfg.horizon as usize;
     let kernel = if lanes {
         Kernel::new(p, target, cfg.sigma_rad, horizon, radius, c0, g.inv_tau)
@@ -387,7 +573,7 @@ fn plan_in(
                     e += 1;
                 }
                 if e > k {
-                    roll_batch(kern, &draws[k..e], batch, lens, &mut g, rng);
+                    roll_batch(p, kern, &draws[k..e], batch, lens, &mut g, rng);
                 }
             }
             if e < draws.len() {
@@ -397,8 +583,9 @@ fn plan_in(
             k = e;
         }
     }
-    // Backtrack.
-    let (tree, best) = (&*g.tree, g.best);
+    // The end: the cheapest vertex whose glide ends clear, then backtrack.
+    let best = g.end();
+    let tree = &*g.tree;
     let mut path = Vec::new();
     let mut i = best.1;
     while i != u32::MAX as usize {
@@ -448,6 +635,7 @@ fn roll_one(
     #[cfg(test)]
     tests::ROUTED.with(|r| r.set((r.get().0, r.get().1 + 1)));
     let (extent, z_max, limit, dt) = (p.grid.extent, p.z_max, p.params.bank_limit, p.dt);
+    let penalty = off_field_penalty(p.grid);
     let Vertex {
         mut x,
         mut y,
@@ -457,15 +645,18 @@ fn roll_one(
         bank: mut ph,
         ..
     } = start;
+    let mut alive = true;
     for _ in 0..cfg.horizon {
         let n: f32 = StandardNormal.sample(rng);
         ph = clamp_bank(ph + cfg.sigma_rad * n, limit);
+        let (x0, y0, z0) = (x, y, z);
         (x, y, z, cx, sy) = fly(x, y, z, cx, sy, ph, p.params, dt);
         g.rollout_steps += 1;
         if !(x > 0.0 && x < extent && y > 0.0 && y < extent && z > 0.0 && z < z_max) {
             break;
         }
-        let (c, _, _) = state_cost_within(p, radius, x, y, z, cx, sy);
+        let (c, _, ok) = state_cost_within(p, radius, false, x, y, z, cx, sy);
+        alive = alive && step_clear(p.grid, x0, y0, z0, x, y, z);
         let vertex = Vertex {
             x,
             y,
@@ -473,10 +664,15 @@ fn roll_one(
             cx,
             sy,
             bank: ph,
-            cost: c,
+            cost: if alive { c } else { f32::INFINITY },
             parent: v as u32,
         };
-        v = g.push(vertex, g.weight(c));
+        let w = if alive {
+            g.weight(explore_cost(c, ok, penalty))
+        } else {
+            0.0
+        };
+        v = g.push(p, vertex, w);
     }
 }
 
@@ -488,6 +684,7 @@ const AHEAD: usize = 512;
 /// sample order.
 #[inline(always)]
 fn roll_batch(
+    p: &PlanProblem,
     kern: &Kernel,
     draws: &[(usize, Vertex)],
     batch: &mut Batch,
@@ -536,6 +733,7 @@ fn roll_batch(
     let tree_ptr = g.tree.as_ptr();
     let spare = &mut g.tree.spare_capacity_mut()[..total];
     let mut best = g.best;
+    let (mut best_clear, mut best_off, penalty) = (g.best_clear, g.best_off, g.penalty);
     let mut j = 0;
     for (k, (&(v0, _), &(_, kept))) in draws.iter().zip(lens.iter()).enumerate() {
         let lane = batch.lane_of[k];
@@ -553,7 +751,7 @@ fn roll_batch(
                     g.sums.prefetch_write(next);
                 }
             }
-            spare[j].write(Vertex {
+            let v = Vertex {
                 x: o[0][r],
                 y: o[1][r],
                 z: o[2][r],
@@ -562,13 +760,16 @@ fn roll_batch(
                 bank: o[5][r],
                 cost,
                 parent: if t == 0 { v0 } else { base + j - 1 } as u32,
-            });
+            };
+            consider_end(p, penalty, &v, base + j, &mut best_clear, &mut best_off);
+            spare[j].write(v);
             j += 1;
         }
     }
     // SAFETY: the loop above initialised exactly the first `total` spare slots.
     unsafe { g.tree.set_len(base + total) };
     g.best = best;
+    (g.best_clear, g.best_off) = (best_clear, best_off);
     for (&(_, kept), &lane) in lens.iter().zip(&batch.lane_of) {
         g.sums
             .extend((0..kept).map(|t| o[7][t * lanes + lane] as f64));
@@ -642,9 +843,9 @@ mod tests {
             (
                 0u32,
                 1000.0f32,
-                147745usize,
-                148186u64,
-                0x439e209bu32,
+                147017usize,
+                147571u64,
+                0x43a773cbu32,
                 256usize,
                 [0xbe35e205u32, 0xbe57662c, 0x3e8c436c, 0x3e8e9b92],
             ),
@@ -653,7 +854,7 @@ mod tests {
                 40.0,
                 147949,
                 148375,
-                0x44a17806,
+                0x45defe02,
                 188,
                 [0x3db4944c, 0x3e62ef63, 0x3e8058dd, 0xbd0ce468],
             ),

@@ -25,9 +25,12 @@
 //!   sample order afterwards, as the one-at-a-time loop would have appended them.
 //!
 //! The cost's field look-ups read a per-plan mask of the target field's tiles, a gather in
-//! the lanes where the scalar cost branches.
+//! the lanes where the scalar cost branches. The obstacle check of a step
+//! ([`step_clear`]) runs after each step's lanes, as a scalar pass.
 
-use super::planner::{OFF_FIELD_PENALTY_M, PlanProblem, fast_exp, glide_stop};
+use super::planner::{
+    PlanProblem, explore_cost, fast_exp, glide_stop, off_field_penalty, step_clear,
+};
 use super::tree::Vertex;
 use crate::aircraft::dynamics::{clamp_bank, fly_small};
 use crate::prelude::*;
@@ -40,6 +43,10 @@ pub(crate) const LANES: usize = 16;
 pub(crate) struct Kernel<'a> {
     /// Per map tile: 1 where the tile is grass of the target field.
     pub target: &'a [u32],
+    /// The map, for the obstacles under a glide's end.
+    pub grid: &'a MapGrid,
+    /// What a glide that does not end clear in the field adds to the cost.
+    pub penalty: f32,
     /// Tiles per side, and the last tile index as a float.
     pub size: u32,
     pub last: f32,
@@ -67,7 +74,7 @@ impl<'a> Kernel<'a> {
     /// `target` is filled with the target-field mask of the map.
     #[allow(clippy::too_many_arguments)]
     pub fn new(
-        p: &PlanProblem,
+        p: &PlanProblem<'a>,
         target: &'a mut Vec<u32>,
         sigma: f32,
         horizon: usize,
@@ -104,6 +111,8 @@ impl<'a> Kernel<'a> {
         }
         Some(Kernel {
             target,
+            grid: g,
+            penalty: off_field_penalty(g),
             size: g.size,
             last: (g.size - 1) as f32,
             inv_tile: g.inv_tile,
@@ -278,23 +287,39 @@ impl Batch {
                 load(&self.start[4]),
                 load(&self.start[5]),
             );
+            let mut alive = [true; L];
             for t in 0..steps {
                 let row = t * lanes + c;
                 let n: &[f32; L] = self.noise[row..row + L].try_into().expect("a full chunk");
                 let mut cost = [0f32; L];
                 let mut weight = [0f32; L];
+                let mut ok = [false; L];
+                let (x0, y0, z0) = (x, y, z);
                 for l in 0..L {
                     ph[l] = clamp_bank(ph[l] + k.sigma * n[l], k.limit);
                     (x[l], y[l], z[l], cx[l], sy[l]) =
                         fly_small(x[l], y[l], z[l], cx[l], sy[l], ph[l], &k.prm, k.dt);
                     let (d, d_touchdown, touchdown, stop) =
                         glide_stop(&k.prm, k.goal, x[l], y[l], z[l], cx[l], sy[l]);
-                    let ok = (d <= k.radius)
+                    ok[l] = (d <= k.radius)
                         & (d_touchdown <= k.radius)
                         & k.in_target(stop)
                         & k.in_target(touchdown);
-                    cost[l] = d + if ok { 0.0 } else { OFF_FIELD_PENALTY_M };
-                    weight[l] = fast_exp((k.c0 - cost[l]) * k.inv_tau);
+                    cost[l] = d;
+                }
+                // The obstacles under the step itself (see `step_clear`).
+                for l in 0..L {
+                    alive[l] =
+                        alive[l] && step_clear(k.grid, x0[l], y0[l], z0[l], x[l], y[l], z[l]);
+                }
+                for l in 0..L {
+                    cost[l] += if ok[l] { 0.0 } else { k.penalty };
+                    weight[l] =
+                        fast_exp((k.c0 - explore_cost(cost[l], ok[l], k.penalty)) * k.inv_tau);
+                    if !alive[l] {
+                        cost[l] = f32::INFINITY;
+                        weight[l] = 0.0;
+                    }
                 }
                 for (o, v) in self.out.iter_mut().zip([x, y, z, cx, sy, ph, cost, weight]) {
                     o[row..row + L].copy_from_slice(&v);
@@ -375,7 +400,7 @@ mod tests {
         // Some of the states' glides end in the field, so the look-ups were exercised.
         let in_field = (0..37)
             .flat_map(|lane| (0..a.steps[lane]).map(move |t| t * a.lanes + lane))
-            .filter(|&r| a.out[6][r] < OFF_FIELD_PENALTY_M)
+            .filter(|&r| a.out[6][r] < off_field_penalty(&sp.grid))
             .count();
         assert!(in_field > 0);
     }

@@ -315,6 +315,75 @@ pub struct MapGrid {
     /// `data.kinds` widened to u32: the batch kernel's look-up table (a gather needs 32-bit
     /// elements to vectorise).
     pub kinds_wide: Vec<u32>,
+    /// Distance fields, made on first use (the planner's; see [`MapGrid::clearance`]).
+    clearance: std::sync::OnceLock<Clearance>,
+}
+
+/// Per tile, lower bounds of the distance (m) from any point of the tile to the nearest
+/// tile that is not obstacle-free grass (`ground_m`) and to the nearest obstacle
+/// (`obstacle_m`): a disc of that radius around a point holds none. Chamfer distances
+/// between tile centres (1 and √2 tiles a step), divided by their largest overestimate
+/// (1 / cos 22.5°) and less a tile's diagonal, so they never exceed the true distance.
+#[derive(Clone, Debug)]
+pub struct Clearance {
+    /// To the nearest tile that is not grass or holds an obstacle.
+    pub ground_m: Vec<f32>,
+    /// To the nearest tile with an obstacle.
+    pub obstacle_m: Vec<f32>,
+}
+
+/// Chamfer distance transform (tile units times `tile`) of the `blocked` tiles, as
+/// [`Clearance`] bounds.
+fn clearance_field(size: usize, tile: f32, blocked: impl Fn(usize) -> bool) -> Vec<f32> {
+    let n = size * size;
+    let mut d: Vec<f32> = (0..n)
+        .map(|c| if blocked(c) { 0.0 } else { f32::INFINITY })
+        .collect();
+    let (a, b) = (tile, tile * std::f32::consts::SQRT_2);
+    for y in 0..size {
+        for x in 0..size {
+            let i = y * size + x;
+            let mut v = d[i];
+            if x > 0 {
+                v = v.min(d[i - 1] + a);
+            }
+            if y > 0 {
+                v = v.min(d[i - size] + a);
+                if x > 0 {
+                    v = v.min(d[i - size - 1] + b);
+                }
+                if x + 1 < size {
+                    v = v.min(d[i - size + 1] + b);
+                }
+            }
+            d[i] = v;
+        }
+    }
+    for y in (0..size).rev() {
+        for x in (0..size).rev() {
+            let i = y * size + x;
+            let mut v = d[i];
+            if x + 1 < size {
+                v = v.min(d[i + 1] + a);
+            }
+            if y + 1 < size {
+                v = v.min(d[i + size] + a);
+                if x + 1 < size {
+                    v = v.min(d[i + size + 1] + b);
+                }
+                if x > 0 {
+                    v = v.min(d[i + size - 1] + b);
+                }
+            }
+            d[i] = v;
+        }
+    }
+    let over = 1.0 / (std::f32::consts::PI / 8.0).cos();
+    let diag = tile * std::f32::consts::SQRT_2;
+    for v in &mut d {
+        *v = (*v / over - diag).max(0.0);
+    }
+    d
 }
 
 impl MapGrid {
@@ -322,6 +391,7 @@ impl MapGrid {
     pub fn new(name: &str, seed: u64, params: &TerrainParams, data: MapData) -> Self {
         MapGrid {
             kinds_wide: data.kinds.iter().map(|&k| k as u32).collect(),
+            clearance: std::sync::OnceLock::new(),
             data,
             size: params.size,
             tile_m: params.tile_m,
@@ -339,6 +409,47 @@ impl MapGrid {
         let ix = ((x * self.inv_tile) as i32).clamp(0, last);
         let iy = ((y * self.inv_tile) as i32).clamp(0, last);
         (iy * self.size as i32 + ix) as usize
+    }
+
+    /// The map's [`Clearance`] fields, computed on first use (O(tiles), 8 bytes a tile).
+    pub fn clearance(&self) -> &Clearance {
+        self.clearance.get_or_init(|| {
+            let size = self.size as usize;
+            let d = &self.data;
+            let obstacle = |c: usize| d.cell_obstacle[c] != u32::MAX;
+            Clearance {
+                ground_m: clearance_field(size, self.tile_m, |c| {
+                    obstacle(c) || d.kinds[c] != TerrainKind::Grass as u8
+                }),
+                obstacle_m: clearance_field(size, self.tile_m, obstacle),
+            }
+        })
+    }
+
+    /// The [`Clearance`] bounds (ground, obstacle) at a point; 0 off the map.
+    #[inline(always)]
+    pub fn clearance_at(&self, q: glam::Vec2) -> (f32, f32) {
+        if !self.contains(q.x, q.y) {
+            return (0.0, 0.0);
+        }
+        let c = self.cell_clamped(q.x, q.y);
+        let cl = self.clearance();
+        (cl.ground_m[c], cl.obstacle_m[c])
+    }
+
+    /// Height of the obstacle in the tile under a point, m; 0 where there is none or off the
+    /// map.
+    #[inline(always)]
+    pub fn obstacle_height_at(&self, q: glam::Vec2) -> f32 {
+        if !self.contains(q.x, q.y) {
+            return 0.0;
+        }
+        let i = self.data.cell_obstacle[self.cell_clamped(q.x, q.y)];
+        if i == u32::MAX {
+            0.0
+        } else {
+            self.data.obstacles[i as usize].height
+        }
     }
 
     /// Tile index under a point, or `None` outside the map.

@@ -168,6 +168,28 @@ impl VecEnv {
                 "shaping scale {scale_m} m: must be positive"
             )));
         }
+        // Refused before allocating when the environments would not fit in memory: the
+        // group's map and `num_envs` of its aircraft, as a run of them would be estimated.
+        {
+            let mut probe = s.clone();
+            probe.maps = vec![s.maps[mi].clone()];
+            probe.evaluation = None;
+            let mut one_group = g.clone();
+            one_group.count = num_envs as u32;
+            one_group.map = Some(s.maps[mi].name.clone());
+            probe.groups = vec![one_group];
+            let need = crate::scenario::memory::estimate(&probe).bytes;
+            if let Some(budget) = crate::scenario::memory::budget()
+                && need > budget
+            {
+                return Err(EnvError::Invalid(format!(
+                    "num_envs = {num_envs}: the environments need about {:.1} GB of memory, more \
+                     than the {:.1} GB this process can use; use fewer environments",
+                    need as f64 / 1e9,
+                    budget as f64 / 1e9
+                )));
+            }
+        }
         // The world holds only this group's map and no aircraft: the environments spawn their
         // own.
         let mut one = s.clone();
