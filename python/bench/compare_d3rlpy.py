@@ -138,13 +138,7 @@ def mdp_dataset(data_dir: str):
 
 
 def train_d3rlpy(name: str, mdp, steps: int, out: str, seed: int):
-    import logging
-
     import d3rlpy
-    import structlog
-
-    # d3rlpy logs every epoch at info level; keep the comparison's output readable.
-    structlog.configure(wrapper_class=structlog.make_filtering_bound_logger(logging.WARNING))
 
     d3rlpy.seed(seed)
     scalers = dict(
@@ -175,7 +169,14 @@ def main():
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--skip-iql", action="store_true")
     args = ap.parse_args()
+    import logging
+
+    import structlog
     import torch
+
+    # d3rlpy logs every step of its set-up and every epoch at info level; keep the
+    # comparison's output readable.
+    structlog.configure(wrapper_class=structlog.make_filtering_bound_logger(logging.WARNING))
 
     torch.set_num_threads(2)
     ds_dir = os.path.join(os.path.abspath(args.datasets), "deadstick", f"{args.name}-v0")
