@@ -235,8 +235,10 @@ pub struct ModelMeta {
 
 /// Rows per inference block: every matrix product of [`Net`]'s inference has exactly this
 /// many rows (the last block of a batch is padded with zero rows), so a row's output does not
-/// depend on the batch it is in (see [`Net`]).
-pub const BLOCK: usize = 64;
+/// depend on the batch it is in (see [`Net`]). 50 divides MBOP's default N = 100, so one
+/// aircraft's decision pads nothing (64 padded it to 128 rows: 0.79× the numpy peer at B = 1
+/// against 1.23× with 50).
+pub const BLOCK: usize = 50;
 
 /// A trained ensemble with its normalisation, ready for batched inference.
 ///
