@@ -12,6 +12,11 @@ use glam::Vec2;
 /// Observation size.
 pub const OBS_DIM: usize = 9;
 
+/// Version of this observation (v1: [`OBS_LAYOUT`]). Datasets and model files record the
+/// version they were made with, and a model of another version is refused at load, so a
+/// policy never reads features it was not trained on.
+pub const OBS_VERSION: u32 = 1;
+
 /// Names of the observation entries, in order.
 pub const OBS_LAYOUT: [&str; OBS_DIM] = [
     "x_m",

@@ -120,6 +120,19 @@ fn corrupt_truncated_and_mismatched_model_files_are_clear_errors() {
         e.to_string().contains("value.safetensors") && e.to_string().contains("norm.out_mean"),
         "{e}"
     );
+    // A model of another observation version is refused at load, naming its file.
+    let o = dir.join("obs_version");
+    copy_models(&o);
+    let meta = o.join("policy.json");
+    let mut v: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&meta).expect("read")).expect("json");
+    v["observation_version"] = serde_json::json!(2);
+    std::fs::write(&meta, v.to_string()).expect("write");
+    let e = ModelSet::load(&o).expect_err("another observation version");
+    assert!(
+        e.to_string().contains("policy.json") && e.to_string().contains("observation version 2"),
+        "{e}"
+    );
     // A scenario naming a broken folder is refused before flying, naming the field.
     let text = format!(
         r#"Scenario(name: "x", groups: [GroupSpec(name: "bc", count: 1, controller: Bc(BcConfig(model: "{}")))])"#,
@@ -336,4 +349,20 @@ fn training_writes_models_and_curves_and_resumes_where_it_stopped() {
     cfg.lr = 0.5;
     let e = deadstick::learn::train(&cfg, &dir, &mut |_| true).expect_err("other config");
     assert!(e.to_string().contains("another configuration"), "{e}");
+    // A dataset of another observation version is refused, naming its metadata file.
+    let md = dir.join("ds/deadstick/tiny-v0/data/metadata.json");
+    let mut v: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&md).expect("read")).expect("json");
+    assert_eq!(v["observation_version"], 1, "datasets record their version");
+    v["observation_version"] = serde_json::json!(2);
+    std::fs::write(&md, v.to_string()).expect("write");
+    let fresh = TrainConfig {
+        out: "fresh".into(),
+        ..straight
+    };
+    let e = deadstick::learn::train(&fresh, &dir, &mut |_| true).expect_err("other version");
+    assert!(
+        e.to_string().contains("metadata.json") && e.to_string().contains("observation version 2"),
+        "{e}"
+    );
 }

@@ -409,6 +409,7 @@ pub fn write_metadata(
         "minari_version": "0.5.4",
         "author": "deadstick",
         "observation_layout": OBS_LAYOUT,
+        "observation_version": crate::observation::OBS_VERSION,
         "env_spec": env.env_spec_json(),
     });
     let p = data.join("metadata.json");

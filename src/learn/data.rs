@@ -29,6 +29,8 @@ pub struct Split {
     pub action_scale: f32,
     /// Dataset id and folder.
     pub dataset: String,
+    /// Observation version of the dataset's observations.
+    pub observation_version: u32,
     /// Episodes (train, validation).
     pub episodes: (usize, usize),
 }
@@ -86,6 +88,17 @@ pub fn load_split(data: &Path, cfg: &TrainConfig) -> Result<Split, LearnError> {
     let n = meta["total_episodes"]
         .as_u64()
         .ok_or_else(|| super::model_err(&meta_path, "no total_episodes"))?;
+    // Datasets written before the version was recorded hold observation v1.
+    let observation_version = meta["observation_version"].as_u64().unwrap_or(1) as u32;
+    if observation_version != crate::observation::OBS_VERSION {
+        return Err(super::model_err(
+            &meta_path,
+            format!(
+                "holds observation version {observation_version}; this engine trains on version {}",
+                crate::observation::OBS_VERSION
+            ),
+        ));
+    }
     let act: serde_json::Value = meta["action_space"]
         .as_str()
         .and_then(|s| serde_json::from_str(s).ok())
@@ -127,6 +140,7 @@ pub fn load_split(data: &Path, cfg: &TrainConfig) -> Result<Split, LearnError> {
         data.display()
     );
     Ok(Split {
+        observation_version,
         train,
         val,
         action_scale,

@@ -211,6 +211,10 @@ impl Default for NetConfig {
 pub struct ModelMeta {
     /// Format version (1).
     pub format: u32,
+    /// Observation version the model reads ([`crate::observation::OBS_VERSION`]; files
+    /// written before it was recorded read version 1).
+    #[serde(default = "obs_v1")]
+    pub observation_version: u32,
     /// Kind.
     pub kind: ModelKind,
     /// Sizes.
@@ -334,6 +338,10 @@ fn augment(w: &[f32], b: &[f32], i: usize, o: usize, carry_one: bool) -> Vec<f32
         m[i * cols + o] = 1.0;
     }
     m
+}
+
+fn obs_v1() -> u32 {
+    1
 }
 
 /// The tensor names of member `m`, layer `l`.
@@ -474,6 +482,18 @@ impl Net {
             return Err(model_err(
                 &meta_path,
                 format!("holds a {:?} model, expected {:?}", meta.kind, kind),
+            ));
+        }
+        if meta.observation_version != crate::observation::OBS_VERSION {
+            return Err(model_err(
+                &meta_path,
+                format!(
+                    "reads observation version {}, and this engine's controllers give version {}; \
+                     train a model on a dataset of version {}",
+                    meta.observation_version,
+                    crate::observation::OBS_VERSION,
+                    crate::observation::OBS_VERSION
+                ),
             ));
         }
         if meta.format != 1 {

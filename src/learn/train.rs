@@ -422,6 +422,7 @@ fn train_one(
                 state.since_best = 0;
                 let meta = ModelMeta {
                     format: 1,
+                    observation_version: split.observation_version,
                     kind,
                     net: net_cfg.clone(),
                     input: input.clone(),
@@ -593,6 +594,7 @@ pub fn random_net(kind: ModelKind, net: &NetConfig, seed: u64) -> Result<super::
     let (i, o) = (kind.in_dim(), kind.out_dim());
     let meta = ModelMeta {
         format: 1,
+        observation_version: crate::observation::OBS_VERSION,
         kind,
         net: net.clone(),
         input: Normaliser {
