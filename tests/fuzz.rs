@@ -268,11 +268,15 @@ fn model_folders_never_panic_and_errors_name_the_file() {
                 Ok(m) => {
                     let rows = vec![0.5f32; 3 * m.policy.in_dim()];
                     let _ = m.policy.predict_rows(&rows);
-                    if let Ok((d, v)) = m.mbop() {
-                        let _ = d.predict_rows(&vec![0.5f32; 2 * d.in_dim()]);
-                        let _ = v.predict_rows(&vec![0.5f32; 2 * v.in_dim()]);
+                    match m.mbop() {
+                        Ok((d, v)) => {
+                            let _ = d.predict_rows(&vec![0.5f32; 2 * d.in_dim()]);
+                            let _ = v.predict_rows(&vec![0.5f32; 2 * v.in_dim()]);
+                            Ok(())
+                        }
+                        // Every file is written, so a loaded folder has all three models.
+                        Err(e) => Err(format!("loaded, but without MBOP's models: {e}")),
                     }
-                    Ok(())
                 }
                 Err(e) => {
                     let m = e.to_string();

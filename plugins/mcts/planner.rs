@@ -635,7 +635,7 @@ fn roll_one(
     #[cfg(test)]
     tests::ROUTED.with(|r| r.set((r.get().0, r.get().1 + 1)));
     let (extent, z_max, limit, dt) = (p.grid.extent, p.z_max, p.params.bank_limit, p.dt);
-    let penalty = off_field_penalty(p.grid);
+    let penalty = g.penalty;
     let Vertex {
         mut x,
         mut y,

@@ -523,6 +523,19 @@ impl Net {
         self.meta.kind.out_dim()
     }
 
+    /// How many rows of `width` floats `x` holds, or an error saying what a row is.
+    fn rows_of(&self, x: &[f32], width: usize, extra: &str) -> Result<usize, LearnError> {
+        if x.len().is_multiple_of(width) {
+            Ok(x.len() / width)
+        } else {
+            Err(LearnError::Input(format!(
+                "{} inputs are not rows of {width} (a {:?} model's inputs{extra})",
+                x.len(),
+                self.meta.kind
+            )))
+        }
+    }
+
     /// Outputs (`m` × out_dim) of `m` ≤ [`BLOCK`] input rows that end with a constant one
     /// (`m` × (in_dim + 1)), added to `out`, which must hold zeros.
     fn block_into(&self, x1: &[f32], m: usize, out: &mut [f32], s: &mut Scratch) {
@@ -555,14 +568,7 @@ impl Net {
     ) -> Result<(), LearnError> {
         let d = self.in_dim() + 1;
         let o = self.out_dim();
-        if !x1.len().is_multiple_of(d) {
-            return Err(LearnError::Input(format!(
-                "{} inputs are not rows of {d} (a {:?} model's inputs and a one)",
-                x1.len(),
-                self.meta.kind
-            )));
-        }
-        let n = x1.len() / d;
+        let n = self.rows_of(x1, d, " and a one")?;
         out.clear();
         out.resize(n * o, 0.0);
         for (xb, ob) in x1.chunks(BLOCK * d).zip(out.chunks_mut(BLOCK * o)) {
@@ -576,15 +582,8 @@ impl Net {
     pub fn predict_rows(&self, rows: &[f32]) -> Result<Vec<f32>, LearnError> {
         use rayon::prelude::*;
         let di = self.in_dim();
-        if !rows.len().is_multiple_of(di) {
-            return Err(LearnError::Input(format!(
-                "{} inputs are not rows of {di} (a {:?} model's inputs)",
-                rows.len(),
-                self.meta.kind
-            )));
-        }
+        let n = self.rows_of(rows, di, "")?;
         let (d, o) = (di + 1, self.out_dim());
-        let n = rows.len() / di;
         let mut out = vec![0f32; n * o];
         out.par_chunks_mut(BLOCK * o)
             .zip(rows.par_chunks(BLOCK * di))

@@ -199,16 +199,9 @@ fn save_tensors(
             all.insert(name.into(), Tensor::from_slice(v, v.len(), &dev)?);
         }
     }
-    let name = path
-        .file_name()
-        .map(|n| n.to_string_lossy().into_owned())
-        .unwrap_or_default();
-    let tmp = path.with_file_name(format!(".{name}.tmp{}", std::process::id()));
-    candle_core::safetensors::save(&all, &tmp).map_err(|e| super::model_err(&tmp, e))?;
-    std::fs::rename(&tmp, path).map_err(|source| LearnError::Io {
-        path: path.to_path_buf(),
-        source,
-    })
+    let bytes =
+        safetensors::tensor::serialize(&all, None).map_err(|e| super::model_err(path, e))?;
+    write_bytes(path, &bytes)
 }
 
 fn write_json(path: &Path, v: &impl Serialize) -> Result<(), LearnError> {
@@ -489,23 +482,15 @@ fn save_checkpoint(
     state: &TrainState,
     path: &Path,
 ) -> Result<(), LearnError> {
-    let name = path
-        .file_name()
-        .map(|n| n.to_string_lossy().into_owned())
-        .unwrap_or_default();
-    let tmp = path.with_file_name(format!(".{name}.tmp{}", std::process::id()));
     let meta = HashMap::from([(
         STATE_KEY.to_string(),
         serde_json::to_string(state).expect("serialisable"),
     )]);
     let mut sorted: Vec<(&String, &Tensor)> = tensors.iter().collect();
     sorted.sort_by(|a, b| a.0.cmp(b.0));
-    safetensors::tensor::serialize_to_file(sorted, Some(meta), &tmp)
-        .map_err(|e| super::model_err(&tmp, e))?;
-    std::fs::rename(&tmp, path).map_err(|source| LearnError::Io {
-        path: path.to_path_buf(),
-        source,
-    })
+    let bytes = safetensors::tensor::serialize(sorted, Some(meta))
+        .map_err(|e| super::model_err(path, e))?;
+    write_bytes(path, &bytes)
 }
 
 /// Reads a checkpoint written by [`save_checkpoint`].
@@ -574,12 +559,12 @@ pub fn write_loss_outputs(out: &Path, cfg: &TrainConfig) -> Result<(), LearnErro
         }
         series.push((kind.stem().to_string(), st.history));
     }
-    write_json_bytes(&out.join("losses.csv"), csv.as_bytes())?;
+    write_bytes(&out.join("losses.csv"), csv.as_bytes())?;
     let png = crate::plot::loss_curves(&series).map_err(LearnError::Input)?;
-    write_json_bytes(&out.join("losses.png"), &png)
+    write_bytes(&out.join("losses.png"), &png)
 }
 
-fn write_json_bytes(path: &Path, bytes: &[u8]) -> Result<(), LearnError> {
+fn write_bytes(path: &Path, bytes: &[u8]) -> Result<(), LearnError> {
     crate::fsutil::write_atomic(path, bytes).map_err(|source| LearnError::Io {
         path: path.to_path_buf(),
         source,
