@@ -46,11 +46,12 @@ fn main() {
     let quick = std::env::var_os("DEADSTICK_BENCH_QUICK").is_some();
     let net = NetConfig::default();
     // Training.
-    let t = TrainNet::new(ModelKind::Dynamics, &net).expect("net");
+    let v1 = deadstick::observation::ObsVersion::V1;
+    let t = TrainNet::new(ModelKind::Dynamics, &net, v1).expect("net");
     let mut opt = candle_nn::AdamW::new(t.vars.all_vars(), Default::default()).expect("adamw");
     let dev = Device::Cpu;
-    let x = Tensor::randn(0f32, 1.0, (512, ModelKind::Dynamics.in_dim()), &dev).expect("x");
-    let y = Tensor::randn(0f32, 1.0, (512, ModelKind::Dynamics.out_dim()), &dev).expect("y");
+    let x = Tensor::randn(0f32, 1.0, (512, ModelKind::Dynamics.in_dim(v1)), &dev).expect("x");
+    let y = Tensor::randn(0f32, 1.0, (512, ModelKind::Dynamics.out_dim(v1)), &dev).expect("y");
     let steps = if quick { 20 } else { 100 };
     let per_step = time(5, || {
         for _ in 0..steps {

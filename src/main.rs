@@ -570,25 +570,51 @@ fn dataset_info(dir: &std::path::Path, png_out: Option<PathBuf>) -> anyhow::Resu
         100.0 * job.kept as f64 / job.tried.max(1) as f64,
         job.planned_in_field
     );
-    let map_name = eps.first().map(|e| e.map.0.clone());
-    let m = s
-        .maps
-        .iter()
-        .find(|m| Some(&m.name) == map_name.as_ref())
-        .unwrap_or(&s.maps[0]);
-    let grid = MapGrid::new(&m.name, m.seed, &m.terrain, generate(&m.terrain, m.seed));
-    let goal = eps.first().map(|e| glam::Vec2::new(e.goal[0], e.goal[1]));
+    let ok = eps.iter().filter(|e| e.success).count();
+    let pert = eps.iter().filter(|e| e.perturbed).count();
+    let maps: std::collections::BTreeSet<u64> = eps.iter().map(|e| e.map.1).collect();
+    println!(
+        "outcomes    {ok} successes, {} failures; {pert} perturbed replays; {} maps",
+        eps.len() - ok,
+        maps.len()
+    );
+    for (reason, count) in &job.failed {
+        println!("  failed    {count} {reason}");
+    }
+    // The first episode's map, with every episode flown on it.
+    let Some(first) = eps.first() else {
+        println!("no episodes to draw");
+        return Ok(());
+    };
+    let grid = match (&s.dataset, s.maps.iter().find(|m| m.name == first.map.0)) {
+        (_, Some(m)) => MapGrid::new(&m.name, m.seed, &m.terrain, generate(&m.terrain, m.seed)),
+        (Some(w), None) => {
+            let k = first.map.1.saturating_sub(w.first_seed) as u32;
+            w.make_map(&s.maps[0].terrain, k).grid
+        }
+        (None, None) => {
+            let m = &s.maps[0];
+            MapGrid::new(&m.name, m.seed, &m.terrain, generate(&m.terrain, m.seed))
+        }
+    };
+    let goal = Some(glam::Vec2::new(first.goal[0], first.goal[1]));
     let scale = 4u32;
     let mut img = png::render_map(&grid, scale, goal);
     png::draw_paths(
         &mut img,
         &grid,
         scale,
-        eps.iter().map(|ep| {
-            ep.observations
-                .iter()
-                .map(|o| glam::Vec2::new(o[0], o[1]))
-                .collect()
+        eps.iter().filter(|e| e.map == first.map).map(|ep| {
+            if ep.states.is_empty() {
+                (0..ep.obs_rows())
+                    .map(|t| glam::Vec2::new(ep.obs(t)[0], ep.obs(t)[1]))
+                    .collect()
+            } else {
+                ep.states
+                    .iter()
+                    .map(|q| glam::Vec2::new(q[0], q[1]))
+                    .collect()
+            }
         }),
     );
     let out = png_out.unwrap_or_else(|| top.join("trajectories.png"));

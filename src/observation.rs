@@ -5,6 +5,11 @@
 //! An observation is [`OBS_DIM`] float32 values ([`OBS_LAYOUT`]): the state (x, y, z, θ), the
 //! goal-relative dx, dy, sin θ, cos θ and the previous applied bank. [`ObsBounds`] gives
 //! finite bounds for a map.
+//!
+//! [`v2`] is the egocentric, terrain-aware observation of the general models; [`ObsVersion`]
+//! names the two, and every dataset and model file records the version it holds.
+
+pub mod v2;
 
 use crate::aircraft::dynamics::GliderState;
 use glam::Vec2;
@@ -12,10 +17,77 @@ use glam::Vec2;
 /// Observation size.
 pub const OBS_DIM: usize = 9;
 
-/// Version of this observation (v1: [`OBS_LAYOUT`]). Datasets and model files record the
-/// version they were made with, and a model of another version is refused at load, so a
-/// policy never reads features it was not trained on.
+/// Version number of the v1 observation ([`OBS_LAYOUT`]). Datasets and model files record
+/// the version they were made with ([`ObsVersion`]).
 pub const OBS_VERSION: u32 = 1;
+
+/// An observation version. A dataset holds one; a model reads one; the controllers build the
+/// one their model reads, and a model whose version this engine does not know is refused at
+/// load, naming the file.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Default)]
+pub enum ObsVersion {
+    /// The paper's (PAPER §3): absolute x, y, z, θ, goal offsets, previous bank.
+    #[default]
+    V1,
+    /// Egocentric, goal-relative and terrain-aware ([`v2`]).
+    V2,
+}
+
+impl ObsVersion {
+    /// Every version, oldest first.
+    pub const ALL: [ObsVersion; 2] = [ObsVersion::V1, ObsVersion::V2];
+
+    /// The version numbered `n` in files.
+    pub fn from_number(n: u32) -> Option<Self> {
+        match n {
+            1 => Some(ObsVersion::V1),
+            2 => Some(ObsVersion::V2),
+            _ => None,
+        }
+    }
+
+    /// Its number in files.
+    pub fn number(self) -> u32 {
+        match self {
+            ObsVersion::V1 => 1,
+            ObsVersion::V2 => 2,
+        }
+    }
+
+    /// Observation size.
+    pub fn dim(self) -> usize {
+        match self {
+            ObsVersion::V1 => OBS_DIM,
+            ObsVersion::V2 => v2::DIM,
+        }
+    }
+
+    /// Size of the dynamics model's state change: the whole observation in v1 (PAPER §6);
+    /// in v2 the kinematic change in the aircraft's frame (forward, left, up, turn), from
+    /// which the next observation is rebuilt.
+    pub fn delta_dim(self) -> usize {
+        match self {
+            ObsVersion::V1 => OBS_DIM,
+            ObsVersion::V2 => 4,
+        }
+    }
+
+    /// Index of the previous applied bank.
+    pub fn prev_bank_index(self) -> usize {
+        match self {
+            ObsVersion::V1 => OBS_DIM - 1,
+            ObsVersion::V2 => 7,
+        }
+    }
+
+    /// Entry names, in order.
+    pub fn layout(self) -> Vec<String> {
+        match self {
+            ObsVersion::V1 => OBS_LAYOUT.iter().map(|s| s.to_string()).collect(),
+            ObsVersion::V2 => v2::layout(),
+        }
+    }
+}
 
 /// Names of the observation entries, in order.
 pub const OBS_LAYOUT: [&str; OBS_DIM] = [

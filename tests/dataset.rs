@@ -199,3 +199,161 @@ fn bad_input_gets_a_clear_message_and_the_run_keeps_what_it_has() {
     assert!(!out.status.success());
     assert!(err.contains("field `goal`"), "{err}");
 }
+
+const DS_WORLDS: &str = include_str!("fixtures/dataset_worlds.ron");
+
+#[test]
+fn a_world_distribution_gives_labelled_failures_perturbed_replays_and_many_maps() {
+    use deadstick::dataset::read_episode;
+    let dir = tmp("worlds");
+    let file = scenario(&dir, DS_WORLDS);
+    let (a, b) = (dir.join("a"), dir.join("b"));
+    for (root, threads) in [(&a, 1), (&b, 2)] {
+        let out = run_dataset(&file, root, 24, threads);
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+    }
+    let data = a.join("deadstick/ds-worlds-v0/data");
+    let meta: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(data.join("metadata.json")).unwrap())
+            .unwrap();
+    assert_eq!(meta["observation_version"], 2);
+    assert_eq!(meta["observation_layout"].as_array().unwrap().len(), 80);
+    let (mut maps, mut goals) = (
+        std::collections::BTreeSet::new(),
+        std::collections::BTreeSet::new(),
+    );
+    let (mut failures, mut perturbed) = (0, 0);
+    for id in 0..24 {
+        let ep = read_episode(&data, id).expect("episode");
+        let t = ep.actions.len();
+        assert_eq!(ep.obs_dim, 80);
+        assert_eq!(ep.obs_rows(), t + 1);
+        assert_eq!(ep.states.len(), t + 1, "the kinematic state of every row");
+        // The observation is built from the state: its height entry is the state's z.
+        assert_eq!(ep.obs(t)[3], ep.states[t][2]);
+        let ret: f64 = ep.rewards.iter().sum();
+        assert_eq!(ret, if ep.success { 1.0 } else { 0.0 }, "episode {id}");
+        assert!(
+            ep.terminations[t - 1] || ep.truncations[t - 1],
+            "the last step ends it"
+        );
+        failures += !ep.success as u32;
+        perturbed += ep.perturbed as u32;
+        // Episodes alternate: the plan's flight, then its perturbed replay.
+        assert_eq!(ep.perturbed, id % 2 == 1, "episode {id}");
+        maps.insert(ep.map.1);
+        goals.insert((ep.goal[0].to_bits(), ep.goal[1].to_bits()));
+    }
+    assert_eq!(perturbed, 12);
+    assert!(failures > 0, "failed flights are kept, with reward 0");
+    assert_eq!(
+        maps.len(),
+        5,
+        "every map of the distribution is used: {maps:?}"
+    );
+    assert!(goals.len() > 5, "goals differ between attempts: {goals:?}");
+    let job: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(a.join("deadstick/ds-worlds-v0/job.json")).unwrap(),
+    )
+    .unwrap();
+    assert_eq!(job["kept"], 24);
+    assert_eq!(job["perturbed"], 12);
+    for i in 0..24 {
+        let f = format!("deadstick/ds-worlds-v0/data/{i}/part-0.arrow");
+        assert_eq!(
+            std::fs::read(a.join(&f)).unwrap(),
+            std::fs::read(b.join(&f)).unwrap(),
+            "episode {i}: 1 and 2 threads give the same bytes"
+        );
+    }
+    // minari reads the episodes and their `infos.state`.
+    let py = std::env::var("DEADSTICK_PYTHON").unwrap_or_else(|_| "python3".into());
+    let check = r#"
+import minari, numpy as np
+ds = minari.load_dataset("deadstick/ds-worlds-v0")
+assert ds.total_episodes == 24, ds.total_episodes
+assert ds.observation_space.shape == (80,), ds.observation_space
+for e in ds.iterate_episodes():
+    T = len(e.actions)
+    assert e.observations.shape == (T + 1, 80), e.observations.shape
+    st = np.asarray(e.infos["state"])
+    assert st.shape[1] == 4 and st.shape[0] in (T, T + 1), st.shape
+print("minari ok")
+"#;
+    let r = Command::new(&py)
+        .args(["-c", check])
+        .env("MINARI_DATASETS_PATH", &a)
+        .output()
+        .unwrap_or_else(|e| panic!("cannot run {py} ({e}); run the tests with scripts/test.sh"));
+    assert!(
+        r.status.success(),
+        "{}{}",
+        String::from_utf8_lossy(&r.stdout),
+        String::from_utf8_lossy(&r.stderr)
+    );
+}
+
+#[test]
+fn impossible_world_distributions_are_refused_naming_the_field_or_counted() {
+    let dir = tmp("worlds-bad");
+    let cases = [
+        (
+            "FieldPrior(grass: 0.4, orchard: 0.15, crops: 0.2, forest: 0.25),",
+            "FieldPrior(grass: 0.0, orchard: 0.15, crops: 0.2, forest: 0.25),",
+            "dataset.priors[0].grass",
+        ),
+        (
+            "range_m: (200.0, 1200.0), height_m: (150.0, 500.0)",
+            "range_m: (9000.0, 9500.0), height_m: (150.0, 500.0)",
+            "dataset.start.range_m",
+        ),
+        (
+            "wind_mps: (0.0, 5.0)",
+            "wind_mps: (0.0, 40.0)",
+            "dataset.wind_mps",
+        ),
+        ("maps: 5,", "maps: 0,", "dataset.maps"),
+    ];
+    for (from, to, field) in cases {
+        assert_eq!(DS_WORLDS.matches(from).count(), 1, "{from}");
+        let file = scenario(&dir, &DS_WORLDS.replace(from, to));
+        let out = run_dataset(&file, &dir.join("root"), 2, 2);
+        assert!(!out.status.success(), "{to}");
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(
+            err.contains(field) && err.contains("ds.ron"),
+            "{field}: {err}"
+        );
+    }
+    // Goals no field can hold: every attempt fails to draw a world, and the error says why.
+    let text = DS_WORLDS.replace(
+        "AnyField(min_side_tiles: 4)",
+        "AnyField(min_side_tiles: 500)",
+    );
+    let text = text.replace("goals: [Poi, ", "goals: [");
+    let file = scenario(&dir, &text);
+    let out = engine()
+        .args([
+            "dataset",
+            "--quiet",
+            "--episodes",
+            "3",
+            "--max-attempts",
+            "10",
+            "--out",
+        ])
+        .arg(dir.join("r3"))
+        .arg(&file)
+        .output()
+        .expect("runs");
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("no world: no grass field is large enough for the goal 10"),
+        "{err}"
+    );
+}

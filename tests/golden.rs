@@ -103,21 +103,22 @@ fn gym_gives_its_golden_results() {
 }
 
 #[test]
-fn forest_oob_shard_0_of_7_gives_its_golden_results() {
-    // 9 of the 60 cells: every condition and every controller, 2 of the 15 MBOP cells.
+fn forest_oob_shard_1_of_14_gives_its_golden_results() {
+    // 12 of the 162 cells: mcts, bc (v1) and mbop_v2, every seed, 9 conditions between them
+    // (default.ron flies MBOP v1, and paper_fig9's shard BC v2).
     check(
-        "forest_oob_shard_0_of_7",
+        "forest_oob_shard_1_of_14",
         "scenarios/forest_oob.ron",
-        &["--shard", "0/7"],
+        &["--shard", "1/14"],
     );
 }
 
 #[test]
-fn paper_fig9_shard_1_of_7_gives_its_golden_results() {
-    // bc/0, mcts/2 and scripted/3: an MBOP cell (100 aircraft) alone flies for about 2 minutes.
+fn paper_fig9_shard_9_of_13_gives_its_golden_results() {
+    // scripted/1 and bc_v2/3: an MBOP cell (100 aircraft) alone flies for about 2 minutes.
     check(
-        "paper_fig9_shard_1_of_7",
+        "paper_fig9_shard_9_of_13",
         "scenarios/paper_fig9.ron",
-        &["--shard", "1/7"],
+        &["--shard", "9/13"],
     );
 }

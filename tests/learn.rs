@@ -74,6 +74,49 @@ fn shipped_models_load_and_bc_lands_in_the_target_field_on_nine_starts_in_ten() 
 }
 
 #[test]
+fn the_general_v2_policy_lands_on_a_map_it_never_saw() {
+    // models/general was trained on terrain seeds 100000–100999; seed 7 (the paper's map)
+    // and its start cube are new to it.
+    let general = concat!(env!("CARGO_MANIFEST_DIR"), "/models/general");
+    let set = ModelSet::load(Path::new(general)).expect("shipped general models load");
+    assert_eq!(set.policy.obs(), deadstick::observation::ObsVersion::V2);
+    assert!(
+        set.mbop().is_ok(),
+        "the general folder has dynamics and value"
+    );
+    assert_eq!(
+        set.dynamics.as_ref().expect("dynamics").members(),
+        2,
+        "a head per trajectory"
+    );
+    let s = scenario_with(&format!(
+        r#"GroupSpec(name: "bc", count: 100, start_seed: Some(424242), controller: Bc(BcConfig(model: "{general}"))),
+           GroupSpec(name: "mbop", count: 4, controller: Mbop(MbopConfig(model: "{general}")))"#
+    ));
+    let r = run_scenario(&s, &RunOptions::default()).expect("run");
+    let bc = r
+        .summary
+        .iter()
+        .find(|g| g.group == "bc")
+        .expect("bc group");
+    assert!(
+        bc.success_rate >= 0.85,
+        "BC v2 lands safely in the target field on {:.1}% of starts over an unseen map",
+        100.0 * bc.success_rate
+    );
+    let mbop = r
+        .summary
+        .iter()
+        .find(|g| g.group == "mbop")
+        .expect("mbop group");
+    assert_eq!(
+        (mbop.n, mbop.controller_failure),
+        (4, 0),
+        "MBOP v2 decisions stay finite"
+    );
+}
+
+#[test]
 fn corrupt_truncated_and_mismatched_model_files_are_clear_errors() {
     let dir = tmp("corrupt");
     // Missing folder.
@@ -126,13 +169,18 @@ fn corrupt_truncated_and_mismatched_model_files_are_clear_errors() {
     let meta = o.join("policy.json");
     let mut v: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(&meta).expect("read")).expect("json");
-    v["observation_version"] = serde_json::json!(2);
+    v["observation_version"] = serde_json::json!(3);
     std::fs::write(&meta, v.to_string()).expect("write");
-    let e = ModelSet::load(&o).expect_err("another observation version");
+    let e = ModelSet::load(&o).expect_err("an unknown observation version");
     assert!(
-        e.to_string().contains("policy.json") && e.to_string().contains("observation version 2"),
+        e.to_string().contains("policy.json") && e.to_string().contains("observation version 3"),
         "{e}"
     );
+    // A v1 folder whose policy claims v2 does not match its own weights: refused, named.
+    v["observation_version"] = serde_json::json!(2);
+    std::fs::write(&meta, v.to_string()).expect("write");
+    let e = ModelSet::load(&o).expect_err("a v1 policy labelled v2");
+    assert!(e.to_string().contains("policy.safetensors"), "{e}");
     // A scenario naming a broken folder is refused before flying, naming the field.
     let text = format!(
         r#"Scenario(name: "x", groups: [GroupSpec(name: "bc", count: 1, controller: Bc(BcConfig(model: "{}")))])"#,
@@ -227,6 +275,86 @@ fn mbop_decisions_do_not_depend_on_batching() {
             );
         }
     }
+}
+
+#[test]
+fn mbop_v2_decisions_rebuild_observations_and_do_not_depend_on_batching() {
+    use deadstick::learn::mbop::trajopt_v2;
+    use deadstick::learn::train::random_net_of;
+    use deadstick::observation::{ObsVersion, v2};
+    let net = NetConfig {
+        hidden: vec![32, 32],
+        ensemble: 3,
+    };
+    let v = ObsVersion::V2;
+    let pi = random_net_of(ModelKind::Policy, &net, 1, v).expect("pi");
+    let f = random_net_of(ModelKind::Dynamics, &net, 2, v).expect("f");
+    let val = random_net_of(ModelKind::Value, &net, 3, v).expect("v");
+    assert_eq!(
+        (pi.in_dim(), f.in_dim(), f.out_dim()),
+        (v2::DIM, v2::DIM + 1, 5)
+    );
+    let m = deadstick::scenario::MapSpec::default();
+    let grid = deadstick::terrain::MapGrid::new(
+        &m.name,
+        m.seed,
+        &m.terrain,
+        deadstick::terrain::generate(&m.terrain, m.seed),
+    );
+    let params = deadstick::aircraft::dynamics::GlideParams::default();
+    let goal = glam::Vec2::new(2000.0, 2100.0);
+    let ctx = v2::Context::new(&grid, goal, grid.field_at(goal.x, goal.y), &params);
+    let p = MbopParams {
+        n: 12,
+        horizon: 4,
+        ..Default::default()
+    };
+    let kins: Vec<[f32; 5]> = (0..3)
+        .map(|b| {
+            [
+                1500.0 + 100.0 * b as f32,
+                1800.0,
+                400.0,
+                0.3 * b as f32,
+                0.0,
+            ]
+        })
+        .collect();
+    let noise: Vec<f32> = (0..3 * p.n * p.horizon)
+        .map(|i| (i as f32 * 1.3).cos())
+        .collect();
+    let mut together = vec![0.1f32; 3 * p.horizon];
+    let ctxs = vec![ctx; 3];
+    let ok =
+        trajopt_v2(&pi, &f, &val, &p, 0.5, &kins, &ctxs, &mut together, &noise).expect("batch");
+    assert_eq!(ok, vec![true; 3]);
+    for b in 0..3 {
+        let mut alone = vec![0.1f32; p.horizon];
+        let nb = &noise[b * p.n * p.horizon..(b + 1) * p.n * p.horizon];
+        trajopt_v2(
+            &pi,
+            &f,
+            &val,
+            &p,
+            0.5,
+            &kins[b..b + 1],
+            &ctxs[..1],
+            &mut alone,
+            nb,
+        )
+        .expect("one");
+        let t = &together[b * p.horizon..(b + 1) * p.horizon];
+        assert_eq!(
+            alone.iter().map(|x| x.to_bits()).collect::<Vec<_>>(),
+            t.iter().map(|x| x.to_bits()).collect::<Vec<_>>(),
+            "aircraft {b}"
+        );
+    }
+    // v1 models cannot fly a v2 decision.
+    let pi1 = random_net(ModelKind::Policy, &net, 1).expect("pi1");
+    let err = trajopt_v2(&pi1, &f, &val, &p, 0.5, &kins, &ctxs, &mut together, &noise)
+        .expect_err("v1 policy refused");
+    assert!(err.to_string().contains("version 2"), "{err}");
 }
 
 #[test]
@@ -354,7 +482,7 @@ fn training_writes_models_and_curves_and_resumes_where_it_stopped() {
     let mut v: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(&md).expect("read")).expect("json");
     assert_eq!(v["observation_version"], 1, "datasets record their version");
-    v["observation_version"] = serde_json::json!(2);
+    v["observation_version"] = serde_json::json!(3);
     std::fs::write(&md, v.to_string()).expect("write");
     let fresh = TrainConfig {
         out: "fresh".into(),
@@ -362,7 +490,16 @@ fn training_writes_models_and_curves_and_resumes_where_it_stopped() {
     };
     let e = deadstick::learn::train(&fresh, &dir, &mut |_| true).expect_err("other version");
     assert!(
-        e.to_string().contains("metadata.json") && e.to_string().contains("observation version 2"),
+        e.to_string().contains("metadata.json") && e.to_string().contains("observation version 3"),
         "{e}"
     );
+    // Episodes of 9 values under metadata that says version 2 (80 values): refused, named.
+    v["observation_version"] = serde_json::json!(2);
+    std::fs::write(&md, v.to_string()).expect("write");
+    let fresh2 = TrainConfig {
+        out: "fresh2".into(),
+        ..fresh
+    };
+    let e = deadstick::learn::train(&fresh2, &dir, &mut |_| true).expect_err("sizes differ");
+    assert!(e.to_string().contains("size 9"), "{e}");
 }

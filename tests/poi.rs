@@ -1,5 +1,5 @@
 //! The O(n) Pole of Inaccessibility agrees with a brute force on small random maps.
-use deadstick::terrain::poi::{Poi, pole_brute_force, pole_of_inaccessibility};
+use deadstick::terrain::poi::{Poi, pole_brute_force, pole_of_inaccessibility, poles_per_label};
 use proptest::prelude::*;
 
 proptest! {
@@ -14,6 +14,16 @@ proptest! {
             pole_of_inaccessibility(&mask, Some(&labels), w, h),
             pole_brute_force(&mask, Some(&labels), w, h)
         );
+        // Per label: the brute force over that label's cells alone.
+        let per = poles_per_label(&mask, &labels, w, h);
+        let mut want = Vec::new();
+        for l in 0..6u32 {
+            let m: Vec<bool> = mask.iter().zip(&labels).map(|(&m, &k)| m && k == l).collect();
+            if let Some(p) = pole_brute_force(&m, Some(&labels), w, h) {
+                want.push((l, p));
+            }
+        }
+        prop_assert_eq!(per, want);
     }
 }
 

@@ -3,14 +3,16 @@
 //! [`LearnedPlugin`] loads each model folder once ([`ModelCache`]) when the first aircraft that
 //! names it spawns (its [`BcConfig`] or [`MbopConfig`], see [`config`]), and adds
 //! [`fly_learned`] to `SimSystems::Control`. Every step it gathers the observations of all
-//! airborne learned aircraft (the dataset's features: [`crate::observation::observe`]) and
-//! evaluates them in one batch per model:
+//! airborne learned aircraft (the dataset's features, of the version the model reads:
+//! [`crate::observation::observe`] for v1, [`crate::observation::v2::observation`] from the
+//! aircraft's map, goal and wind for v2) and evaluates them in one batch per model:
 //!
 //! * **BC**: one policy forward pass for every aircraft of the model; the bank is the
 //!   normalised action times the bank limit, clipped to it.
 //! * **MBOP**: the aircraft due for a decision go into one [`trajopt`] call per (model,
 //!   settings), i.e. one policy and one dynamics pass over all N × aircraft trajectories per
-//!   horizon step. Each aircraft draws its trajectory noise from its own random stream, so the
+//!   horizon step ([`trajopt_v2`] for v2 models, from each aircraft's kinematic state). Each
+//!   aircraft draws its trajectory noise from its own random stream, so the
 //!   result does not depend on batching or threads. Between decisions (`replan_every` > 1) the
 //!   aircraft flies its plan.
 //!
@@ -24,9 +26,11 @@ pub use config::{BcConfig, MbopConfig};
 use crate::aircraft::dynamics::clamp_bank;
 use crate::aircraft::{Active, AircraftRng, KinematicsQuery};
 use crate::episode::ControllerFault;
+use crate::learn::mbop::{Kinematics, trajopt_v2};
 use crate::learn::{LearnError, MbopParams, ModelSet, trajopt};
-use crate::observation::observe;
+use crate::observation::{ObsVersion, observe, v2};
 use crate::prelude::*;
+use crate::terrain::grids_by_id;
 use rand_distr::{Distribution, StandardNormal};
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
@@ -134,6 +138,8 @@ pub struct LearnedQuery {
     pub kinematics: KinematicsQuery,
     /// Aircraft type.
     pub ty: &'static AircraftType,
+    /// Its map.
+    pub map: &'static MapId,
     /// Its goal.
     pub goal: &'static Goal,
     /// The models and MBOP's plan.
@@ -152,12 +158,21 @@ type BatchKey = (usize, Option<[u32; 6]>);
 pub fn fly_learned(
     clock: Res<SimClock>,
     table: Res<AircraftTable>,
+    maps: Query<(&MapId, &MapGrid)>,
     mut q: Query<LearnedQuery, (With<Active>, Without<ControllerFault>)>,
     mut commands: Commands,
 ) {
     let step = clock.step;
-    // Gather: batch key → (entities, observations).
-    let mut batches: Vec<(BatchKey, Vec<Entity>, Vec<f32>)> = Vec::new();
+    let grids = grids_by_id(&maps);
+    // Gather: batch key → (entities, observations, v2 kinematic states and contexts).
+    type Batch<'g> = (
+        BatchKey,
+        Vec<Entity>,
+        Vec<f32>,
+        Vec<Kinematics>,
+        Vec<v2::Context<'g>>,
+    );
+    let mut batches: Vec<Batch> = Vec::new();
     for mut a in &mut q {
         let s = a.kinematics.state();
         if s.phase != Phase::Flying {
@@ -190,18 +205,45 @@ pub fn fly_learned(
         }
         // The previous bank is the last command (clamped as the dynamics applied it): the
         // vectorised kernel does not keep `GlideAux::bank` up to date in flight.
-        let limit = table.0[a.ty.0 as usize].bank_limit;
-        let prev = clamp_bank(a.input.bank, limit);
-        let o = observe(&s, a.goal.pos, prev);
-        match batches.iter_mut().find(|b| b.0 == key) {
-            Some(b) => {
-                b.1.push(a.entity);
-                b.2.extend_from_slice(&o);
+        let params = &table.0[a.ty.0 as usize];
+        let prev = clamp_bank(a.input.bank, params.bank_limit);
+        let (o, k, c) = match pilot.models.policy.obs() {
+            ObsVersion::V1 => (observe(&s, a.goal.pos, prev).to_vec(), None, None),
+            ObsVersion::V2 => {
+                let Some(grid) = grids.get(a.map.0 as usize).copied().flatten() else {
+                    let e = a.entity;
+                    fault(
+                        &mut commands,
+                        e,
+                        &mut a.input,
+                        "its map is not in the world".into(),
+                    );
+                    continue;
+                };
+                let ctx = v2::Context::new(grid, a.goal.pos, a.goal.field, params);
+                let th = s.heading();
+                let o = v2::observation(&ctx, s.pos.x, s.pos.y, s.pos.z, th, prev);
+                (
+                    o.to_vec(),
+                    Some([s.pos.x, s.pos.y, s.pos.z, th, prev]),
+                    Some(ctx),
+                )
             }
-            None => batches.push((key, vec![a.entity], o.to_vec())),
-        }
+        };
+        let i = match batches.iter().position(|b| b.0 == key) {
+            Some(i) => i,
+            None => {
+                batches.push((key, Vec::new(), Vec::new(), Vec::new(), Vec::new()));
+                batches.len() - 1
+            }
+        };
+        let b = &mut batches[i];
+        b.1.push(a.entity);
+        b.2.extend_from_slice(&o);
+        b.3.extend(k);
+        b.4.extend(c);
     }
-    for (key, ents, obs) in batches {
+    for (key, ents, obs, kins, ctxs) in batches {
         let Ok(first) = q.get(ents[0]) else {
             continue;
         };
@@ -252,16 +294,29 @@ pub fn fly_learned(
                         <StandardNormal as Distribution<f32>>::sample(&StandardNormal, &mut a.rng.0)
                     }));
                 }
-                let ok = trajopt(
-                    &models.policy,
-                    dynamics,
-                    value,
-                    &p,
-                    scale,
-                    &obs,
-                    &mut plans,
-                    &noise,
-                );
+                let ok = match models.policy.obs() {
+                    ObsVersion::V1 => trajopt(
+                        &models.policy,
+                        dynamics,
+                        value,
+                        &p,
+                        scale,
+                        &obs,
+                        &mut plans,
+                        &noise,
+                    ),
+                    ObsVersion::V2 => trajopt_v2(
+                        &models.policy,
+                        dynamics,
+                        value,
+                        &p,
+                        scale,
+                        &kins,
+                        &ctxs,
+                        &mut plans,
+                        &noise,
+                    ),
+                };
                 for (i, &e) in ents.iter().enumerate() {
                     let Ok(mut a) = q.get_mut(e) else {
                         continue;

@@ -15,9 +15,9 @@
 //! finds when the job resumes.
 
 use crate::fsutil::write_atomic;
-use crate::observation::{OBS_DIM, OBS_LAYOUT, ObsBounds};
+use crate::observation::{ObsBounds, ObsVersion};
 use arrow_array::{
-    Array, BooleanArray, FixedSizeListArray, Float32Array, Float64Array, RecordBatch,
+    Array, BooleanArray, FixedSizeListArray, Float32Array, Float64Array, RecordBatch, StructArray,
 };
 use arrow_schema::{DataType, Field, Schema};
 use serde::{Deserialize, Serialize};
@@ -74,8 +74,21 @@ pub struct Episode {
     pub goal: [f32; 2],
     /// Map name and terrain seed.
     pub map: (String, u64),
-    /// T + 1 observations.
-    pub observations: Vec<[f32; OBS_DIM]>,
+    /// Voronoi id of the target field.
+    pub field: u32,
+    /// Steady wind (east, north), m/s.
+    pub wind: [f32; 2],
+    /// Whether the aircraft stopped safely in the target field (the last reward is 1).
+    pub success: bool,
+    /// Whether the banks are a perturbed replay of a plan (not a demonstration to imitate).
+    pub perturbed: bool,
+    /// Size of one observation.
+    pub obs_dim: usize,
+    /// T + 1 observations, row-major (`obs_dim` each).
+    pub observations: Vec<f32>,
+    /// T + 1 kinematic states (x, y, z, θ) under the observations (the `infos` column
+    /// `state`; empty in datasets written before it existed).
+    pub states: Vec<[f32; 4]>,
     /// T actions (bank, rad).
     pub actions: Vec<f32>,
     /// T rewards.
@@ -84,6 +97,18 @@ pub struct Episode {
     pub terminations: Vec<bool>,
     /// T truncation flags.
     pub truncations: Vec<bool>,
+}
+
+impl Episode {
+    /// Observation `t` (0 ≤ t ≤ T).
+    pub fn obs(&self, t: usize) -> &[f32] {
+        &self.observations[t * self.obs_dim..(t + 1) * self.obs_dim]
+    }
+
+    /// Observations held (T + 1 in a whole episode).
+    pub fn obs_rows(&self) -> usize {
+        self.observations.len() / self.obs_dim.max(1)
+    }
 }
 
 /// Where the data of dataset `name` lives under `root`.
@@ -103,7 +128,8 @@ pub fn write_episode(data: &Path, ep: &Episode) -> Result<(), DatasetError> {
         FixedSizeListArray::try_new(item, dim, Arc::new(Float32Array::from(values)), None)
             .map_err(|e| fmt(&dir, e))
     };
-    let obs: Vec<f32> = ep.observations.iter().flatten().copied().collect();
+    let dim = ep.obs_dim as i32;
+    let obs = ep.observations.clone();
     let mut act = ep.actions.clone();
     act.push(0.0);
     let mut rew = ep.rewards.clone();
@@ -112,15 +138,23 @@ pub fn write_episode(data: &Path, ep: &Episode) -> Result<(), DatasetError> {
     term.push(false);
     let mut trunc = ep.truncations.clone();
     trunc.push(false);
-    if ep.observations.len() != rows {
+    if ep.obs_dim == 0 || ep.observations.len() != rows * ep.obs_dim {
         return Err(fmt(
             &dir,
             format!(
-                "{} observations for {t} steps (need T + 1)",
-                ep.observations.len()
+                "{} observation values for {t} steps of {} (need T + 1 rows)",
+                ep.observations.len(),
+                ep.obs_dim
             ),
         ));
     }
+    if ep.states.len() != rows {
+        return Err(fmt(
+            &dir,
+            format!("{} states for {t} steps (need T + 1)", ep.states.len()),
+        ));
+    }
+    let states: Vec<f32> = ep.states.iter().flatten().copied().collect();
     let item = |n: &str, d: i32| {
         Field::new(
             n,
@@ -128,21 +162,30 @@ pub fn write_episode(data: &Path, ep: &Episode) -> Result<(), DatasetError> {
             true,
         )
     };
+    let state_field = Arc::new(item("state", 4));
+    let infos = StructArray::try_new(
+        vec![state_field.clone()].into(),
+        vec![Arc::new(list(states, 4)?)],
+        None,
+    )
+    .map_err(|e| fmt(&dir, e))?;
     let schema = Arc::new(Schema::new(vec![
-        item("observations", OBS_DIM as i32),
+        item("observations", dim),
         item("actions", 1),
         Field::new("rewards", DataType::Float64, true),
         Field::new("terminations", DataType::Boolean, true),
         Field::new("truncations", DataType::Boolean, true),
+        Field::new("infos", DataType::Struct(vec![state_field].into()), true),
     ]));
     let batch = RecordBatch::try_new(
         schema.clone(),
         vec![
-            Arc::new(list(obs, OBS_DIM as i32)?),
+            Arc::new(list(obs, dim)?),
             Arc::new(list(act, 1)?),
             Arc::new(Float64Array::from(rew)),
             Arc::new(BooleanArray::from(term)),
             Arc::new(BooleanArray::from(trunc)),
+            Arc::new(infos),
         ],
     )
     .map_err(|e| fmt(&dir, e))?;
@@ -164,6 +207,10 @@ pub fn write_episode(data: &Path, ep: &Episode) -> Result<(), DatasetError> {
         "goal": ep.goal,
         "map": ep.map.0,
         "map_seed": ep.map.1,
+        "field": ep.field,
+        "wind": ep.wind,
+        "success": ep.success,
+        "perturbed": ep.perturbed,
     });
     let meta_path = dir.join("metadata.json");
     write_atomic(&meta_path, meta.to_string().as_bytes()).map_err(io(&meta_path))
@@ -230,7 +277,17 @@ fn read_episode_unguarded(data: &Path, id: u64) -> Result<Episode, DatasetError>
             m["map"].as_str().unwrap_or("").to_string(),
             m["map_seed"].as_u64().unwrap_or(0),
         ),
+        field: m["field"].as_u64().unwrap_or(0) as u32,
+        wind: [
+            m["wind"][0].as_f64().unwrap_or(0.0) as f32,
+            m["wind"][1].as_f64().unwrap_or(0.0) as f32,
+        ],
+        // Datasets written before failures were kept hold successes only.
+        success: m["success"].as_bool().unwrap_or(true),
+        perturbed: m["perturbed"].as_bool().unwrap_or(false),
+        obs_dim: 0,
         observations: Vec::new(),
+        states: Vec::new(),
         actions: Vec::new(),
         rewards: Vec::new(),
         terminations: Vec::new(),
@@ -258,7 +315,7 @@ fn read_episode_unguarded(data: &Path, id: u64) -> Result<Episode, DatasetError>
         let b = batch.map_err(|e| fmt(&arrow_path, e))?;
         // A row holds at least its observation's bytes: a corrupted length that claims more
         // rows than the file has bytes is refused before anything is read.
-        if (b.num_rows() as u64).saturating_mul((OBS_DIM * 4) as u64) > file_len
+        if (b.num_rows() as u64).saturating_mul(4) > file_len
             || b.columns().iter().any(|c| c.len() != b.num_rows())
         {
             return Err(fmt(
@@ -274,7 +331,7 @@ fn read_episode_unguarded(data: &Path, id: u64) -> Result<Episode, DatasetError>
                 .cloned()
                 .ok_or_else(|| fmt(&arrow_path, format!("no column `{name}`")))
         };
-        let floats = |a: Arc<dyn Array>| -> Result<Vec<f32>, DatasetError> {
+        let floats = |a: &dyn Array| -> Result<(Vec<f32>, usize), DatasetError> {
             let l = a
                 .as_any()
                 .downcast_ref::<FixedSizeListArray>()
@@ -284,15 +341,28 @@ fn read_episode_unguarded(data: &Path, id: u64) -> Result<Episode, DatasetError>
                 .as_any()
                 .downcast_ref::<Float32Array>()
                 .ok_or_else(|| fmt(&arrow_path, "not float32"))?;
-            Ok(v.values().to_vec())
+            Ok((v.values().to_vec(), l.value_length().max(0) as usize))
         };
-        let obs = floats(col("observations")?)?;
-        ep.observations.extend(obs.chunks_exact(OBS_DIM).map(|c| {
-            let mut o = [0f32; OBS_DIM];
-            o.copy_from_slice(c);
-            o
-        }));
-        ep.actions.extend(floats(col("actions")?)?);
+        let (obs, dim) = floats(col("observations")?.as_ref())?;
+        if dim == 0 || (ep.obs_dim != 0 && dim != ep.obs_dim) {
+            return Err(fmt(&arrow_path, format!("observations of size {dim}")));
+        }
+        ep.obs_dim = dim;
+        ep.observations.extend(obs);
+        ep.actions.extend(floats(col("actions")?.as_ref())?.0);
+        if let Some(infos) = b.column_by_name("infos") {
+            let st = infos
+                .as_any()
+                .downcast_ref::<StructArray>()
+                .and_then(|s| s.column_by_name("state"))
+                .ok_or_else(|| fmt(&arrow_path, "infos without a `state` column"))?;
+            let (v, d) = floats(st.as_ref())?;
+            if d != 4 {
+                return Err(fmt(&arrow_path, format!("infos.state of size {d}, not 4")));
+            }
+            ep.states
+                .extend(v.chunks_exact(4).map(|c| [c[0], c[1], c[2], c[3]]));
+        }
         let r = col("rewards")?;
         let r = r
             .as_any()
@@ -341,6 +411,15 @@ pub struct JobStats {
     pub planned_in_field: u64,
     /// Total environment steps of the kept episodes.
     pub steps: u64,
+    /// Attempts whose plan, flown in the full simulation, landed safely in the target field.
+    #[serde(default)]
+    pub successes: u64,
+    /// Kept episodes that are perturbed replays.
+    #[serde(default)]
+    pub perturbed: u64,
+    /// Attempts that failed, by reason (the plan's flight, or no world could be drawn).
+    #[serde(default)]
+    pub failed: std::collections::BTreeMap<String, u64>,
 }
 
 /// The Gymnasium environment a dataset was made in, for its `env_spec`.
@@ -372,13 +451,38 @@ impl EnvOrigin {
     }
 }
 
+/// A dataset's observation space: its version and finite bounds, and the bank limit of the
+/// action space.
+#[derive(Clone, Debug, PartialEq)]
+pub struct ObsSpace {
+    /// Observation version.
+    pub version: ObsVersion,
+    /// Lower bounds.
+    pub low: Vec<f32>,
+    /// Upper bounds.
+    pub high: Vec<f32>,
+    /// Bank limit, rad.
+    pub bank_limit: f32,
+}
+
+impl From<ObsBounds> for ObsSpace {
+    fn from(b: ObsBounds) -> Self {
+        ObsSpace {
+            version: ObsVersion::V1,
+            low: b.low.to_vec(),
+            high: b.high.to_vec(),
+            bank_limit: b.bank_limit,
+        }
+    }
+}
+
 /// Writes the dataset metadata (atomically) for `episodes` episodes.
 pub fn write_metadata(
     data: &Path,
     name: &str,
     episodes: u64,
     steps: u64,
-    bounds: ObsBounds,
+    space: &ObsSpace,
     env: &EnvOrigin,
 ) -> Result<(), DatasetError> {
     let ns = data
@@ -391,12 +495,12 @@ pub fn write_metadata(
         write_atomic(&ns, b"{}").map_err(io(&ns))?;
     }
     let obs_space = serde_json::json!({
-        "type": "Box", "dtype": "float32", "shape": [OBS_DIM],
-        "low": bounds.low, "high": bounds.high,
+        "type": "Box", "dtype": "float32", "shape": [space.version.dim()],
+        "low": space.low, "high": space.high,
     });
     let act_space = serde_json::json!({
         "type": "Box", "dtype": "float32", "shape": [1],
-        "low": [-bounds.bank_limit], "high": [bounds.bank_limit],
+        "low": [-space.bank_limit], "high": [space.bank_limit],
     });
     let meta = serde_json::json!({
         "total_episodes": episodes,
@@ -408,8 +512,8 @@ pub fn write_metadata(
         "algorithm_name": "IS-MCTS",
         "minari_version": "0.5.4",
         "author": "deadstick",
-        "observation_layout": OBS_LAYOUT,
-        "observation_version": crate::observation::OBS_VERSION,
+        "observation_layout": space.version.layout(),
+        "observation_version": space.version.number(),
         "env_spec": env.env_spec_json(),
     });
     let p = data.join("metadata.json");

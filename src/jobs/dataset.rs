@@ -4,11 +4,21 @@
 //! MCTS plugin's [`ReplayPlugin`]; the episodes are written in the format of
 //! [`crate::dataset`], with observations from the one builder, [`crate::observation`].
 //!
-//! Starts are drawn from the scenario's start distribution (attempt i uses the i-th start and
-//! its own planner seed), planned in parallel over attempts, then replayed in the full
-//! simulation — a real engine world with ground roll, obstacles, crops and water, where each
-//! aircraft flies its planned banks and then wings level — and only safe landings inside the
-//! target field are kept, in attempt order, until the requested number of episodes. Attempts
+//! **Worlds.** Without a `dataset` section the scenario's first MCTS group gives the one map,
+//! goal and start box (the paper's dataset, observation v1): attempt i uses the i-th start
+//! and its own planner seed. With `dataset: Some(Worlds(…))` ([`crate::scenario::worlds`])
+//! attempt i flies in its own world: a terrain seed, a goal, a start and a wind drawn for it.
+//!
+//! Attempts are planned in parallel, then replayed in the full simulation — a real engine
+//! world with ground roll, obstacles, crops and water, where each aircraft flies its planned
+//! banks and then wings level. The paper's dataset keeps only safe landings inside the target
+//! field. A world distribution keeps failed attempts too (reward 0, terminated or truncated
+//! as the simulation ended them, `success: false` in the episode metadata) and, for every
+//! plan, `perturbed` replays whose banks carry an offset for a few steps, whatever their
+//! outcome (`perturbed: true`): contrast for a value function and for offline RL. Episodes
+//! are written in attempt order (the plan's, then its perturbed replays), until the requested
+//! number of episodes. Attempts for which no world can be drawn (no grass field large enough,
+//! no start on the map) and their reasons are counted in `job.json`. Attempts
 //! run in fixed batches, so the kept episodes do not depend on the thread count. After every
 //! batch the whole episodes and `job.json` are on disk: an interrupted job resumes from the
 //! last batch in `job.json` (episodes written after it are written again, identically), so its
@@ -17,23 +27,32 @@
 use crate::aircraft::{AircraftId, AircraftSpawn, AircraftTable, spawn_aircraft};
 use crate::app::{DeadstickPlugins, RunOptions};
 use crate::dataset::{
-    EnvOrigin, Episode, JobStats, data_dir, existing_episodes, write_episode, write_metadata,
+    EnvOrigin, Episode, JobStats, ObsSpace, data_dir, existing_episodes, write_episode,
+    write_metadata,
 };
 use crate::fsutil::write_atomic;
-use crate::observation::{ObsBounds, observation};
+use crate::observation::{ObsBounds, ObsVersion, observation, v2};
 use crate::plugins::mcts::{
-    MctsConfig, Plan, ReplayBanks, ReplayPlugin, ScenarioProblem, TrajectoryLog, plan,
+    MctsConfig, PlanProblem, ReplayBanks, ReplayPlugin, ScenarioProblem, TrajectoryLog, plan,
 };
 use crate::prelude::*;
+use crate::scenario::worlds::{MapWorld, Worlds};
 use crate::scenario::{ControllerSpec, Scenario, spawn_start};
 use crate::seed::mix;
 use crate::sim::SimStatus;
 use crate::terrain::spawn_map;
-use rand::SeedableRng;
+use rand::{RngExt, SeedableRng};
+use rand_distr::{Distribution, StandardNormal};
 use rayon::prelude::*;
+use std::collections::HashMap;
 use std::path::{Path, PathBuf};
+use std::sync::Arc;
 
 const SALT_PLAN: u64 = 0x4d43_5453_0000_0001;
+const SALT_PERTURB: u64 = 0x5045_5254_0000_0001;
+
+/// Generated maps kept between batches at most (about 1.5 MB each on 256²).
+const MAP_CACHE: usize = 192;
 
 /// What to generate.
 #[derive(Clone, Debug)]
@@ -67,14 +86,37 @@ pub enum DatasetJobError {
     Other(String),
 }
 
+/// One attempt's world, ready to plan: the map (an index into the batch's maps), goal,
+/// start and aircraft.
+struct Drawn {
+    index: u64,
+    map: Arc<MapWorld>,
+    goal: Goal,
+    start: GliderState,
+    params: GlideParams,
+}
+
+/// One replayed flight of an attempt (the plan's, or a perturbed replay).
+struct Flight {
+    perturbed: bool,
+    outcome: Option<OutcomeRecord>,
+    log: Vec<[f32; 5]>,
+}
+
 /// The outcome of one attempt.
 struct Attempt {
-    index: u64,
+    drawn: Drawn,
     seed: u64,
-    start: GliderState,
     in_field_plan: bool,
-    success: bool,
-    log: Vec<[f32; 5]>,
+    flights: Vec<Flight>,
+}
+
+/// Where the job's worlds come from.
+enum Source<'a> {
+    /// The paper's: one map, goal and start box.
+    Single(Arc<MapWorld>, Goal, GlideParams),
+    /// A world distribution over many maps.
+    Many(&'a Worlds, HashMap<u32, Arc<MapWorld>>),
 }
 
 /// Runs the job; `progress` sees the stats after every batch. Returns the final stats; when
@@ -97,15 +139,32 @@ pub fn generate_dataset(
             })?,
         None => first_mcts_group(s).unwrap_or(0),
     };
-    let group = &s.groups[gi];
+    let group = s.groups.get(gi).ok_or_else(|| {
+        DatasetJobError::Other("the scenario has no group to take the aircraft from".into())
+    })?;
     let mcfg = match &group.controller {
         ControllerSpec::Mcts(c) => c.clone(),
         _ => MctsConfig::default(),
     };
     let mi = s.map_index(group).unwrap_or(0);
     let m = &s.maps[mi];
-    let sp = ScenarioProblem::new(s, gi)?;
-    let (grid, goal, params) = (&sp.grid, sp.goal, sp.params);
+    let worlds = s.dataset.as_ref();
+    let version = match worlds {
+        Some(w) => ObsVersion::from_number(w.observation).unwrap_or(ObsVersion::V2),
+        None => ObsVersion::V1,
+    };
+    let mut source = match worlds {
+        None => {
+            let sp = ScenarioProblem::new(s, gi)?;
+            let mw = MapWorld {
+                grid: sp.grid,
+                poi: None,
+                fields: Vec::new(),
+            };
+            Source::Single(Arc::new(mw), sp.goal, sp.params)
+        }
+        Some(w) => Source::Many(w, HashMap::new()),
+    };
     let data = data_dir(&job.root, &job.name);
     std::fs::create_dir_all(&data)
         .map_err(|e| DatasetJobError::Other(format!("{}: {e}", data.display())))?;
@@ -134,40 +193,157 @@ pub fn generate_dataset(
         .num_threads(threads.max(1))
         .build()
         .map_err(|e| DatasetJobError::Other(e.to_string()))?;
-    let tile_m = m.terrain.tile_m;
-    let bounds = ObsBounds::new(grid.extent, s.limits.z_max_m, params.bank_limit);
+    let extent = m.terrain.extent_m();
+    let bank_limit = group.aircraft.params().bank_limit;
+    let space: ObsSpace = match version {
+        ObsVersion::V1 => ObsBounds::new(extent, s.limits.z_max_m, bank_limit).into(),
+        ObsVersion::V2 => {
+            let wind = worlds.map_or(0.0, |w| w.wind_mps.1);
+            let (low, high) = v2::bounds(extent, s.limits.z_max_m, bank_limit, wind);
+            ObsSpace {
+                version,
+                low,
+                high,
+                bank_limit,
+            }
+        }
+    };
+    let start_seed = group.start_seed.unwrap_or(s.seed);
     progress(&stats);
     while stats.kept < job.episodes && stats.tried < job.max_attempts {
         let first = stats.tried;
         let last = (first + job.batch).min(job.max_attempts);
-        let plans: Vec<(u64, u64, GliderState, Plan)> = pool.install(|| {
-            (first..last)
-                .into_par_iter()
-                .map(|i| {
-                    let start = spawn_start(s, gi, i as u32, tile_m);
-                    let seed = mix(s.seed ^ SALT_PLAN, i);
+        // The batch's worlds.
+        let mut drawn: Vec<Result<Drawn, (u64, &'static str)>> = Vec::new();
+        match &mut source {
+            Source::Single(mw, goal, params) => {
+                for i in first..last {
+                    drawn.push(Ok(Drawn {
+                        index: i,
+                        map: mw.clone(),
+                        goal: *goal,
+                        start: spawn_start(s, gi, i as u32, m.terrain.tile_m),
+                        params: *params,
+                    }));
+                }
+            }
+            Source::Many(w, cache) => {
+                let mut need: Vec<u32> = (first..last).map(|i| w.map_of(i)).collect();
+                need.sort_unstable();
+                need.dedup();
+                if cache.len() + need.len() > MAP_CACHE {
+                    cache.retain(|k, _| need.binary_search(k).is_ok());
+                }
+                let missing: Vec<u32> = need
+                    .iter()
+                    .copied()
+                    .filter(|k| !cache.contains_key(k))
+                    .collect();
+                let made: Vec<(u32, MapWorld)> = pool.install(|| {
+                    missing
+                        .par_iter()
+                        .map(|&k| (k, w.make_map(&m.terrain, k)))
+                        .collect()
+                });
+                for (k, mw) in made {
+                    cache.insert(k, Arc::new(mw));
+                }
+                for i in first..last {
+                    let mw = cache[&w.map_of(i)].clone();
+                    drawn.push(
+                        w.draw(s.seed, i, &mw, group, start_seed)
+                            .map(|wd| Drawn {
+                                index: i,
+                                map: mw.clone(),
+                                goal: Goal {
+                                    pos: wd.goal.0,
+                                    field: wd.goal.1,
+                                },
+                                start: wd.start,
+                                params: wd.params,
+                            })
+                            .map_err(|why| (i, why)),
+                    );
+                }
+            }
+        }
+        let (perturbed, sigma) =
+            worlds.map_or((0, 0.0), |w| (w.perturbed, w.perturb_deg.to_radians()));
+        let keep_failures = worlds.is_some_and(|w| w.keep_failures);
+        let mut ok = Vec::new();
+        let mut no_world = Vec::new();
+        for d in drawn {
+            match d {
+                Ok(d) => ok.push(d),
+                Err(e) => no_world.push(e),
+            }
+        }
+        let planned: Vec<(Drawn, u64, Vec<Vec<f32>>, bool)> = pool.install(|| {
+            ok.into_par_iter()
+                .map(|d| {
+                    let seed = mix(s.seed ^ SALT_PLAN, d.index);
+                    let problem = PlanProblem {
+                        start: d.start,
+                        params: &d.params,
+                        grid: &d.map.grid,
+                        goal: d.goal.pos,
+                        field: d.goal.field,
+                        z_max: s.limits.z_max_m,
+                        dt: s.limits.dt_s,
+                    };
                     let p = plan(
-                        &sp.from(start),
+                        &problem,
                         &mcfg,
                         &mut rand_pcg::Pcg64Mcg::seed_from_u64(seed),
                     );
-                    (i, seed, start, p)
+                    let mut banks = vec![p.banks.clone()];
+                    let mut r = rand_pcg::Pcg64Mcg::seed_from_u64(mix(seed ^ SALT_PERTURB, 0));
+                    for _ in 0..perturbed {
+                        banks.push(perturb(&p.banks, sigma, d.params.bank_limit, &mut r));
+                    }
+                    (d, seed, banks, p.predicted_in_field)
                 })
                 .collect()
         });
-        let attempts = replay(s, grid, mi, &params, goal.pos, goal.field, plans, threads);
-        for a in attempts {
-            stats.tried = a.index + 1;
-            stats.planned_in_field += a.in_field_plan as u64;
-            if !a.success {
+        let mut attempts = replay(s, planned, threads);
+        attempts.sort_by_key(|a| a.drawn.index);
+        // Merge the attempts without a world back in, in index order.
+        let mut events: Vec<(u64, Option<Attempt>, Option<&'static str>)> = attempts
+            .into_iter()
+            .map(|a| (a.drawn.index, Some(a), None))
+            .chain(no_world.into_iter().map(|(i, why)| (i, None, Some(why))))
+            .collect();
+        events.sort_by_key(|e| e.0);
+        'attempts: for (index, a, why) in events {
+            stats.tried = index + 1;
+            let Some(a) = a else {
+                *stats
+                    .failed
+                    .entry(format!("no world: {}", why.unwrap_or("?")))
+                    .or_insert(0) += 1;
                 continue;
-            }
-            let ep = episode_of(stats.kept, &a, goal.pos.to_array(), (&m.name, m.seed));
-            write_episode(&data, &ep)?;
-            stats.kept += 1;
-            stats.steps += ep.actions.len() as u64;
-            if stats.kept >= job.episodes {
-                break;
+            };
+            stats.planned_in_field += a.in_field_plan as u64;
+            for f in &a.flights {
+                let success = f.outcome.is_some_and(|r| r.success());
+                if !f.perturbed {
+                    if success {
+                        stats.successes += 1;
+                    } else {
+                        *stats.failed.entry(failure_label(f.outcome)).or_insert(0) += 1;
+                    }
+                }
+                if !(success || keep_failures) {
+                    continue;
+                }
+                let ep = episode_of(stats.kept, &a, f, version);
+                write_episode(&data, &ep)?;
+                stats.kept += 1;
+                stats.perturbed += f.perturbed as u64;
+                stats.steps += ep.actions.len() as u64;
+                if stats.kept >= job.episodes {
+                    break 'attempts;
+                }
             }
         }
         write_atomic(
@@ -182,10 +358,23 @@ pub fn generate_dataset(
         group: group.name.clone(),
         max_episode_steps: s.limits.max_steps,
     };
-    write_metadata(&data, &job.name, stats.kept, stats.steps, bounds, &env)?;
+    write_metadata(&data, &job.name, stats.kept, stats.steps, &space, &env)?;
     if stats.kept < job.episodes {
+        let why = if stats.failed.is_empty() {
+            String::new()
+        } else {
+            let mut v: Vec<(&String, &u64)> = stats.failed.iter().collect();
+            v.sort_by(|a, b| b.1.cmp(a.1));
+            format!(
+                "; failed attempts by reason: {}",
+                v.iter()
+                    .map(|(k, n)| format!("{k} {n}"))
+                    .collect::<Vec<_>>()
+                    .join(", ")
+            )
+        };
         return Err(DatasetJobError::Other(format!(
-            "kept only {} of {} episodes after {} attempts (the limit): from this start distribution the goal is rarely reachable; the dataset in {} holds what was kept",
+            "kept only {} of {} episodes after {} attempts (the limit): from this start distribution the goal is rarely reachable{why}; the dataset in {} holds what was kept",
             stats.kept,
             job.episodes,
             stats.tried,
@@ -195,47 +384,93 @@ pub fn generate_dataset(
     Ok(stats)
 }
 
-fn episode_of(id: u64, a: &Attempt, goal: [f32; 2], map: (&str, u64)) -> Episode {
-    let s0 = a.start;
-    let th0 = s0.heading();
-    let mut observations = vec![observation(s0.pos.x, s0.pos.y, s0.pos.z, th0, goal, 0.0)];
-    let mut actions = Vec::with_capacity(a.log.len());
-    for r in &a.log {
-        actions.push(r[4]);
-        observations.push(observation(r[0], r[1], r[2], r[3], goal, r[4]));
+/// A plan's banks with an offset of N(0, σ) held for 5–30 steps from a random step.
+fn perturb(banks: &[f32], sigma: f32, limit: f32, r: &mut rand_pcg::Pcg64Mcg) -> Vec<f32> {
+    let mut b = banks.to_vec();
+    if b.is_empty() {
+        return b;
     }
-    let t = actions.len();
-    let mut rewards = vec![0.0; t];
-    let mut terminations = vec![false; t];
-    if t > 0 {
-        rewards[t - 1] = 1.0;
-        terminations[t - 1] = true;
+    let t0 = r.random_range(0..b.len());
+    let len = r.random_range(5..=30usize);
+    let d: f32 = <StandardNormal as Distribution<f32>>::sample(&StandardNormal, r) * sigma;
+    for v in b.iter_mut().skip(t0).take(len) {
+        *v = (*v + d).clamp(-limit, limit);
     }
-    Episode {
-        id,
-        attempt: a.index,
-        seed: a.seed,
-        start: [s0.pos.x, s0.pos.y, s0.pos.z, th0],
-        goal,
-        map: (map.0.to_string(), map.1),
-        observations,
-        actions,
-        rewards,
-        terminations,
-        truncations: vec![false; t],
+    b
+}
+
+/// The label of a failed flight in `job.json`.
+fn failure_label(o: Option<OutcomeRecord>) -> String {
+    match o {
+        None => "no outcome".into(),
+        Some(r) if r.outcome == crate::episode::Outcome::Landed => {
+            "landed outside the target field".into()
+        }
+        Some(r) => r.outcome.label().to_string(),
     }
 }
 
-/// Flies every plan in one engine world and reports each attempt's outcome and trajectory.
-#[allow(clippy::too_many_arguments)]
+fn episode_of(id: u64, a: &Attempt, f: &Flight, version: ObsVersion) -> Episode {
+    let d = &a.drawn;
+    let s0 = d.start;
+    let th0 = s0.heading();
+    let goal = d.goal.pos.to_array();
+    let ctx = v2::Context::new(&d.map.grid, d.goal.pos, d.goal.field, &d.params);
+    let obs = |x: f32, y: f32, z: f32, th: f32, prev: f32, out: &mut Vec<f32>| match version {
+        ObsVersion::V1 => out.extend_from_slice(&observation(x, y, z, th, goal, prev)),
+        ObsVersion::V2 => out.extend_from_slice(&v2::observation(&ctx, x, y, z, th, prev)),
+    };
+    let mut observations = Vec::with_capacity((f.log.len() + 1) * version.dim());
+    obs(s0.pos.x, s0.pos.y, s0.pos.z, th0, 0.0, &mut observations);
+    let mut states = vec![[s0.pos.x, s0.pos.y, s0.pos.z, th0]];
+    let mut actions = Vec::with_capacity(f.log.len());
+    for r in &f.log {
+        actions.push(r[4]);
+        obs(r[0], r[1], r[2], r[3], r[4], &mut observations);
+        states.push([r[0], r[1], r[2], r[3]]);
+    }
+    let t = actions.len();
+    let success = f.outcome.is_some_and(|r| r.success());
+    let timed_out = f
+        .outcome
+        .is_some_and(|r| r.outcome == crate::episode::Outcome::TimedOut);
+    let mut rewards = vec![0.0; t];
+    let mut terminations = vec![false; t];
+    let mut truncations = vec![false; t];
+    if t > 0 {
+        rewards[t - 1] = if success { 1.0 } else { 0.0 };
+        if timed_out {
+            truncations[t - 1] = true;
+        } else {
+            terminations[t - 1] = true;
+        }
+    }
+    Episode {
+        id,
+        attempt: d.index,
+        seed: a.seed,
+        start: [s0.pos.x, s0.pos.y, s0.pos.z, th0],
+        goal,
+        map: (d.map.grid.name.clone(), d.map.grid.seed),
+        field: d.goal.field,
+        wind: d.params.wind.to_array(),
+        success,
+        perturbed: f.perturbed,
+        obs_dim: version.dim(),
+        observations,
+        states,
+        actions,
+        rewards,
+        terminations,
+        truncations,
+    }
+}
+
+/// Flies every attempt's bank sequences in one engine world (every map of the batch spawned
+/// once) and reports each flight's outcome and trajectory.
 fn replay(
     s: &Scenario,
-    grid: &MapGrid,
-    mi: usize,
-    params: &GlideParams,
-    goal: Vec2,
-    field: u32,
-    plans: Vec<(u64, u64, GliderState, Plan)>,
+    planned: Vec<(Drawn, u64, Vec<Vec<f32>>, bool)>,
     threads: usize,
 ) -> Vec<Attempt> {
     let mut opts = RunOptions::single(64);
@@ -250,48 +485,68 @@ fn replay(
     app.finish();
     app.cleanup();
     let w = app.world_mut();
-    spawn_map(w, MapId(mi as u16), grid.clone(), false);
-    w.resource_mut::<AircraftTable>().0.push(*params);
-    let mut meta = Vec::new();
-    for (k, (i, seed, start, p)) in plans.into_iter().enumerate() {
-        let surface = grid.data.kinds[grid.cell_clamped(start.pos.x, start.pos.y)];
-        let e = spawn_aircraft(
-            w,
-            AircraftSpawn {
-                state: start,
-                ty: AircraftType(0),
-                map: MapId(mi as u16),
-                goal: Goal { pos: goal, field },
-                id: AircraftId {
-                    group: 0,
-                    index: k as u32,
+    // Maps by identity: an attempt's map is spawned once per batch.
+    let mut map_ids: HashMap<usize, MapId> = HashMap::new();
+    let mut out = Vec::new();
+    let mut meta: Vec<Vec<(Entity, bool)>> = Vec::new();
+    for (k, (d, seed, banks, in_field_plan)) in planned.into_iter().enumerate() {
+        let key = Arc::as_ptr(&d.map) as usize;
+        let next = MapId(map_ids.len() as u16);
+        let id = *map_ids.entry(key).or_insert_with(|| {
+            spawn_map(w, next, d.map.grid.clone(), false);
+            next
+        });
+        let ty = {
+            let mut t = w.resource_mut::<AircraftTable>();
+            t.0.push(d.params);
+            AircraftType((t.0.len() - 1) as u16)
+        };
+        let g = &d.map.grid;
+        let surface = g.data.kinds[g.cell_clamped(d.start.pos.x, d.start.pos.y)];
+        let mut flights = Vec::new();
+        for (j, b) in banks.into_iter().enumerate() {
+            let e = spawn_aircraft(
+                w,
+                AircraftSpawn {
+                    state: d.start,
+                    ty,
+                    map: id,
+                    goal: d.goal,
+                    id: AircraftId {
+                        group: 0,
+                        index: (k * 64 + j) as u32,
+                    },
+                    rng_seed: if j == 0 { seed } else { mix(seed, j as u64) },
+                    surface,
                 },
-                rng_seed: seed,
-                surface,
-            },
-            (ReplayBanks(p.banks), TrajectoryLog::default()),
-        );
-        meta.push((e, i, seed, start, p.predicted_in_field));
+                (ReplayBanks(b), TrajectoryLog::default()),
+            );
+            flights.push((e, j > 0));
+        }
+        meta.push(flights);
+        out.push((d, seed, in_field_plan));
     }
     while app.world().resource::<SimStatus>().active > 0 {
         app.update();
     }
     let w = app.world_mut();
-    meta.into_iter()
-        .map(|(e, index, seed, start, in_field_plan)| {
-            let success = w.get::<OutcomeRecord>(e).is_some_and(|r| r.success());
-            let log = w
-                .get::<TrajectoryLog>(e)
-                .map(|l| l.0.clone())
-                .unwrap_or_default();
-            Attempt {
-                index,
-                seed,
-                start,
-                in_field_plan,
-                success,
-                log,
-            }
+    out.into_iter()
+        .zip(meta)
+        .map(|((drawn, seed, in_field_plan), fl)| Attempt {
+            drawn,
+            seed,
+            in_field_plan,
+            flights: fl
+                .into_iter()
+                .map(|(e, perturbed)| Flight {
+                    perturbed,
+                    outcome: w.get::<OutcomeRecord>(e).copied(),
+                    log: w
+                        .get::<TrajectoryLog>(e)
+                        .map(|l| l.0.clone())
+                        .unwrap_or_default(),
+                })
+                .collect(),
         })
         .collect()
 }

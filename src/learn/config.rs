@@ -49,9 +49,17 @@ pub struct TrainConfig {
     /// Fraction of episodes held out for validation.
     #[serde(default = "d_val")]
     pub val_fraction: f32,
-    /// Value horizon H, steps.
+    /// Value horizon H, steps: the paper's value target is the sum of the next H rewards.
     #[serde(default = "d_h")]
     pub value_horizon: usize,
+    /// When set, the value target is instead the discounted success-to-go over the whole
+    /// episode, Σ_{k ≥ t} γ^{k−t} r_k, with this γ (0 < γ ≤ 1): with failures in the data
+    /// (reward 0 at their end), it ranks states by their chance of a safe landing.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub value_discount: Option<f64>,
+    /// Use only the dataset's first episodes (its prefix: ablations of dataset size).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub max_episodes: Option<u64>,
     /// Seed of the split, the initialisation and the minibatches.
     #[serde(default)]
     pub seed: u64,
@@ -134,6 +142,8 @@ impl TrainConfig {
             patience: d_patience(),
             val_fraction: d_val(),
             value_horizon: d_h(),
+            value_discount: None,
+            max_episodes: None,
             seed: 0,
         }
     }
@@ -189,6 +199,14 @@ impl TrainConfig {
         }
         if self.value_horizon == 0 {
             return bad("value_horizon", "must be positive");
+        }
+        if self.max_episodes == Some(0) {
+            return bad("max_episodes", "must be positive");
+        }
+        if let Some(g) = self.value_discount
+            && !(g > 0.0 && g <= 1.0)
+        {
+            return bad("value_discount", "must lie in (0, 1]");
         }
         Ok(())
     }

@@ -5,7 +5,7 @@
 use super::config::TrainConfig;
 use super::{LearnError, ModelKind};
 use crate::dataset::read_episode;
-use crate::observation::OBS_DIM;
+use crate::observation::ObsVersion;
 use rand::{RngExt, SeedableRng};
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
@@ -30,7 +30,7 @@ pub struct Split {
     /// Dataset id and folder.
     pub dataset: String,
     /// Observation version of the dataset's observations.
-    pub observation_version: u32,
+    pub obs: ObsVersion,
     /// Episodes (train, validation).
     pub episodes: (usize, usize),
 }
@@ -65,7 +65,8 @@ pub fn find_data_dir(path: &Path) -> Result<PathBuf, LearnError> {
     )))
 }
 
-fn wrap_pi(a: f32) -> f32 {
+/// An angle wrapped to (−π, π].
+pub fn wrap_pi(a: f32) -> f32 {
     let t = std::f32::consts::TAU;
     let mut v = a % t;
     if v > std::f32::consts::PI {
@@ -88,17 +89,20 @@ pub fn load_split(data: &Path, cfg: &TrainConfig) -> Result<Split, LearnError> {
     let n = meta["total_episodes"]
         .as_u64()
         .ok_or_else(|| super::model_err(&meta_path, "no total_episodes"))?;
+    let n = cfg.max_episodes.map_or(n, |m| m.min(n));
     // Datasets written before the version was recorded hold observation v1.
-    let observation_version = meta["observation_version"].as_u64().unwrap_or(1) as u32;
-    if observation_version != crate::observation::OBS_VERSION {
-        return Err(super::model_err(
-            &meta_path,
-            format!(
-                "holds observation version {observation_version}; this engine trains on version {}",
-                crate::observation::OBS_VERSION
-            ),
-        ));
-    }
+    let number = meta["observation_version"].as_u64().unwrap_or(1);
+    let obs = u32::try_from(number)
+        .ok()
+        .and_then(ObsVersion::from_number)
+        .ok_or_else(|| {
+            super::model_err(
+                &meta_path,
+                format!(
+                    "holds observation version {number}, which this engine does not know (1 or 2)"
+                ),
+            )
+        })?;
     let act: serde_json::Value = meta["action_space"]
         .as_str()
         .and_then(|s| serde_json::from_str(s).ok())
@@ -129,9 +133,28 @@ pub fn load_split(data: &Path, cfg: &TrainConfig) -> Result<Split, LearnError> {
         for &k in &ModelKind::ALL {
             out.insert(k, Tuples::default());
         }
+        let target = match cfg.value_discount {
+            Some(g) => ValueTarget::Discounted(g),
+            None => ValueTarget::Horizon(cfg.value_horizon),
+        };
         for id in sorted {
             let ep = read_episode(data, id).map_err(|e| LearnError::Input(e.to_string()))?;
-            append_episode(&ep, action_scale, cfg.value_horizon, out);
+            if ep.obs_dim != obs.dim() {
+                return Err(LearnError::Input(format!(
+                    "{}: episode {id} holds observations of size {}, the metadata's version {} has {}",
+                    data.display(),
+                    ep.obs_dim,
+                    obs.number(),
+                    obs.dim()
+                )));
+            }
+            if obs == ObsVersion::V2 && ep.states.len() != ep.actions.len() + 1 {
+                return Err(LearnError::Input(format!(
+                    "{}: episode {id} has no `infos.state` column (observation v2 needs the states)",
+                    data.display()
+                )));
+            }
+            append_episode(&ep, action_scale, obs, target, out);
         }
     }
     let dataset = format!(
@@ -140,7 +163,7 @@ pub fn load_split(data: &Path, cfg: &TrainConfig) -> Result<Split, LearnError> {
         data.display()
     );
     Ok(Split {
-        observation_version,
+        obs,
         train,
         val,
         action_scale,
@@ -152,41 +175,90 @@ pub fn load_split(data: &Path, cfg: &TrainConfig) -> Result<Split, LearnError> {
 /// Mixed into the split seed, so the split and the minibatch stream differ.
 const SPLIT_SALT: u64 = 0x5eed_5011_7000_0001;
 
+/// What the value learns (see `train.rs`).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub(crate) enum ValueTarget {
+    /// The sum of the next H rewards (PAPER §6).
+    Horizon(usize),
+    /// The discounted return to the episode's end.
+    Discounted(f64),
+}
+
+/// The kinematic change from state `a` to state `b` ((x, y, z, θ) each) in `a`'s frame:
+/// forward, left, up, and the heading change wrapped to (−π, π].
+pub fn body_delta(a: [f32; 4], b: [f32; 4]) -> [f32; 4] {
+    let (s, c) = a[3].sin_cos();
+    let (dx, dy) = (b[0] - a[0], b[1] - a[1]);
+    [
+        dx * c + dy * s,
+        -dx * s + dy * c,
+        b[2] - a[2],
+        wrap_pi(b[3] - a[3]),
+    ]
+}
+
 pub(crate) fn append_episode(
     ep: &crate::dataset::Episode,
     scale: f32,
-    horizon: usize,
+    v: ObsVersion,
+    target: ValueTarget,
     out: &mut HashMap<ModelKind, Tuples>,
 ) {
     let t_len = ep.actions.len();
-    for t in 0..t_len {
-        let s = &ep.observations[t];
-        let s1 = &ep.observations[t + 1];
+    // Discounted returns, from the end.
+    let mut to_go = vec![0f32; t_len];
+    if let ValueTarget::Discounted(g) = target {
+        let mut acc = 0f64;
+        for t in (0..t_len).rev() {
+            acc = ep.rewards[t] + g * acc;
+            to_go[t] = acc as f32;
+        }
+    }
+    // Only demonstrations are imitated.
+    let imitate = ep.success && !ep.perturbed;
+    for (t, &g) in to_go.iter().enumerate() {
+        let s = ep.obs(t);
+        let s1 = ep.obs(t + 1);
         let a = ep.actions[t] / scale;
-        let p = out.get_mut(&ModelKind::Policy).expect("policy");
-        p.x.extend_from_slice(s);
-        p.y.push(a);
+        if imitate {
+            let p = out.get_mut(&ModelKind::Policy).expect("policy");
+            p.x.extend_from_slice(s);
+            p.y.push(a);
+        }
         let d = out.get_mut(&ModelKind::Dynamics).expect("dynamics");
         d.x.extend_from_slice(s);
         d.x.push(a);
-        for i in 0..OBS_DIM {
-            let mut v = s1[i] - s[i];
-            if i == 3 {
-                v = wrap_pi(v);
+        match v {
+            ObsVersion::V1 => {
+                for i in 0..s.len() {
+                    let mut dv = s1[i] - s[i];
+                    if i == 3 {
+                        dv = wrap_pi(dv);
+                    }
+                    d.y.push(dv);
+                }
             }
-            d.y.push(v);
+            ObsVersion::V2 => {
+                d.y.extend_from_slice(&body_delta(ep.states[t], ep.states[t + 1]))
+            }
         }
         d.y.push(ep.rewards[t] as f32);
-        let v = out.get_mut(&ModelKind::Value).expect("value");
-        v.x.extend_from_slice(s);
-        let end = (t + horizon).min(t_len);
-        v.y.push(ep.rewards[t..end].iter().sum::<f64>() as f32);
+        let val = out.get_mut(&ModelKind::Value).expect("value");
+        val.x.extend_from_slice(s);
+        val.y.push(match target {
+            ValueTarget::Horizon(h) => {
+                let end = (t + h).min(t_len);
+                ep.rewards[t..end].iter().sum::<f64>() as f32
+            }
+            ValueTarget::Discounted(_) => g,
+        });
     }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::observation::OBS_DIM;
 
     #[test]
     fn value_targets_sum_the_next_h_rewards_and_stop_at_the_episode_end() {
@@ -198,7 +270,13 @@ mod tests {
             start: [0.0; 4],
             goal: [0.0; 2],
             map: ("m".into(), 0),
-            observations: (0..=t).map(|i| [i as f32; OBS_DIM]).collect(),
+            field: 0,
+            wind: [0.0; 2],
+            success: true,
+            perturbed: false,
+            obs_dim: OBS_DIM,
+            observations: (0..=t).flat_map(|i| [i as f32; OBS_DIM]).collect(),
+            states: Vec::new(),
             actions: vec![0.26; t],
             rewards: vec![0.0, 0.0, 0.0, 0.0, 1.0],
             terminations: vec![false, false, false, false, true],
@@ -208,8 +286,9 @@ mod tests {
         for k in ModelKind::ALL {
             out.insert(k, Tuples::default());
         }
-        append_episode(&ep, 0.52, 3, &mut out);
-        append_episode(&ep, 0.52, 3, &mut out);
+        let h = ValueTarget::Horizon(3);
+        append_episode(&ep, 0.52, ObsVersion::V1, h, &mut out);
+        append_episode(&ep, 0.52, ObsVersion::V1, h, &mut out);
         // Two episodes back to back: the second's rewards never leak into the first.
         assert_eq!(
             out[&ModelKind::Value].y,
@@ -224,6 +303,66 @@ mod tests {
             1.0,
             "reward of the last step"
         );
+    }
+
+    #[test]
+    fn failures_and_perturbed_replays_teach_the_value_and_dynamics_but_not_the_policy() {
+        let t = 4;
+        let mk = |success: bool, perturbed: bool| crate::dataset::Episode {
+            id: 0,
+            attempt: 0,
+            seed: 0,
+            start: [0.0; 4],
+            goal: [0.0; 2],
+            map: ("m".into(), 0),
+            field: 0,
+            wind: [0.0; 2],
+            success,
+            perturbed,
+            obs_dim: crate::observation::v2::DIM,
+            observations: vec![0.5; (t + 1) * crate::observation::v2::DIM],
+            states: (0..=t)
+                .map(|i| [10.0 * i as f32, 0.0, 100.0 - i as f32, 0.0])
+                .collect(),
+            actions: vec![0.0; t],
+            rewards: vec![0.0, 0.0, 0.0, if success { 1.0 } else { 0.0 }],
+            terminations: vec![false, false, false, true],
+            truncations: vec![false; t],
+        };
+        let mut out = HashMap::new();
+        for k in ModelKind::ALL {
+            out.insert(k, Tuples::default());
+        }
+        let g = ValueTarget::Discounted(0.5);
+        append_episode(&mk(true, false), 0.5, ObsVersion::V2, g, &mut out);
+        append_episode(&mk(false, false), 0.5, ObsVersion::V2, g, &mut out);
+        append_episode(&mk(true, true), 0.5, ObsVersion::V2, g, &mut out);
+        assert_eq!(
+            out[&ModelKind::Policy].y.len(),
+            t,
+            "one demonstration imitated"
+        );
+        assert_eq!(out[&ModelKind::Value].y.len(), 3 * t);
+        assert_eq!(
+            out[&ModelKind::Value].y,
+            vec![
+                0.125, 0.25, 0.5, 1.0, 0.0, 0.0, 0.0, 0.0, 0.125, 0.25, 0.5, 1.0
+            ]
+        );
+        // Dynamics: body-frame deltas (10 m forward, 1 m down, no turn) and the reward.
+        assert_eq!(
+            out[&ModelKind::Dynamics].y[..5],
+            [10.0, 0.0, -1.0, 0.0, 0.0]
+        );
+    }
+
+    #[test]
+    fn body_deltas_are_in_the_aircraft_frame() {
+        let h = std::f32::consts::FRAC_PI_2;
+        let d = body_delta([0.0, 0.0, 10.0, h], [0.0, 5.0, 9.0, h + 0.1]);
+        assert!((d[0] - 5.0).abs() < 1e-5 && d[1].abs() < 1e-5, "{d:?}");
+        let d = body_delta([0.0, 0.0, 0.0, 0.0], [0.0, 3.0, 0.0, 0.0]);
+        assert!((d[1] - 3.0).abs() < 1e-6, "left is +y when heading east");
     }
 
     #[test]

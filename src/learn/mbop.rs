@@ -11,10 +11,21 @@
 //!
 //! ```text
 //! a_t = clip((1 − β) (π(s_t, a_{t−1}) + σ ε) + β τ'_t, −1, 1),  τ'_t = τ_{min(t+1, H−1)}
-//! (Δs, r) = f(s_t, a_t);  s_{t+1} = s_t + Δs (its previous-bank entry set to a_t exactly)
+//! (Δs, r) = f(s_t, a_t);  s_{t+1} = s_t + Δs, made consistent (below)
 //! R_n = Σ_t r_t + V(s_H, a_{H−1})
 //! τ_new = Σ_n e^{κ (R_n − max R)} A_n / Σ_n e^{κ (R_n − max R)}     (per aircraft)
 //! ```
+//!
+//! **Consistent imagined states.** In v1 the next state is s_t + Δs with the heading wrapped
+//! to (−π, π], sin θ, cos θ and the goal offsets recomputed from the new x, y, θ, and the
+//! previous-bank entry set to a_t exactly: an imagined state is always one the observation
+//! builder could give. In v2 ([`trajopt_v2`]) the dynamics predicts the kinematic change in
+//! the aircraft's frame and the next observation is *rebuilt* from the imagined kinematic
+//! state by [`crate::observation::v2::observation`], terrain patch included.
+//!
+//! **Ensembles.** As in MBOP, trajectory n is rolled out by dynamics member n mod K for its
+//! whole horizon (a head per trajectory), so the spread of the ensemble becomes spread of the
+//! candidates; the value is the mean of its members.
 //!
 //! The caller executes `τ_new[0]` and keeps τ_new for the next decision. The noise ε comes
 //! from the caller (each aircraft's own random stream), so a decision does not depend on how
@@ -22,7 +33,7 @@
 //! finite gets no plan (`false` in the result) and the others are unaffected.
 
 use super::{BLOCK, LearnError, Net, Scratch};
-use crate::observation::OBS_DIM;
+use crate::observation::{OBS_DIM, v2};
 
 /// Trajectories rolled out together (see [`trajopt`]).
 pub const CHUNK: usize = 4096;
@@ -117,11 +128,7 @@ pub fn trajopt(
     let mut ret = vec![0f32; rows];
     // Trajectories are independent: roll them out in chunks of about CHUNK rows, each
     // through all H steps, so the activations stay small and are reused from cache.
-    // At least two chunks when there are enough rows (one decision for one aircraft is only
-    // N = 100 rows), so both cores work. The layout never depends on the thread count.
-    let chunks = rows.div_ceil(CHUNK).max((rows / 48).clamp(1, 2));
-    // Whole inference blocks per chunk, so no chunk but the last pads a block.
-    let per = rows.div_ceil(chunks).next_multiple_of(BLOCK);
+    let per = chunk_rows(rows);
     let (d_pi, d_f) = (OBS_DIM + 1, OBS_DIM + 2);
     // Chunks run in parallel; each is single-threaded.
     let roll = |ci: usize, acts: &mut [f32], rets: &mut [f32]| -> Result<(), LearnError> {
@@ -134,6 +141,11 @@ pub fn trajopt(
             let o = &obs[(r / n) * OBS_DIM..(r / n + 1) * OBS_DIM];
             x_pi[k * d_pi..k * d_pi + OBS_DIM].copy_from_slice(o);
         }
+        // Each aircraft's goal: its position plus its goal offset.
+        let goal = |r: usize| {
+            let o = &obs[(r / n) * OBS_DIM..(r / n + 1) * OBS_DIM];
+            (o[0] + o[4], o[1] + o[5])
+        };
         let mut x_f = vec![1f32; m * d_f];
         let (mut pi, mut out, mut v) = (Vec::new(), Vec::new(), Vec::new());
         let mut s = Scratch::default();
@@ -149,15 +161,22 @@ pub fn trajopt(
                     .copy_from_slice(&x_pi[k * d_pi..k * d_pi + OBS_DIM]);
                 x_f[k * d_f + OBS_DIM] = a;
             }
-            dynamics.predict_aug_into(&x_f, &mut out, &mut s)?;
+            heads(dynamics, n, c0, &x_f, &mut out, &mut s)?;
             for (k, r) in (c0..c1).enumerate() {
                 let o = &out[k * (OBS_DIM + 1)..(k + 1) * (OBS_DIM + 1)];
                 let st = &mut x_pi[k * d_pi..k * d_pi + OBS_DIM];
-                for (v, d) in st.iter_mut().zip(&o[..OBS_DIM]) {
-                    *v += d;
-                }
-                // The previous-bank entry is known exactly.
-                st[OBS_DIM - 1] = acts[(r - c0) * h + t] * scale;
+                let (x, y) = (st[0] + o[0], st[1] + o[1]);
+                let th = super::data::wrap_pi(st[3] + o[3]);
+                let (gx, gy) = goal(r);
+                let prev = acts[(r - c0) * h + t] * scale;
+                st.copy_from_slice(&crate::observation::observation(
+                    x,
+                    y,
+                    st[2] + o[2],
+                    th,
+                    [gx, gy],
+                    prev,
+                ));
                 rets[r - c0] += o[OBS_DIM];
             }
         }
@@ -173,6 +192,59 @@ pub fn trajopt(
         .zip(ret.par_chunks_mut(per))
         .enumerate()
         .try_for_each(|(ci, (acts, rets))| roll(ci, acts, rets))?;
+    Ok(combine(p, b, &ret, &actions, plans))
+}
+
+/// Rows per trajectory chunk for `rows` trajectories: at least two chunks when there are
+/// enough rows (one decision for one aircraft is only N = 100 rows), so both cores work, and
+/// whole inference blocks per chunk, so no chunk but the last pads a block. The layout never
+/// depends on the thread count.
+fn chunk_rows(rows: usize) -> usize {
+    let chunks = rows.div_ceil(CHUNK).max((rows / 48).clamp(1, 2));
+    rows.div_ceil(chunks).next_multiple_of(BLOCK)
+}
+
+/// Dynamics outputs of the rows `x_f` (chunk rows from `c0` on, `n` trajectories an
+/// aircraft), each by its own head: trajectory j of an aircraft by member j mod K.
+fn heads(
+    dynamics: &Net,
+    n: usize,
+    c0: usize,
+    x_f: &[f32],
+    out: &mut Vec<f32>,
+    s: &mut Scratch,
+) -> Result<(), LearnError> {
+    let k = dynamics.members();
+    if k == 1 {
+        return dynamics.predict_aug_into(x_f, out, s);
+    }
+    let d = dynamics.in_dim() + 1;
+    let o = dynamics.out_dim();
+    let m = x_f.len() / d;
+    out.clear();
+    out.resize(m * o, 0.0);
+    let (mut xs, mut ys) = (Vec::new(), Vec::new());
+    for member in 0..k {
+        xs.clear();
+        let rows: Vec<usize> = (0..m).filter(|&i| ((c0 + i) % n) % k == member).collect();
+        if rows.is_empty() {
+            continue;
+        }
+        for &i in &rows {
+            xs.extend_from_slice(&x_f[i * d..(i + 1) * d]);
+        }
+        dynamics.predict_member_aug_into(member, &xs, &mut ys, s)?;
+        for (j, &i) in rows.iter().enumerate() {
+            out[i * o..(i + 1) * o].copy_from_slice(&ys[j * o..(j + 1) * o]);
+        }
+    }
+    Ok(())
+}
+
+/// The new plans from the returns and actions of every trajectory (the weighted mean), and
+/// which aircraft got a finite one.
+fn combine(p: &MbopParams, b: usize, ret: &[f32], actions: &[f32], plans: &mut [f32]) -> Vec<bool> {
+    let (n, h) = (p.n, p.horizon);
     let mut ok = vec![true; b];
     for ai in 0..b {
         let rs = &ret[ai * n..(ai + 1) * n];
@@ -195,5 +267,105 @@ pub fn trajopt(
             plans[ai * h + t] = (v / wsum) as f32;
         }
     }
-    Ok(ok)
+    ok
+}
+
+/// An aircraft's kinematic state for [`trajopt_v2`]: x, y, z (m), θ (rad), previous bank
+/// (rad).
+pub type Kinematics = [f32; 5];
+
+/// One decision for B aircraft reading observation v2: as [`trajopt`], but each aircraft is
+/// given by its kinematic state and its [`v2::Context`] (map, goal, wind), the dynamics
+/// predicts the kinematic change in the aircraft's frame and the reward, and every imagined
+/// observation is rebuilt from the imagined state. An imagined aircraft that reaches the
+/// ground stays there (no more change, no more reward).
+#[allow(clippy::too_many_arguments)]
+pub fn trajopt_v2(
+    policy: &Net,
+    dynamics: &Net,
+    value: &Net,
+    p: &MbopParams,
+    scale: f32,
+    kin: &[Kinematics],
+    ctx: &[v2::Context],
+    plans: &mut [f32],
+    noise: &[f32],
+) -> Result<Vec<bool>, LearnError> {
+    let (n, h) = (p.n, p.horizon);
+    let b = kin.len();
+    if b == 0 {
+        return Ok(Vec::new());
+    }
+    assert_eq!(ctx.len(), b, "a context per aircraft");
+    assert_eq!(plans.len(), b * h, "plans: B x H");
+    assert_eq!(noise.len(), b * n * h, "noise: B x N x H");
+    let dim = v2::DIM;
+    if policy.in_dim() != dim || dynamics.in_dim() != dim + 1 || dynamics.out_dim() != 5 {
+        return Err(LearnError::Input(
+            "trajopt_v2 needs models of observation version 2".into(),
+        ));
+    }
+    let rows = b * n;
+    let mut actions = vec![0f32; rows * h];
+    let mut ret = vec![0f32; rows];
+    let per = chunk_rows(rows);
+    let (d_pi, d_f) = (dim + 1, dim + 2);
+    let roll = |ci: usize, acts: &mut [f32], rets: &mut [f32]| -> Result<(), LearnError> {
+        let c0 = ci * per;
+        let c1 = (c0 + per).min(rows);
+        let m = c1 - c0;
+        let mut st: Vec<Kinematics> = (c0..c1).map(|r| kin[r / n]).collect();
+        let mut x_pi = vec![1f32; m * d_pi];
+        let mut x_f = vec![1f32; m * d_f];
+        let (mut pi, mut out, mut v) = (Vec::new(), Vec::new(), Vec::new());
+        let mut s = Scratch::default();
+        let observe = |st: &[Kinematics], x: &mut [f32]| {
+            for (k, r) in (c0..c1).enumerate() {
+                let q = st[k];
+                let o = v2::observation(&ctx[r / n], q[0], q[1], q[2].max(0.0), q[3], q[4]);
+                x[k * d_pi..k * d_pi + dim].copy_from_slice(&o);
+            }
+        };
+        for t in 0..h {
+            observe(&st, &mut x_pi);
+            policy.predict_aug_into(&x_pi, &mut pi, &mut s)?;
+            for (k, r) in (c0..c1).enumerate() {
+                let plan = &plans[(r / n) * h..(r / n + 1) * h];
+                let mix = p.beta * plan[(t + 1).min(h - 1)];
+                let a =
+                    ((pi[k] + p.sigma * noise[r * h + t]) * (1.0 - p.beta) + mix).clamp(-1.0, 1.0);
+                acts[(r - c0) * h + t] = a;
+                x_f[k * d_f..k * d_f + dim].copy_from_slice(&x_pi[k * d_pi..k * d_pi + dim]);
+                x_f[k * d_f + dim] = a;
+            }
+            heads(dynamics, n, c0, &x_f, &mut out, &mut s)?;
+            for (k, r) in (c0..c1).enumerate() {
+                let q = &mut st[k];
+                if q[2] <= 0.0 {
+                    continue;
+                }
+                let o = &out[k * 5..(k + 1) * 5];
+                let (sn, cs) = q[3].sin_cos();
+                q[0] += o[0] * cs - o[1] * sn;
+                q[1] += o[0] * sn + o[1] * cs;
+                q[2] += o[2];
+                q[3] = super::data::wrap_pi(q[3] + o[3]);
+                q[4] = acts[(r - c0) * h + t] * scale;
+                rets[r - c0] += o[4];
+            }
+        }
+        observe(&st, &mut x_pi);
+        value.predict_aug_into(&x_pi, &mut v, &mut s)?;
+        for k in 0..m {
+            rets[k] += v[k];
+        }
+        Ok(())
+    };
+    use rayon::prelude::*;
+    actions
+        .par_chunks_mut(per * h)
+        .zip(ret.par_chunks_mut(per))
+        .enumerate()
+        .try_for_each(|(ci, (acts, rets))| roll(ci, acts, rets))?;
+    Ok(combine(p, b, &ret, &actions, plans))
 }

@@ -30,6 +30,7 @@ mod data;
 pub mod mbop;
 pub mod train;
 
+use crate::observation::ObsVersion;
 use candle_core::{DType, Device, Tensor};
 use serde::{Deserialize, Serialize};
 use std::collections::HashMap;
@@ -96,18 +97,19 @@ impl ModelKind {
         }
     }
 
-    /// Input width.
-    pub fn in_dim(self) -> usize {
+    /// Input width for observations of version `v`.
+    pub fn in_dim(self, v: ObsVersion) -> usize {
         match self {
-            ModelKind::Dynamics => crate::observation::OBS_DIM + 1,
-            _ => crate::observation::OBS_DIM,
+            ModelKind::Dynamics => v.dim() + 1,
+            _ => v.dim(),
         }
     }
 
-    /// Output width.
-    pub fn out_dim(self) -> usize {
+    /// Output width for observations of version `v` (the dynamics: the state change of
+    /// [`ObsVersion::delta_dim`] and the reward).
+    pub fn out_dim(self, v: ObsVersion) -> usize {
         match self {
-            ModelKind::Dynamics => crate::observation::OBS_DIM + 1,
+            ModelKind::Dynamics => v.delta_dim() + 1,
             _ => 1,
         }
     }
@@ -237,6 +239,18 @@ pub struct ModelMeta {
     pub config: serde_json::Value,
 }
 
+impl ModelMeta {
+    /// The observation version it reads, or why this engine cannot read it.
+    pub fn obs(&self) -> Result<ObsVersion, String> {
+        ObsVersion::from_number(self.observation_version).ok_or_else(|| {
+            format!(
+                "reads observation version {}, which this engine does not know (it knows 1 and 2)",
+                self.observation_version
+            )
+        })
+    }
+}
+
 /// Rows per inference block: every matrix product of [`Net`]'s inference has exactly this
 /// many rows (the last block of a batch is padded with zero rows), so a row's output does not
 /// depend on the batch it is in (see [`Net`]). 50 divides MBOP's default N = 100, so one
@@ -350,14 +364,14 @@ pub(crate) fn layer_names(m: usize, l: usize) -> (String, String) {
 }
 
 /// The layer sizes (in, out) of a network of `kind`.
-pub(crate) fn layer_dims(kind: ModelKind, net: &NetConfig) -> Vec<(usize, usize)> {
+pub(crate) fn layer_dims(kind: ModelKind, net: &NetConfig, v: ObsVersion) -> Vec<(usize, usize)> {
     let mut dims = Vec::new();
-    let mut w = kind.in_dim();
+    let mut w = kind.in_dim(v);
     for &h in &net.hidden {
         dims.push((w, h));
         w = h;
     }
-    dims.push((w, kind.out_dim()));
+    dims.push((w, kind.out_dim(v)));
     dims
 }
 
@@ -371,7 +385,8 @@ impl Net {
         if meta.net.ensemble == 0 {
             return Err(model_err(origin, "ensemble size is 0"));
         }
-        let (ki, ko) = (meta.kind.in_dim(), meta.kind.out_dim());
+        let v = meta.obs().map_err(|m| model_err(origin, m))?;
+        let (ki, ko) = (meta.kind.in_dim(v), meta.kind.out_dim(v));
         if meta.input.mean.len() != ki
             || meta.input.std.len() != ki
             || meta.output.mean.len() != ko
@@ -385,8 +400,7 @@ impl Net {
                 ),
             ));
         }
-        let dims = layer_dims(meta.kind, &meta.net);
-        let k = meta.net.ensemble as f32;
+        let dims = layer_dims(meta.kind, &meta.net, v);
         let last = dims.len() - 1;
         let mut members = Vec::with_capacity(meta.net.ensemble);
         for m in 0..meta.net.ensemble {
@@ -430,13 +444,14 @@ impl Net {
                     }
                 }
                 if l == last {
-                    // y · std + mean (and the ensemble's 1 / K) folded in.
+                    // y · std + mean folded in (each member gives a whole prediction; the
+                    // ensemble mean's 1 / K is applied to the sum).
                     for c in 0..o {
-                        let sd = meta.output.std[c] / k;
+                        let sd = meta.output.std[c];
                         for r in 0..i {
                             w[c * i + r] *= sd;
                         }
-                        b[c] = b[c] * sd + meta.output.mean[c] / k;
+                        b[c] = b[c] * sd + meta.output.mean[c];
                     }
                 }
                 let carry = l < last;
@@ -484,18 +499,7 @@ impl Net {
                 format!("holds a {:?} model, expected {:?}", meta.kind, kind),
             ));
         }
-        if meta.observation_version != crate::observation::OBS_VERSION {
-            return Err(model_err(
-                &meta_path,
-                format!(
-                    "reads observation version {}, and this engine's controllers give version {}; \
-                     train a model on a dataset of version {}",
-                    meta.observation_version,
-                    crate::observation::OBS_VERSION,
-                    crate::observation::OBS_VERSION
-                ),
-            ));
-        }
+        meta.obs().map_err(|m| model_err(&meta_path, m))?;
         if meta.format != 1 {
             return Err(model_err(
                 &meta_path,
@@ -513,14 +517,24 @@ impl Net {
         Net::from_tensors(meta, &tensors, &wpath)
     }
 
+    /// The observation version it reads.
+    pub fn obs(&self) -> ObsVersion {
+        self.meta.obs().expect("checked when the net was built")
+    }
+
     /// Input width.
     pub fn in_dim(&self) -> usize {
-        self.meta.kind.in_dim()
+        self.meta.kind.in_dim(self.obs())
     }
 
     /// Output width.
     pub fn out_dim(&self) -> usize {
-        self.meta.kind.out_dim()
+        self.meta.kind.out_dim(self.obs())
+    }
+
+    /// Ensemble members K.
+    pub fn members(&self) -> usize {
+        self.members.len()
     }
 
     /// How many rows of `width` floats `x` holds, or an error saying what a row is.
@@ -545,16 +559,56 @@ impl Net {
         s.x.extend_from_slice(&x1[..m * d]);
         s.x.resize(BLOCK * d, 0.0);
         for layers in &self.members {
-            gemm_block(&s.x, &layers[0], &mut s.a);
-            for w in &layers[1..] {
-                relu(&mut s.a);
-                gemm_block(&s.a, w, &mut s.b);
-                std::mem::swap(&mut s.a, &mut s.b);
-            }
+            Self::member_block(layers, s);
             for (y, v) in out[..m * o].iter_mut().zip(&s.a[..m * o]) {
                 *y += v;
             }
         }
+        if self.members.len() > 1 {
+            let k = 1.0 / self.members.len() as f32;
+            out[..m * o].iter_mut().for_each(|y| *y *= k);
+        }
+    }
+
+    /// One member's outputs of the block in `s.x`, into `s.a`.
+    fn member_block(layers: &[Layer], s: &mut Scratch) {
+        gemm_block(&s.x, &layers[0], &mut s.a);
+        for w in &layers[1..] {
+            relu(&mut s.a);
+            gemm_block(&s.a, w, &mut s.b);
+            std::mem::swap(&mut s.a, &mut s.b);
+        }
+    }
+
+    /// Like [`Net::predict_aug_into`], but the prediction of ensemble member `member` alone
+    /// (MBOP's head per trajectory).
+    pub fn predict_member_aug_into(
+        &self,
+        member: usize,
+        x1: &[f32],
+        out: &mut Vec<f32>,
+        s: &mut Scratch,
+    ) -> Result<(), LearnError> {
+        let d = self.in_dim() + 1;
+        let o = self.out_dim();
+        let n = self.rows_of(x1, d, " and a one")?;
+        let layers = self.members.get(member).ok_or_else(|| {
+            LearnError::Input(format!(
+                "member {member} of an ensemble of {}",
+                self.members.len()
+            ))
+        })?;
+        out.clear();
+        out.resize(n * o, 0.0);
+        for (xb, ob) in x1.chunks(BLOCK * d).zip(out.chunks_mut(BLOCK * o)) {
+            let m = xb.len() / d;
+            s.x.clear();
+            s.x.extend_from_slice(xb);
+            s.x.resize(BLOCK * d, 0.0);
+            Self::member_block(layers, s);
+            ob[..m * o].copy_from_slice(&s.a[..m * o]);
+        }
+        Ok(())
     }
 
     /// Outputs of rows that already end with a constant one (`n` × (in_dim + 1), row-major),
@@ -603,7 +657,7 @@ impl Net {
 
     /// Multiply–add operations of one prediction per row, as FLOPs (2 · in · out per layer).
     pub fn flops_per_row(&self) -> u64 {
-        layer_dims(self.meta.kind, &self.meta.net)
+        layer_dims(self.meta.kind, &self.meta.net, self.obs())
             .iter()
             .map(|&(i, o)| 2 * (i * o) as u64)
             .sum::<u64>()
@@ -647,6 +701,15 @@ impl ModelSet {
             value: opt(ModelKind::Value)?,
         };
         for n in [&set.dynamics, &set.value].into_iter().flatten() {
+            if n.obs() != set.policy.obs() {
+                return Err(model_err(
+                    &dir.join(format!("{}.json", n.meta.kind.stem())),
+                    format!(
+                        "reads observation version {}, the policy in the same folder version {}: models of two versions cannot be mixed",
+                        n.meta.observation_version, set.policy.meta.observation_version
+                    ),
+                ));
+            }
             if (n.meta.action_scale - set.policy.meta.action_scale).abs() > 1e-6 {
                 return Err(model_err(
                     dir,

@@ -23,13 +23,21 @@
 //! Targets per tuple (s_t, a_t, r_t, s_{t+1}) of an episode of T steps:
 //! * policy: a_t / scale;
 //! * dynamics: (s_{t+1} − s_t, with the heading difference wrapped to (−π, π], r_t);
-//! * value: Σ r_k for k = t … min(t + H, T) − 1, never past the episode's end.
+//! * value: Σ r_k for k = t … min(t + H, T) − 1, never past the episode's end (the paper's);
+//!   with `value_discount: Some(γ)`, Σ_{k ≥ t} γ^{k−t} r_k to the episode's end.
+//!
+//! Observation v2 (`crate::observation::v2`) changes the dynamics target: the kinematic
+//! change in the aircraft's frame (forward, left, up, turn; from the episode's `state`
+//! column) and the reward, from which MBOP rebuilds the next observation. The policy learns
+//! from demonstrations only: successful, unperturbed episodes (a dataset with failures and
+//! perturbed replays gives them to the dynamics and the value).
 
 pub use super::config::{LrSchedule, TrainConfig};
 pub use super::data::{Split, Tuples, find_data_dir, load_split};
 
 use super::adamw::AdamW;
 use super::{LearnError, ModelKind, ModelMeta, NetConfig, Normaliser, layer_dims};
+use crate::observation::ObsVersion;
 use candle_core::{DType, Device, Tensor};
 use candle_nn::{Module, VarBuilder, VarMap};
 use rand::{RngExt, SeedableRng};
@@ -113,10 +121,10 @@ pub struct TrainNet {
 
 impl TrainNet {
     /// A freshly initialised network of `kind` (candle-nn's Kaiming-normal weights).
-    pub fn new(kind: ModelKind, net: &NetConfig) -> Result<Self, LearnError> {
+    pub fn new(kind: ModelKind, net: &NetConfig, v: ObsVersion) -> Result<Self, LearnError> {
         let vars = VarMap::new();
         let vb = VarBuilder::from_varmap(&vars, DType::F32, &Device::Cpu);
-        let dims = layer_dims(kind, net);
+        let dims = layer_dims(kind, net, v);
         let mut members = Vec::new();
         for m in 0..net.ensemble {
             let mut layers = Vec::new();
@@ -285,7 +293,8 @@ fn train_one(
     let net_cfg = cfg.net_of(kind).clone();
     let tr = &split.train[&kind];
     let va = &split.val[&kind];
-    let (din, dout) = (kind.in_dim(), kind.out_dim());
+    let v = split.obs;
+    let (din, dout) = (kind.in_dim(v), kind.out_dim(v));
     let n_train = tr.x.len() / din;
     let n_val = va.x.len() / din;
     if n_train == 0 || n_val == 0 {
@@ -305,7 +314,7 @@ fn train_one(
     let ys = standardise(&tr.y, &output);
     let xv = standardise(&va.x, &input);
     let yv = standardise(&va.y, &output);
-    let net = TrainNet::new(kind, &net_cfg)?;
+    let net = TrainNet::new(kind, &net_cfg, v)?;
     // Initialisation is seeded through candle's own generator only on some devices; make it
     // reproducible by overwriting the weights from our stream.
     seed_weights(&net, cfg.seed ^ ((kind as u64 + 1) * 0x9e37_79b9))?;
@@ -314,7 +323,7 @@ fn train_one(
         config: config_json.clone(),
         best_val: f32::INFINITY,
         keep_bank_val: (kind == ModelKind::Policy)
-            .then(|| keep_bank_loss(&va.x, &yv, &output, split.action_scale)),
+            .then(|| keep_bank_loss(&va.x, &yv, &output, split.action_scale, v)),
         ..Default::default()
     };
     if last_path.exists() {
@@ -415,7 +424,7 @@ fn train_one(
                 state.since_best = 0;
                 let meta = ModelMeta {
                     format: 1,
-                    observation_version: split.observation_version,
+                    observation_version: v.number(),
                     kind,
                     net: net_cfg.clone(),
                     input: input.clone(),
@@ -460,13 +469,14 @@ fn train_one(
 }
 
 /// The standardised validation loss of predicting each action as the previous bank (the
-/// observation's last entry, rad), on the same scale as the policy's loss.
-fn keep_bank_loss(x: &[f32], y_std: &[f32], output: &Normaliser, scale: f32) -> f32 {
-    let d = ModelKind::Policy.in_dim();
+/// observation's previous-bank entry, rad), on the same scale as the policy's loss.
+fn keep_bank_loss(x: &[f32], y_std: &[f32], output: &Normaliser, scale: f32, v: ObsVersion) -> f32 {
+    let d = ModelKind::Policy.in_dim(v);
     let n = x.len() / d;
     let mut sum = 0f64;
+    let pb = v.prev_bank_index();
     for (r, y) in x.chunks_exact(d).zip(y_std) {
-        let guess = (r[d - 1] / scale - output.mean[0]) / output.std[0];
+        let guess = (r[pb] / scale - output.mean[0]) / output.std[0];
         sum += ((guess - y) as f64).powi(2);
     }
     (sum / n.max(1) as f64) as f32
@@ -574,12 +584,22 @@ fn write_bytes(path: &Path, bytes: &[u8]) -> Result<(), LearnError> {
 /// A network of `kind` with seeded random weights and identity normalisation (benchmarks,
 /// tests and tools).
 pub fn random_net(kind: ModelKind, net: &NetConfig, seed: u64) -> Result<super::Net, LearnError> {
-    let t = TrainNet::new(kind, net)?;
+    random_net_of(kind, net, seed, ObsVersion::V1)
+}
+
+/// [`random_net`] reading observations of version `v`.
+pub fn random_net_of(
+    kind: ModelKind,
+    net: &NetConfig,
+    seed: u64,
+    v: ObsVersion,
+) -> Result<super::Net, LearnError> {
+    let t = TrainNet::new(kind, net, v)?;
     seed_weights(&t, seed)?;
-    let (i, o) = (kind.in_dim(), kind.out_dim());
+    let (i, o) = (kind.in_dim(v), kind.out_dim(v));
     let meta = ModelMeta {
         format: 1,
-        observation_version: crate::observation::OBS_VERSION,
+        observation_version: v.number(),
         kind,
         net: net.clone(),
         input: Normaliser {

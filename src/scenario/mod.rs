@@ -15,6 +15,7 @@
 //! * `validate.rs`: [`Scenario::validate`];
 //! * `locate.rs`: finding a field's line and column in the source text;
 //! * `memory.rs`: the memory a scenario needs, refused before allocating when it does not fit;
+//! * `worlds.rs`: the world distribution of a dataset (`dataset: Some(Worlds(…))`);
 //! * `spawn.rs`: spawning maps and aircraft into a world; `problem.rs`: a group's planning
 //!   problem for the IS-MCTS planner.
 
@@ -26,6 +27,7 @@ mod problem;
 pub mod schema;
 mod spawn;
 pub mod validate;
+pub mod worlds;
 
 pub use controller::ControllerSpec;
 pub use evaluation::{Cell, Condition, EvalController, Evaluation};
@@ -120,6 +122,10 @@ pub struct Scenario {
     /// An evaluation matrix: conditions × controllers × seeds, expanded into groups at load.
     #[serde(default)]
     pub evaluation: Option<Evaluation>,
+    /// The worlds `engine dataset` draws its episodes from (default: the first MCTS group's
+    /// map, goal and start box: the paper's single-map dataset).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub dataset: Option<worlds::Worlds>,
     /// Step length and limits.
     #[serde(default)]
     pub limits: Limits,

@@ -66,6 +66,15 @@ impl Scenario {
         if self.maps.is_empty() {
             return err("maps", "at least one map is needed");
         }
+        if let Some(w) = &self.dataset
+            && let Some(g) = self
+                .groups
+                .iter()
+                .find(|g| matches!(g.controller, super::ControllerSpec::Mcts(_)))
+                .or(self.groups.first())
+        {
+            w.validate(self.limits.z_max_m, g)?;
+        }
         if self.maps.len() > u16::MAX as usize {
             return err("maps", "too many maps");
         }

@@ -72,6 +72,57 @@ pub fn pole_of_inaccessibility(
     })
 }
 
+/// Per label: the largest all-`true` square inside that label (ties broken as in
+/// [`pole_of_inaccessibility`]), ordered by label. One O(w·h) pass.
+pub fn poles_per_label(mask: &[bool], labels: &[u32], w: usize, h: usize) -> Vec<(u32, Poi)> {
+    assert_eq!(mask.len(), w * h, "mask size");
+    assert_eq!(labels.len(), w * h, "labels size");
+    let mut prev = vec![0u32; w];
+    let mut cur = vec![0u32; w];
+    let mut best: std::collections::BTreeMap<u32, (u32, usize, usize)> = Default::default();
+    for y in 0..h {
+        for x in 0..w {
+            let i = y * w + x;
+            cur[x] = if mask[i] {
+                if x == 0 || y == 0 {
+                    1
+                } else {
+                    let l = labels[i];
+                    let up = if labels[i - w] == l { prev[x] } else { 0 };
+                    let left = if labels[i - 1] == l { cur[x - 1] } else { 0 };
+                    let diag = if labels[i - w - 1] == l {
+                        prev[x - 1]
+                    } else {
+                        0
+                    };
+                    1 + up.min(left).min(diag)
+                }
+            } else {
+                0
+            };
+            if cur[x] > 0 {
+                let b = best.entry(labels[i]).or_insert((0, x, y));
+                if cur[x] > b.0 {
+                    *b = (cur[x], x, y);
+                }
+            }
+        }
+        std::mem::swap(&mut prev, &mut cur);
+    }
+    best.into_iter()
+        .map(|(l, (s, x, y))| {
+            (
+                l,
+                Poi {
+                    side: s,
+                    x0: (x + 1 - s as usize) as u32,
+                    y0: (y + 1 - s as usize) as u32,
+                },
+            )
+        })
+        .collect()
+}
+
 /// Brute force: for every bottom-right corner (row-major), grow the square while it stays
 /// all-`true`. O(n · s³); for tests on small maps.
 pub fn pole_brute_force(mask: &[bool], labels: Option<&[u32]>, w: usize, h: usize) -> Option<Poi> {

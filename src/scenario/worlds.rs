@@ -1,0 +1,345 @@
+//! `dataset: Some(Worlds(…))`: the distribution of worlds a dataset's episodes are drawn from
+//! (terrain seeds, field priors, goals, start boxes, winds), with its checks and its draws.
+//!
+//! Attempt `i` of a dataset job flies in world `i`: map `i mod count` of the seeds
+//! `first_seed, first_seed + 1, …` (each generated with the scenario's first map's terrain
+//! parameters and the `priors[k mod len]` prior when priors are given), a goal drawn from
+//! `goals` (the map's Pole of Inaccessibility, or the centre of a random grass field whose
+//! largest clear square is at least `min_side_tiles`), a start drawn around the goal (or from
+//! the group's start box) and a wind of uniform direction and speed. Every draw is keyed by
+//! (scenario seed, attempt index), so a world does not depend on the batch, the thread
+//! count or the other attempts.
+
+use super::schema::GroupSpec;
+use crate::aircraft::dynamics::{GlideParams, GliderState};
+use crate::seed::mix;
+use crate::terrain::{FieldPrior, MapGrid, TerrainKind, TerrainParams, generate, poi};
+use glam::{Vec2, Vec3};
+use rand::{RngExt, SeedableRng};
+use serde::{Deserialize, Serialize};
+
+/// A distribution of worlds (see the module docs).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Worlds {
+    /// Observation version of the episodes (default 2; 1 is the paper's).
+    #[serde(default = "d_obs")]
+    pub observation: u32,
+    /// First terrain seed.
+    #[serde(default = "d_first")]
+    pub first_seed: u64,
+    /// Number of maps (terrain seeds).
+    pub maps: u32,
+    /// Field priors, cycled over the maps (empty: the first map's prior).
+    #[serde(default)]
+    pub priors: Vec<FieldPrior>,
+    /// Goal choices, drawn uniformly per attempt.
+    #[serde(default = "d_goals")]
+    pub goals: Vec<GoalChoice>,
+    /// Start distribution.
+    #[serde(default)]
+    pub start: StartChoice,
+    /// Wind speed range (m/s); the direction is uniform.
+    #[serde(default)]
+    pub wind_mps: (f32, f32),
+    /// Keep failed attempts too, labelled, with reward 0 (default true).
+    #[serde(default = "d_true")]
+    pub keep_failures: bool,
+    /// Perturbed replays of every plan (default 1), kept whatever their outcome.
+    #[serde(default = "d_one")]
+    pub perturbed: u32,
+    /// Size of a perturbation: a bank offset of N(0, σ) held for 5–30 steps, degrees.
+    #[serde(default = "d_sigma")]
+    pub perturb_deg: f32,
+}
+
+/// How an attempt's goal is chosen.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub enum GoalChoice {
+    /// The map's Pole of Inaccessibility (its largest clear grass square inside one field).
+    Poi,
+    /// The centre of the largest clear square of a grass field, drawn uniformly among the
+    /// fields whose square is at least this many tiles a side.
+    AnyField {
+        /// Smallest square side, tiles.
+        min_side_tiles: u32,
+    },
+}
+
+/// Where an attempt starts.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, Default)]
+pub enum StartChoice {
+    /// The group's start box (tiles).
+    #[default]
+    Group,
+    /// Around the goal: range and height uniform, bearing and heading uniform; positions off
+    /// the map are drawn again.
+    AroundGoal {
+        /// Horizontal distance from the goal, m.
+        range_m: (f32, f32),
+        /// Height, m.
+        height_m: (f32, f32),
+    },
+}
+
+fn d_obs() -> u32 {
+    2
+}
+fn d_first() -> u64 {
+    100_000
+}
+fn d_goals() -> Vec<GoalChoice> {
+    vec![GoalChoice::Poi]
+}
+fn d_true() -> bool {
+    true
+}
+fn d_one() -> u32 {
+    1
+}
+fn d_sigma() -> f32 {
+    10.0
+}
+
+/// The most maps a distribution may name.
+pub const MAX_MAPS: u32 = 1_000_000;
+
+/// One generated map of a distribution with its goal candidates.
+#[derive(Debug)]
+pub struct MapWorld {
+    /// The map.
+    pub grid: MapGrid,
+    /// Its Pole of Inaccessibility (centre, field), if it has grass.
+    pub poi: Option<(Vec2, u32)>,
+    /// Per grass field: (centre of its largest clear square, field id, side in tiles),
+    /// ordered by field id.
+    pub fields: Vec<(Vec2, u32, u32)>,
+}
+
+/// One attempt's world.
+#[derive(Clone, Debug)]
+pub struct World {
+    /// Map index (0 ≤ k < `maps`).
+    pub map: u32,
+    /// Goal and target field.
+    pub goal: (Vec2, u32),
+    /// Start.
+    pub start: GliderState,
+    /// Aircraft, with the drawn wind.
+    pub params: GlideParams,
+}
+
+/// Salts of the draws.
+const SALT_WORLD: u64 = 0x574f_524c_4400_0001;
+
+impl Worlds {
+    /// Checks the distribution against the scenario's limits and group; the error names the
+    /// field (relative to `dataset`) and says why.
+    pub fn validate(&self, z_max: f32, group: &GroupSpec) -> Result<(), (String, String)> {
+        let bad = |f: &str, m: String| Err((format!("dataset.{f}"), m));
+        if !(1..=2).contains(&self.observation) {
+            return bad(
+                "observation",
+                format!(
+                    "{} is not an observation version (1 or 2)",
+                    self.observation
+                ),
+            );
+        }
+        if self.maps == 0 || self.maps > MAX_MAPS {
+            return bad("maps", format!("{} maps: 1 to {MAX_MAPS}", self.maps));
+        }
+        if self.first_seed.checked_add(self.maps as u64).is_none() {
+            return bad("first_seed", "the seeds overflow".into());
+        }
+        for (k, p) in self.priors.iter().enumerate() {
+            let w = [p.grass, p.orchard, p.crops, p.forest];
+            if w.iter().any(|v| !v.is_finite() || *v < 0.0) || w.iter().sum::<f64>() <= 0.0 {
+                return bad(
+                    &format!("priors[{k}]"),
+                    "weights must be finite, ≥ 0 and not all 0".into(),
+                );
+            }
+            if p.grass <= 0.0 {
+                return bad(
+                    &format!("priors[{k}].grass"),
+                    "is 0: maps of this prior have no grass field to land in".into(),
+                );
+            }
+        }
+        if self.goals.is_empty() {
+            return bad("goals", "no goal choice".into());
+        }
+        for (k, g) in self.goals.iter().enumerate() {
+            if let GoalChoice::AnyField { min_side_tiles } = g
+                && *min_side_tiles == 0
+            {
+                return bad(
+                    &format!("goals[{k}].min_side_tiles"),
+                    "must be at least 1".into(),
+                );
+            }
+        }
+        let (w0, w1) = self.wind_mps;
+        if !(w0.is_finite() && w1.is_finite() && 0.0 <= w0 && w0 <= w1) {
+            return bad("wind_mps", format!("({w0}, {w1}) is not a range 0 ≤ a ≤ b"));
+        }
+        let airspeed = group.aircraft.airspeed_mps;
+        if w1 >= airspeed {
+            return bad(
+                "wind_mps",
+                format!(
+                    "{w1} m/s is not below the airspeed ({airspeed} m/s): the aircraft cannot make way upwind"
+                ),
+            );
+        }
+        if !(self.perturb_deg.is_finite() && self.perturb_deg >= 0.0) {
+            return bad(
+                "perturb_deg",
+                format!("{} must be finite and ≥ 0", self.perturb_deg),
+            );
+        }
+        if let StartChoice::AroundGoal { range_m, height_m } = self.start {
+            let ok = |(a, b): (f32, f32)| a.is_finite() && b.is_finite() && 0.0 <= a && a <= b;
+            if !ok(range_m) {
+                return bad(
+                    "start.range_m",
+                    format!("{range_m:?} is not a range 0 ≤ a ≤ b"),
+                );
+            }
+            if !ok(height_m) || height_m.0 <= 0.0 || height_m.1 > z_max {
+                return bad(
+                    "start.height_m",
+                    format!("{height_m:?} must lie in (0, {z_max}] (the ceiling)"),
+                );
+            }
+            // The nearest start, from the highest, must be within a still-air glide.
+            let ratio = airspeed / group.aircraft.sink_rate_mps.max(1e-6);
+            let reach = height_m.1 * ratio;
+            if range_m.0 > reach {
+                return bad(
+                    "start.range_m",
+                    format!(
+                        "no start can reach its goal: the nearest is {} m away, and the still-air glide from the highest start ({} m) reaches {reach:.0} m",
+                        range_m.0, height_m.1
+                    ),
+                );
+            }
+        }
+        if !self.keep_failures && self.perturbed > 0 {
+            // Perturbed replays are kept whatever their outcome; say so rather than drop them.
+            return bad(
+                "perturbed",
+                "perturbed replays are kept whatever their outcome; with keep_failures: false set perturbed: 0".into(),
+            );
+        }
+        Ok(())
+    }
+
+    /// Terrain parameters and seed of map `k`, from the template `base`.
+    pub fn map_params(&self, base: &TerrainParams, k: u32) -> (TerrainParams, u64) {
+        let mut p = base.clone();
+        if !self.priors.is_empty() {
+            p.prior = self.priors[k as usize % self.priors.len()].clone();
+        }
+        // The grids are all that a dataset job needs.
+        p.tile_entities = false;
+        (p, self.first_seed + k as u64)
+    }
+
+    /// Generates map `k` and its goal candidates.
+    pub fn make_map(&self, base: &TerrainParams, k: u32) -> MapWorld {
+        let (p, seed) = self.map_params(base, k);
+        let grid = MapGrid::new(&format!("w{k}"), seed, &p, generate(&p, seed));
+        let n = grid.size as usize;
+        let mask = grid.grass_mask();
+        // Obstacle-free grass only: a square with a tree in it is no place to land.
+        let clear: Vec<bool> = mask
+            .iter()
+            .enumerate()
+            .map(|(c, &g)| g && grid.data.cell_obstacle[c] == u32::MAX)
+            .collect();
+        let centre = |q: &poi::Poi| {
+            let (cx, cy) = q.centre_tiles();
+            Vec2::new(cx * grid.tile_m, cy * grid.tile_m)
+        };
+        let poi = poi::pole_of_inaccessibility(&mask, Some(&grid.data.fields), n, n).map(|q| {
+            let c = centre(&q);
+            (c, grid.field_at(c.x, c.y))
+        });
+        let fields = poi::poles_per_label(&clear, &grid.data.fields, n, n)
+            .into_iter()
+            .map(|(f, q)| (centre(&q), f, q.side))
+            .filter(|(c, f, _)| {
+                grid.kind_at(c.x, c.y) == TerrainKind::Grass && grid.field_at(c.x, c.y) == *f
+            })
+            .collect();
+        MapWorld { grid, poi, fields }
+    }
+
+    /// Map index of attempt `i`.
+    pub fn map_of(&self, i: u64) -> u32 {
+        (i % self.maps as u64) as u32
+    }
+
+    /// World of attempt `i` on its map (`m`, made by [`Worlds::make_map`] for
+    /// [`Worlds::map_of`]`(i)`), or why none can be drawn there.
+    pub fn draw(
+        &self,
+        seed: u64,
+        i: u64,
+        m: &MapWorld,
+        group: &GroupSpec,
+        start_seed: u64,
+    ) -> Result<World, &'static str> {
+        let mut r = rand_pcg::Pcg64Mcg::seed_from_u64(mix(seed ^ SALT_WORLD, i));
+        let choice = &self.goals[r.random_range(0..self.goals.len())];
+        let goal = match choice {
+            GoalChoice::Poi => m.poi.ok_or("the map has no grass")?,
+            GoalChoice::AnyField { min_side_tiles } => {
+                let ok: Vec<&(Vec2, u32, u32)> =
+                    m.fields.iter().filter(|f| f.2 >= *min_side_tiles).collect();
+                if ok.is_empty() {
+                    return Err("no grass field is large enough for the goal");
+                }
+                let f = ok[r.random_range(0..ok.len())];
+                (f.0, f.1)
+            }
+        };
+        let tile = m.grid.tile_m;
+        let start = match self.start {
+            StartChoice::Group => super::sample_start_in(&group.start, start_seed, i, tile),
+            StartChoice::AroundGoal { range_m, height_m } => {
+                let margin = 2.0 * tile;
+                let lim = m.grid.extent - margin;
+                let mut pos = None;
+                for _ in 0..32 {
+                    let d = range_m.0 + (range_m.1 - range_m.0) * r.random::<f32>();
+                    let phi = std::f32::consts::TAU * r.random::<f32>();
+                    let q = goal.0 + d * Vec2::new(phi.cos(), phi.sin());
+                    if q.x >= margin && q.y >= margin && q.x <= lim && q.y <= lim {
+                        pos = Some(q);
+                        break;
+                    }
+                }
+                let q = pos.ok_or("no start around the goal lies on the map")?;
+                let z = height_m.0 + (height_m.1 - height_m.0) * r.random::<f32>();
+                let th = std::f32::consts::TAU * r.random::<f32>();
+                GliderState::new(Vec3::new(q.x, q.y, z), th)
+            }
+        };
+        let mut params = group.aircraft.params();
+        let (w0, w1) = self.wind_mps;
+        let speed = w0 + (w1 - w0) * r.random::<f32>();
+        let dir = std::f32::consts::TAU * r.random::<f32>();
+        if w1 > 0.0 {
+            params.wind = speed * Vec2::new(dir.cos(), dir.sin());
+        }
+        Ok(World {
+            map: self.map_of(i),
+            goal,
+            start,
+            params,
+        })
+    }
+}
