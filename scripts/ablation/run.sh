@@ -4,7 +4,9 @@
 #   size:      the first 500, 2 000 and 8 000 episodes of datasets/general (1 000 maps);
 #   diversity: 2 000 episodes drawn from 1, 10, 100 and 1 000 maps (1 000: the same prefix).
 # Every arm trains a BC policy with the shipped recipe (2 × 256, batch 256, cosine) for
-# STEPS steps (default 10 000), then all arms fly the same starts. Resumable: datasets and
+# STEPS steps (default 20 000, the shipped recipe: at 6 000 steps every arm, the full 8 000
+# episodes included, landed on 0–25% of these starts, so shorter runs measure the training
+# length, not the data), then all arms fly the same starts. Resumable: datasets and
 # models that exist are kept. Run from the repository root after
 #   engine dataset scenarios/general.ron --out datasets/general --episodes 8000
 # Writes runs/ablation/{size,diversity}/success.png and summary.csv.
@@ -13,7 +15,7 @@ cd "$(dirname "$0")/../.."
 export CARGO_TARGET_DIR="${CARGO_TARGET_DIR:-$PWD/target}"
 E="${DEADSTICK_ENGINE:-$CARGO_TARGET_DIR/release/engine}"
 [ -x "$E" ] || cargo build --release --bin engine
-STEPS="${STEPS:-10000}"
+STEPS="${STEPS:-20000}"
 W=runs/ablation
 mkdir -p "$W/models"
 # Diversity datasets: scenarios/general.ron with fewer maps.
