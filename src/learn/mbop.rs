@@ -151,16 +151,7 @@ pub fn trajopt(
         let mut s = Scratch::default();
         for t in 0..h {
             policy.predict_aug_into(&x_pi, &mut pi, &mut s)?;
-            for (k, r) in (c0..c1).enumerate() {
-                let plan = &plans[(r / n) * h..(r / n + 1) * h];
-                let mix = p.beta * plan[(t + 1).min(h - 1)];
-                let a =
-                    ((pi[k] + p.sigma * noise[r * h + t]) * (1.0 - p.beta) + mix).clamp(-1.0, 1.0);
-                acts[(r - c0) * h + t] = a;
-                x_f[k * d_f..k * d_f + OBS_DIM]
-                    .copy_from_slice(&x_pi[k * d_pi..k * d_pi + OBS_DIM]);
-                x_f[k * d_f + OBS_DIM] = a;
-            }
+            propose(p, plans, noise, &pi, c0, t, OBS_DIM, &x_pi, &mut x_f, acts);
             heads(dynamics, n, c0, &x_f, &mut out, &mut s)?;
             for (k, r) in (c0..c1).enumerate() {
                 let o = &out[k * (OBS_DIM + 1)..(k + 1) * (OBS_DIM + 1)];
@@ -193,6 +184,36 @@ pub fn trajopt(
         .enumerate()
         .try_for_each(|(ci, (acts, rets))| roll(ci, acts, rets))?;
     Ok(combine(p, b, &ret, &actions, plans))
+}
+
+/// Step `t` of the chunk's trajectories from row `c0` on: each action mixes the policy's
+/// proposal `pi` with its noise and the previous plan, clipped (see the module docs), goes
+/// into `acts`, and the dynamics' input rows `x_f` become the policy's rows `x_pi` (states of
+/// `dim`, a trailing one) with the action.
+#[allow(clippy::too_many_arguments)]
+fn propose(
+    p: &MbopParams,
+    plans: &[f32],
+    noise: &[f32],
+    pi: &[f32],
+    c0: usize,
+    t: usize,
+    dim: usize,
+    x_pi: &[f32],
+    x_f: &mut [f32],
+    acts: &mut [f32],
+) {
+    let (n, h) = (p.n, p.horizon);
+    let (d_pi, d_f) = (dim + 1, dim + 2);
+    for (k, &proposal) in pi.iter().enumerate() {
+        let r = c0 + k;
+        let plan = &plans[(r / n) * h..(r / n + 1) * h];
+        let mix = p.beta * plan[(t + 1).min(h - 1)];
+        let a = ((proposal + p.sigma * noise[r * h + t]) * (1.0 - p.beta) + mix).clamp(-1.0, 1.0);
+        acts[k * h + t] = a;
+        x_f[k * d_f..k * d_f + dim].copy_from_slice(&x_pi[k * d_pi..k * d_pi + dim]);
+        x_f[k * d_f + dim] = a;
+    }
 }
 
 /// Rows per trajectory chunk for `rows` trajectories: at least two chunks when there are
@@ -329,15 +350,7 @@ pub fn trajopt_v2(
         for t in 0..h {
             observe(&st, &mut x_pi);
             policy.predict_aug_into(&x_pi, &mut pi, &mut s)?;
-            for (k, r) in (c0..c1).enumerate() {
-                let plan = &plans[(r / n) * h..(r / n + 1) * h];
-                let mix = p.beta * plan[(t + 1).min(h - 1)];
-                let a =
-                    ((pi[k] + p.sigma * noise[r * h + t]) * (1.0 - p.beta) + mix).clamp(-1.0, 1.0);
-                acts[(r - c0) * h + t] = a;
-                x_f[k * d_f..k * d_f + dim].copy_from_slice(&x_pi[k * d_pi..k * d_pi + dim]);
-                x_f[k * d_f + dim] = a;
-            }
+            propose(p, plans, noise, &pi, c0, t, dim, &x_pi, &mut x_f, acts);
             heads(dynamics, n, c0, &x_f, &mut out, &mut s)?;
             for (k, r) in (c0..c1).enumerate() {
                 let q = &mut st[k];

@@ -550,24 +550,51 @@ impl Net {
         }
     }
 
-    /// Outputs (`m` × out_dim) of `m` ≤ [`BLOCK`] input rows that end with a constant one
-    /// (`m` × (in_dim + 1)), added to `out`, which must hold zeros.
-    fn block_into(&self, x1: &[f32], m: usize, out: &mut [f32], s: &mut Scratch) {
+    /// The mean output (`m` × out_dim) of `members` for `m` ≤ [`BLOCK`] input rows that end
+    /// with a constant one (`m` × (in_dim + 1)), added to `out`, which must hold zeros.
+    fn block_into(
+        &self,
+        members: &[Vec<Layer>],
+        x1: &[f32],
+        m: usize,
+        out: &mut [f32],
+        s: &mut Scratch,
+    ) {
         let d = self.in_dim() + 1;
         let o = self.out_dim();
         s.x.clear();
         s.x.extend_from_slice(&x1[..m * d]);
         s.x.resize(BLOCK * d, 0.0);
-        for layers in &self.members {
+        for layers in members {
             Self::member_block(layers, s);
             for (y, v) in out[..m * o].iter_mut().zip(&s.a[..m * o]) {
                 *y += v;
             }
         }
-        if self.members.len() > 1 {
-            let k = 1.0 / self.members.len() as f32;
+        if members.len() > 1 {
+            let k = 1.0 / members.len() as f32;
             out[..m * o].iter_mut().for_each(|y| *y *= k);
         }
+    }
+
+    /// The mean output of `members` for rows that end with a constant one, single-threaded,
+    /// into `out` (resized to `n` × out_dim).
+    fn members_aug_into(
+        &self,
+        members: &[Vec<Layer>],
+        x1: &[f32],
+        out: &mut Vec<f32>,
+        s: &mut Scratch,
+    ) -> Result<(), LearnError> {
+        let d = self.in_dim() + 1;
+        let o = self.out_dim();
+        let n = self.rows_of(x1, d, " and a one")?;
+        out.clear();
+        out.resize(n * o, 0.0);
+        for (xb, ob) in x1.chunks(BLOCK * d).zip(out.chunks_mut(BLOCK * o)) {
+            self.block_into(members, xb, xb.len() / d, ob, s);
+        }
+        Ok(())
     }
 
     /// One member's outputs of the block in `s.x`, into `s.a`.
@@ -589,26 +616,13 @@ impl Net {
         out: &mut Vec<f32>,
         s: &mut Scratch,
     ) -> Result<(), LearnError> {
-        let d = self.in_dim() + 1;
-        let o = self.out_dim();
-        let n = self.rows_of(x1, d, " and a one")?;
-        let layers = self.members.get(member).ok_or_else(|| {
-            LearnError::Input(format!(
+        if member >= self.members.len() {
+            return Err(LearnError::Input(format!(
                 "member {member} of an ensemble of {}",
                 self.members.len()
-            ))
-        })?;
-        out.clear();
-        out.resize(n * o, 0.0);
-        for (xb, ob) in x1.chunks(BLOCK * d).zip(out.chunks_mut(BLOCK * o)) {
-            let m = xb.len() / d;
-            s.x.clear();
-            s.x.extend_from_slice(xb);
-            s.x.resize(BLOCK * d, 0.0);
-            Self::member_block(layers, s);
-            ob[..m * o].copy_from_slice(&s.a[..m * o]);
+            )));
         }
-        Ok(())
+        self.members_aug_into(&self.members[member..=member], x1, out, s)
     }
 
     /// Outputs of rows that already end with a constant one (`n` × (in_dim + 1), row-major),
@@ -620,15 +634,7 @@ impl Net {
         out: &mut Vec<f32>,
         s: &mut Scratch,
     ) -> Result<(), LearnError> {
-        let d = self.in_dim() + 1;
-        let o = self.out_dim();
-        let n = self.rows_of(x1, d, " and a one")?;
-        out.clear();
-        out.resize(n * o, 0.0);
-        for (xb, ob) in x1.chunks(BLOCK * d).zip(out.chunks_mut(BLOCK * o)) {
-            self.block_into(xb, xb.len() / d, ob, s);
-        }
-        Ok(())
+        self.members_aug_into(&self.members, x1, out, s)
     }
 
     /// Raw outputs for raw input rows (row-major, `in_dim` wide), blocks in parallel on the
@@ -649,7 +655,7 @@ impl Net {
                         x1.extend_from_slice(r);
                         x1.push(1.0);
                     }
-                    self.block_into(x1, xb.len() / di, ob, s);
+                    self.block_into(&self.members, x1, xb.len() / di, ob, s);
                 },
             );
         Ok(out)
