@@ -349,11 +349,38 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             });
             bar.finish_and_clear();
             let st = r?;
+            // One episode per attempt in the paper's dataset; a world distribution keeps
+            // failures, perturbed replays and plans from a learner's states too.
+            let what = if st.perturbed + st.from_learner == 0 {
+                format!(
+                    "kept {} of {} attempts ({:.1}%)",
+                    st.kept,
+                    st.tried,
+                    100.0 * st.kept as f64 / st.tried.max(1) as f64
+                )
+            } else {
+                let mut parts = vec![format!(
+                    "plans landed in the field: {:.1}%",
+                    100.0 * st.successes as f64 / st.tried.max(1) as f64
+                )];
+                for (n, what) in [
+                    (st.smoothed, "smoothed plans kept"),
+                    (st.perturbed, "perturbed replays"),
+                    (st.from_learner, "plans from a learner's states"),
+                ] {
+                    if n > 0 {
+                        parts.push(format!("{n} {what}"));
+                    }
+                }
+                format!(
+                    "kept {} episodes from {} attempts ({})",
+                    st.kept,
+                    st.tried,
+                    parts.join("; ")
+                )
+            };
             println!(
-                "kept {} of {} attempts ({:.1}%), {} steps, in {:.1} s; dataset deadstick/{}-v0 in {}",
-                st.kept,
-                st.tried,
-                100.0 * st.kept as f64 / st.tried.max(1) as f64,
+                "{what}, {} steps, in {:.1} s; dataset deadstick/{}-v0 in {}",
                 st.steps,
                 t0.elapsed().as_secs_f64(),
                 job.name,

@@ -202,20 +202,49 @@ fn bad_input_gets_a_clear_message_and_the_run_keeps_what_it_has() {
 
 const DS_WORLDS: &str = include_str!("fixtures/dataset_worlds.ron");
 
-#[test]
-fn a_world_distribution_gives_labelled_failures_perturbed_replays_and_many_maps() {
-    use deadstick::dataset::read_episode;
-    let dir = tmp("worlds");
-    let file = scenario(&dir, DS_WORLDS);
-    let (a, b) = (dir.join("a"), dir.join("b"));
-    for (root, threads) in [(&a, 1), (&b, 2)] {
-        let out = run_dataset(&file, root, 24, threads);
+/// Runs the dataset job of `file` for `episodes` on 1 thread into `a` and on 2 into `b`.
+fn run_on_1_and_2_threads(file: &Path, a: &Path, b: &Path, episodes: u32) {
+    for (root, threads) in [(a, 1), (b, 2)] {
+        let out = run_dataset(file, root, episodes, threads);
         assert!(
             out.status.success(),
             "{}",
             String::from_utf8_lossy(&out.stderr)
         );
     }
+}
+
+/// The dataset job refuses the scenario `text` (written to `dir/ds.ron`) with an error that
+/// names the file and `field`.
+fn refused_naming(dir: &Path, text: &str, field: &str) {
+    let out = run_dataset(&scenario(dir, text), &dir.join("refused"), 2, 2);
+    assert!(!out.status.success(), "{field}: accepted");
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains(field) && err.contains("ds.ron"),
+        "{field}: {err}"
+    );
+}
+
+/// The first `n` episodes of the `ds-worlds` datasets under `a` and `b` hold the same bytes.
+fn same_episodes(a: &Path, b: &Path, n: u32) {
+    for i in 0..n {
+        let f = format!("deadstick/ds-worlds-v0/data/{i}/part-0.arrow");
+        assert_eq!(
+            std::fs::read(a.join(&f)).unwrap(),
+            std::fs::read(b.join(&f)).unwrap(),
+            "episode {i}: 1 and 2 threads give the same bytes"
+        );
+    }
+}
+
+#[test]
+fn a_world_distribution_gives_labelled_failures_perturbed_replays_and_many_maps() {
+    use deadstick::dataset::read_episode;
+    let dir = tmp("worlds");
+    let file = scenario(&dir, DS_WORLDS);
+    let (a, b) = (dir.join("a"), dir.join("b"));
+    run_on_1_and_2_threads(&file, &a, &b, 24);
     let data = a.join("deadstick/ds-worlds-v0/data");
     let meta: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(data.join("metadata.json")).unwrap())
@@ -262,14 +291,7 @@ fn a_world_distribution_gives_labelled_failures_perturbed_replays_and_many_maps(
     .unwrap();
     assert_eq!(job["kept"], 24);
     assert_eq!(job["perturbed"], 12);
-    for i in 0..24 {
-        let f = format!("deadstick/ds-worlds-v0/data/{i}/part-0.arrow");
-        assert_eq!(
-            std::fs::read(a.join(&f)).unwrap(),
-            std::fs::read(b.join(&f)).unwrap(),
-            "episode {i}: 1 and 2 threads give the same bytes"
-        );
-    }
+    same_episodes(&a, &b, 24);
     // minari reads the episodes and their `infos.state`.
     let py = std::env::var("DEADSTICK_PYTHON").unwrap_or_else(|_| "python3".into());
     let check = r#"
@@ -320,14 +342,7 @@ fn impossible_world_distributions_are_refused_naming_the_field_or_counted() {
     ];
     for (from, to, field) in cases {
         assert_eq!(DS_WORLDS.matches(from).count(), 1, "{from}");
-        let file = scenario(&dir, &DS_WORLDS.replace(from, to));
-        let out = run_dataset(&file, &dir.join("root"), 2, 2);
-        assert!(!out.status.success(), "{to}");
-        let err = String::from_utf8_lossy(&out.stderr);
-        assert!(
-            err.contains(field) && err.contains("ds.ron"),
-            "{field}: {err}"
-        );
+        refused_naming(&dir, &DS_WORLDS.replace(from, to), field);
     }
     // Goals no field can hold: every attempt fails to draw a world, and the error says why.
     let text = DS_WORLDS.replace(
@@ -356,4 +371,103 @@ fn impossible_world_distributions_are_refused_naming_the_field_or_counted() {
         err.contains("no world: no grass field is large enough for the goal 10"),
         "{err}"
     );
+}
+
+#[test]
+fn learner_states_add_expert_plans_from_where_the_policy_flew() {
+    use deadstick::dataset::read_episode;
+    let dir = tmp("learner");
+    let model = Path::new(env!("CARGO_MANIFEST_DIR")).join("models/general");
+    let with = |learner: &str| {
+        let from = "        perturb_deg: 15.0,\n";
+        assert_eq!(DS_WORLDS.matches(from).count(), 1);
+        DS_WORLDS.replace(from, &format!("{from}        learner: Some({learner}),\n"))
+    };
+    let text = with(&format!("LearnerStates(model: {:?}, states: 2)", model));
+    let file = scenario(&dir, &text);
+    let (a, b) = (dir.join("a"), dir.join("b"));
+    run_on_1_and_2_threads(&file, &a, &b, 16);
+    let data = a.join("deadstick/ds-worlds-v0/data");
+    // Per attempt: the plan's flight, its perturbed replay, then two plans from the
+    // learner's states, in the attempt's world.
+    for id in 0..16u64 {
+        let ep = read_episode(&data, id).expect("episode");
+        let first = read_episode(&data, id - id % 4).expect("episode");
+        let k = id % 4;
+        assert_eq!(ep.perturbed, k == 1, "episode {id}");
+        assert_eq!(ep.from_learner, k >= 2, "episode {id}");
+        assert_eq!(ep.attempt, first.attempt, "episode {id}");
+        assert_eq!((ep.map.clone(), ep.goal), (first.map.clone(), first.goal));
+        assert_eq!(ep.states[0], ep.start, "episode {id}");
+        if ep.from_learner {
+            assert!(ep.start[2] >= 20.0, "episode {id}: {:?}", ep.start);
+            assert_ne!(ep.start, first.start, "a state the learner flew to");
+            assert_ne!(ep.seed, first.seed, "its own planner seed");
+        }
+    }
+    let job: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(a.join("deadstick/ds-worlds-v0/job.json")).unwrap(),
+    )
+    .unwrap();
+    assert_eq!(job["from_learner"], 8);
+    assert!(job["learner_successes"].as_u64().unwrap() <= 8);
+    same_episodes(&a, &b, 16);
+    // Bad input names the field.
+    for (learner, field) in [
+        (
+            "LearnerStates(model: \"no/such/model\")".to_string(),
+            "dataset.learner.model",
+        ),
+        (
+            format!("LearnerStates(model: {:?}, states: 0)", model),
+            "dataset.learner.states",
+        ),
+    ] {
+        refused_naming(&dir, &with(&learner), field);
+    }
+}
+
+#[test]
+fn smoothed_plans_are_the_demonstrations_when_they_still_land() {
+    use deadstick::dataset::read_episode;
+    let dir = tmp("smooth");
+    let from = "        perturb_deg: 15.0,\n";
+    let roughness = |text: &str, root: &Path| -> (f64, serde_json::Value) {
+        let file = scenario(&dir, text);
+        let out = run_dataset(&file, root, 16, 2);
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        let data = root.join("deadstick/ds-worlds-v0/data");
+        // Mean squared bank change per step over the plans' flights (not the perturbed).
+        let (mut sum, mut n) = (0f64, 0usize);
+        for id in (0..16).step_by(2) {
+            let ep = read_episode(&data, id).expect("episode");
+            assert!(!ep.perturbed);
+            for w in ep.actions.windows(2) {
+                sum += ((w[1] - w[0]) as f64).powi(2);
+                n += 1;
+            }
+        }
+        let job: serde_json::Value = serde_json::from_str(
+            &std::fs::read_to_string(root.join("deadstick/ds-worlds-v0/job.json")).unwrap(),
+        )
+        .unwrap();
+        (sum / n as f64, job)
+    };
+    let (raw, job_raw) = roughness(DS_WORLDS, &dir.join("raw"));
+    let smooth_text = DS_WORLDS.replace(from, &format!("{from}        smooth_steps: 9,\n"));
+    let (smooth, job) = roughness(&smooth_text, &dir.join("smooth"));
+    assert!(job_raw.get("smoothed").is_none(), "{job_raw}");
+    let kept = job["smoothed"].as_u64().expect("counted");
+    assert!(kept >= 4, "most smoothed plans still land: {job}");
+    assert!(
+        smooth < 0.5 * raw,
+        "smoothed demonstrations change bank less: {smooth} vs {raw}"
+    );
+    // Out of range: refused, naming the field.
+    let bad = DS_WORLDS.replace(from, &format!("{from}        smooth_steps: 99,\n"));
+    refused_naming(&dir, &bad, "dataset.smooth_steps");
 }

@@ -306,6 +306,7 @@ fn dataset_files_never_panic_and_errors_name_the_file() {
         wind: [1.0, -2.0],
         success: true,
         perturbed: false,
+        from_learner: false,
         obs_dim: OBS_DIM,
         observations: (0..=t).flat_map(|i| [i as f32; OBS_DIM]).collect(),
         states: (0..=t).map(|i| [i as f32, 1.0, 2.0, 0.5]).collect(),

@@ -1,8 +1,11 @@
 """The Gymnasium classes over the engine's vector environment (``deadstick._core.Core``).
 
-Observation: a float32 ``Box`` of 9 entries (``OBS_LAYOUT``): the state (x, y, z, theta) and
-the goal-relative features of the paper (dx, dy to the goal, sin and cos of theta, previous
-bank). With ``camera=True`` (a scenario group with a ``camera``), a ``Dict`` of that ``state``
+Observation: a float32 ``Box``. With ``observation=1`` (the default, the paper's) 9 entries
+(``OBS_LAYOUT``): the state (x, y, z, theta) and the goal-relative features of the paper (dx,
+dy to the goal, sin and cos of theta, previous bank). With ``observation=2`` the 80 egocentric
+entries the general models read (``env.obs_layout``): range and bearing to the goal, height and
+height margin, wind, previous bank, the target field's geometry, the map edges and an 8 x 8
+terrain patch; a dataset of version 2 records it in its ``env_spec``. With ``camera=True`` (a scenario group with a ``camera``), a ``Dict`` of that ``state``
 and the downward camera ``image`` (uint8, height x width x 3).
 
 Action: a float32 ``Box`` of shape (1,), the bank angle in radians within the aircraft's bank
@@ -92,6 +95,8 @@ class VectorEnv(gymnasium.vector.VectorEnv):
         threads: engine worker threads.
         copy: return copies of the observation arrays (else the engine's own buffers, which
             the next step overwrites).
+        observation: the observation version, 1 (the paper's 9 entries) or 2 (80 egocentric
+            entries, ``obs_layout``).
 
     ``reset(options={"starts": rows})`` starts the environments at given (x, y, z, theta).
     """
@@ -110,6 +115,7 @@ class VectorEnv(gymnasium.vector.VectorEnv):
         threads: int = 1,
         copy: bool = True,
         render_mode: str | None = None,
+        observation: int = 1,
     ):
         if isinstance(autoreset_mode, AutoresetMode):
             autoreset_mode = autoreset_mode.value
@@ -124,8 +130,10 @@ class VectorEnv(gymnasium.vector.VectorEnv):
             camera,
             threads,
             copy,
+            observation,
         )
         self.num_envs = num_envs
+        self.obs_layout: tuple[str, ...] = tuple(self._core.obs_layout)
         # The engine parsed the mode; its name is Gymnasium's enum value.
         self.metadata = {"autoreset_mode": AutoresetMode(self._core.autoreset_mode),
                          "render_modes": []}
@@ -179,14 +187,17 @@ class ForcedLandingEnv(gymnasium.Env):
         max_episode_steps: int | None = None,
         camera: bool = False,
         render_mode: str | None = None,
+        observation: int = 1,
     ):
         if render_mode not in (None, "rgb_array"):
             raise ValueError(f"render_mode {render_mode!r}: only 'rgb_array' is supported")
         if render_mode == "rgb_array" and not camera:
             raise ValueError("render_mode 'rgb_array' shows the camera frame: pass camera=True")
         self._core = _core.Core(
-            _path(scenario), 1, 0, group, "disabled", reward, max_episode_steps, camera, 1, True
+            _path(scenario), 1, 0, group, "disabled", reward, max_episode_steps, camera, 1, True,
+            observation,
         )
+        self.obs_layout: tuple[str, ...] = tuple(self._core.obs_layout)
         self.observation_space, self.action_space = _spaces(self._core)
         self.render_mode = render_mode
         self.max_episode_steps = self._core.max_episode_steps

@@ -9,7 +9,7 @@
 //! The Python package (`deadstick/`) wraps it in `gymnasium.vector.VectorEnv` and
 //! `gymnasium.Env` classes.
 
-use deadstick::observation::{OBS_DIM, OBS_LAYOUT};
+use deadstick::observation::{OBS_DIM, OBS_LAYOUT, ObsVersion};
 use deadstick::scenario::Scenario;
 use deadstick::vecenv::{AutoReset, Buffers, EnvOptions, EpisodeEnd, Reward, VecEnv};
 use numpy::{
@@ -136,7 +136,8 @@ impl Core {
         let mut mask = vec![false; n];
         let fo = self.env.final_obs();
         for e in ends {
-            let row = PyArray1::from_slice(py, &fo[e.env * OBS_DIM..(e.env + 1) * OBS_DIM]);
+            let dim = self.env.obs_dim();
+            let row = PyArray1::from_slice(py, &fo[e.env * dim..(e.env + 1) * dim]);
             finals[e.env] = match self.env.image_size() {
                 None => row.into_any().unbind(),
                 Some((w, h)) => {
@@ -200,7 +201,7 @@ impl Core {
     /// `gym.ron`).
     #[new]
     #[pyo3(signature = (scenario=None, num_envs=1, seed=0, group=None, autoreset_mode="next_step",
-        reward="sparse", max_episode_steps=None, camera=false, threads=1, copy=true))]
+        reward="sparse", max_episode_steps=None, camera=false, threads=1, copy=true, observation=1))]
     #[allow(clippy::too_many_arguments)]
     fn new(
         py: Python<'_>,
@@ -214,7 +215,13 @@ impl Core {
         camera: bool,
         threads: usize,
         copy: bool,
+        observation: u32,
     ) -> PyResult<Self> {
+        let version = ObsVersion::from_number(observation).ok_or_else(|| {
+            value_error(format!(
+                "observation = {observation}: the engine knows observation versions 1 and 2"
+            ))
+        })?;
         let s = match scenario {
             Some(path) => Scenario::load(path),
             None => Scenario::from_str_named(DEFAULT_SCENARIO, Path::new("gym.ron")),
@@ -227,6 +234,7 @@ impl Core {
             max_steps: max_episode_steps,
             camera,
             threads,
+            observation: version,
         };
         let env = py
             .detach(|| VecEnv::new(&s, num_envs, seed, opts))
@@ -237,7 +245,7 @@ impl Core {
         });
         let mut core = Core {
             arrays: Arrays {
-                obs: PyArray2::<f32>::zeros(py, [n, OBS_DIM], false).unbind(),
+                obs: PyArray2::<f32>::zeros(py, [n, env.obs_dim()], false).unbind(),
                 reward: PyArray1::<f64>::zeros(py, n, false).unbind(),
                 terminated: PyArray1::<bool>::zeros(py, n, false).unbind(),
                 truncated: PyArray1::<bool>::zeros(py, n, false).unbind(),
@@ -295,11 +303,16 @@ impl Core {
             .map(|(w, h)| (h as usize, w as usize, 3))
     }
 
+    /// The names of the observation entries, in order (of this environment's version).
+    #[getter]
+    fn obs_layout(&self) -> Vec<String> {
+        self.env.obs_layout()
+    }
+
     /// Lower and upper bounds of the observation entries.
     #[getter]
     fn obs_bounds(&self) -> (Vec<f32>, Vec<f32>) {
-        let (lo, hi) = self.env.obs_bounds();
-        (lo.to_vec(), hi.to_vec())
+        self.env.obs_bounds()
     }
 
     /// Gymnasium's name of the auto-reset mode.

@@ -336,5 +336,60 @@ def test_minari_recovers_the_environment_from_the_datasets_env_spec(dataset, tmp
     assert term and not trunc and r == 1.0
 
 
+# One world, the scenario's own (map seed 7 as the template, its PoI, the group's starts, no
+# wind), so that the environment recovered from the dataset is the world of its episodes.
+V2_ONE_WORLD = """
+Scenario(
+    name: "v2-one",
+    seed: 5,
+    maps: [MapSpec(name: "template", seed: 7, terrain: TerrainParams(size: 128))],
+    goal: Poi,
+    dataset: Some(Worlds(observation: 2, first_seed: 7, maps: 1, goals: [Poi], start: Group,
+        wind_mps: (0.0, 0.0), keep_failures: true, perturbed: 0)),
+    groups: [GroupSpec(name: "mcts", count: 1, controller: Mcts(MctsConfig(steps: 300)),
+        start: StartSpec(centre_tiles: (64.0, 64.0, 20.0), half_xy_tiles: (8.0, 8.0),
+                         depth_tiles: 4.0))],
+    limits: Limits(dt_s: 1.0, max_steps: 800, z_max_m: 1024.0),
+)
+"""
+
+
+def test_a_v2_dataset_recovers_an_environment_that_observes_v2(tmp_path):
+    minari = pytest.importorskip("minari")
+    engine = os.environ.get("DEADSTICK_ENGINE")
+    if not engine:
+        pytest.fail("set DEADSTICK_ENGINE to the engine binary (scripts/test.sh does)")
+    scen = tmp_path / "v2.ron"
+    scen.write_text(V2_ONE_WORLD)
+    subprocess.run([engine, "dataset", str(scen), "--out", str(tmp_path / "d"), "--episodes",
+                    "3", "--quiet"], check=True, cwd=ROOT)
+    ds = minari.MinariDataset(tmp_path / "d" / "deadstick" / "v2-one-v0" / "data")
+    assert ds.env_spec.kwargs["observation"] == 2
+    env = ds.recover_environment()
+    assert env.observation_space.shape == (80,) == ds.observation_space.shape
+    # Gymnasium's checker finds nothing to warn about in the v2 space either.
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        check_env(deadstick.ForcedLandingEnv(scen, observation=2), skip_render_check=True)
+    assert [str(w.message) for w in caught] == []
+    assert len(env.unwrapped.obs_layout) == 80
+    for ep in ds.iterate_episodes():
+        state = np.asarray(ep.infos["state"])
+        obs, _ = env.reset(options={"start": tuple(float(v) for v in state[0])})
+        assert np.allclose(obs, ep.observations[0], atol=1e-3), (obs, ep.observations[0])
+        assert env.observation_space.contains(obs)
+        for t, a in enumerate(ep.actions):
+            obs, r, term, trunc, info = env.step(np.asarray(a, np.float32))
+            if t < len(ep.actions) - 2:
+                # In flight the replay observes what the dataset recorded.
+                assert np.allclose(obs, ep.observations[t + 1], atol=0.05), t
+            if term or trunc:
+                break
+        assert t == len(ep.actions) - 1
+        assert bool(info["success"]) == (float(np.sum(ep.rewards)) == 1.0)
+    with pytest.raises(ValueError, match="observation versions 1 and 2"):
+        deadstick.VectorEnv(observation=3)
+
+
 def test_the_registration_carries_the_step_limit():
     assert gymnasium.spec(deadstick.ENV_ID).max_episode_steps == 1000

@@ -82,6 +82,9 @@ pub struct Episode {
     pub success: bool,
     /// Whether the banks are a perturbed replay of a plan (not a demonstration to imitate).
     pub perturbed: bool,
+    /// Whether the episode starts from a state a learned policy flew to (a DAgger state:
+    /// [`crate::scenario::worlds::LearnerStates`]); the banks are still the planner's.
+    pub from_learner: bool,
     /// Size of one observation.
     pub obs_dim: usize,
     /// T + 1 observations, row-major (`obs_dim` each).
@@ -212,6 +215,11 @@ pub fn write_episode(data: &Path, ep: &Episode) -> Result<(), DatasetError> {
         "success": ep.success,
         "perturbed": ep.perturbed,
     });
+    let mut meta = meta;
+    if ep.from_learner {
+        // Only where it holds, so that datasets without a learner keep their bytes.
+        meta["from_learner"] = serde_json::Value::Bool(true);
+    }
     let meta_path = dir.join("metadata.json");
     write_atomic(&meta_path, meta.to_string().as_bytes()).map_err(io(&meta_path))
 }
@@ -285,6 +293,7 @@ fn read_episode_unguarded(data: &Path, id: u64) -> Result<Episode, DatasetError>
         // Datasets written before failures were kept hold successes only.
         success: m["success"].as_bool().unwrap_or(true),
         perturbed: m["perturbed"].as_bool().unwrap_or(false),
+        from_learner: m["from_learner"].as_bool().unwrap_or(false),
         obs_dim: 0,
         observations: Vec::new(),
         states: Vec::new(),
@@ -417,9 +426,22 @@ pub struct JobStats {
     /// Kept episodes that are perturbed replays.
     #[serde(default)]
     pub perturbed: u64,
+    /// Kept episodes planned from a learner's states ([`crate::scenario::worlds::LearnerStates`]).
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub from_learner: u64,
+    /// Attempts whose smoothed plan was the demonstration (the raw plan was dropped).
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub smoothed: u64,
+    /// Of the plans from a learner's states, those that landed safely in the target field.
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub learner_successes: u64,
     /// Attempts that failed, by reason (the plan's flight, or no world could be drawn).
     #[serde(default)]
     pub failed: std::collections::BTreeMap<String, u64>,
+}
+
+fn is_zero(v: &u64) -> bool {
+    *v == 0
 }
 
 /// The Gymnasium environment a dataset was made in, for its `env_spec`.
@@ -431,6 +453,8 @@ pub struct EnvOrigin {
     pub group: String,
     /// The scenario's step limit (the environment truncates there).
     pub max_episode_steps: u64,
+    /// The episodes' observation version (the environment is made to observe the same).
+    pub observation: crate::observation::ObsVersion,
 }
 
 impl EnvOrigin {
@@ -443,10 +467,15 @@ impl EnvOrigin {
             "{{\"id\": \"deadstick/ForcedLanding-v0\", \"entry_point\": \"deadstick.envs:ForcedLandingEnv\", \
              \"reward_threshold\": null, \"nondeterministic\": false, \"max_episode_steps\": {}, \
              \"order_enforce\": true, \"disable_env_checker\": false, \"kwargs\": {{\"scenario\": {}, \
-             \"group\": {}}}, \"additional_wrappers\": [], \"vector_entry_point\": \"deadstick.envs:VectorEnv\"}}",
+             \"group\": {}{}}}, \"additional_wrappers\": [], \"vector_entry_point\": \"deadstick.envs:VectorEnv\"}}",
             self.max_episode_steps,
             q(&self.scenario.to_string_lossy()),
-            q(&self.group)
+            q(&self.group),
+            // v1 is the environment's default: its datasets keep the spec they always had.
+            match self.observation {
+                crate::observation::ObsVersion::V1 => String::new(),
+                v => format!(", \"observation\": {}", v.number()),
+            }
         )
     }
 }

@@ -15,10 +15,14 @@
 //! field. A world distribution keeps failed attempts too (reward 0, terminated or truncated
 //! as the simulation ended them, `success: false` in the episode metadata) and, for every
 //! plan, `perturbed` replays whose banks carry an offset for a few steps, whatever their
-//! outcome (`perturbed: true`): contrast for a value function and for offline RL. Episodes
-//! are written in attempt order (the plan's, then its perturbed replays), until the requested
-//! number of episodes. Attempts for which no world can be drawn (no grass field large enough,
-//! no start on the map) and their reasons are counted in `job.json`. Attempts
+//! outcome (`perturbed: true`): contrast for a value function and for offline RL. With
+//! `smooth_steps`, each plan is also flown smoothed, and the smoothed flight is the
+//! demonstration when it lands in the field. With a `learner` (DAgger, not offline), a BC
+//! model first flies each attempt's world from its start, and the planner plans again from
+//! states it flew to (`from_learner: true`). Episodes are written in attempt order (the
+//! plan's, then its perturbed replays, then the plans from its learner's states), until the
+//! requested number of episodes. Attempts for which no world can be drawn (no grass field
+//! large enough, no start on the map) and their reasons are counted in `job.json`. Attempts
 //! run in fixed batches, so the kept episodes do not depend on the thread count. After every
 //! batch the whole episodes and `job.json` are on disk: an interrupted job resumes from the
 //! last batch in `job.json` (episodes written after it are written again, identically), so its
@@ -36,7 +40,7 @@ use crate::plugins::mcts::{
     MctsConfig, PlanProblem, ReplayBanks, ReplayPlugin, ScenarioProblem, TrajectoryLog, plan,
 };
 use crate::prelude::*;
-use crate::scenario::worlds::{MapWorld, Worlds};
+use crate::scenario::worlds::{LearnerStates, MapWorld, Worlds};
 use crate::scenario::{ControllerSpec, Scenario, spawn_start};
 use crate::seed::mix;
 use crate::sim::SimStatus;
@@ -50,6 +54,7 @@ use std::sync::Arc;
 
 const SALT_PLAN: u64 = 0x4d43_5453_0000_0001;
 const SALT_PERTURB: u64 = 0x5045_5254_0000_0001;
+const SALT_LEARNER: u64 = 0x4c45_4152_0000_0001;
 
 /// Generated maps kept between batches at most (about 1.5 MB each on 256²).
 const MAP_CACHE: usize = 192;
@@ -90,14 +95,29 @@ pub enum DatasetJobError {
 /// start and aircraft.
 struct Drawn {
     index: u64,
+    /// 0: the attempt's start; k > 0: the k-th state its learner flew to.
+    sub: u32,
     map: Arc<MapWorld>,
     goal: Goal,
     start: GliderState,
     params: GlideParams,
 }
 
+/// What a replayed flight of an attempt is.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum Role {
+    /// The plan (smoothed, when the distribution smooths).
+    Plan,
+    /// The raw plan beside its smoothed form: the demonstration only if the smoothed one
+    /// fails.
+    Raw,
+    /// A perturbed replay of the plan.
+    Perturbed,
+}
+
 /// One replayed flight of an attempt (the plan's, or a perturbed replay).
 struct Flight {
+    role: Role,
     perturbed: bool,
     outcome: Option<OutcomeRecord>,
     log: Vec<[f32; 5]>,
@@ -220,6 +240,7 @@ pub fn generate_dataset(
                 for i in first..last {
                     drawn.push(Ok(Drawn {
                         index: i,
+                        sub: 0,
                         map: mw.clone(),
                         goal: *goal,
                         start: spawn_start(s, gi, i as u32, m.terrain.tile_m),
@@ -254,6 +275,7 @@ pub fn generate_dataset(
                         w.draw(s.seed, i, &mw, group, start_seed)
                             .map(|wd| Drawn {
                                 index: i,
+                                sub: 0,
                                 map: mw.clone(),
                                 goal: Goal {
                                     pos: wd.goal.0,
@@ -270,6 +292,7 @@ pub fn generate_dataset(
         let (perturbed, sigma) =
             worlds.map_or((0, 0.0), |w| (w.perturbed, w.perturb_deg.to_radians()));
         let keep_failures = worlds.is_some_and(|w| w.keep_failures);
+        let learner = worlds.and_then(|w| w.learner.as_ref());
         let mut ok = Vec::new();
         let mut no_world = Vec::new();
         for d in drawn {
@@ -278,10 +301,18 @@ pub fn generate_dataset(
                 Err(e) => no_world.push(e),
             }
         }
-        let planned: Vec<(Drawn, u64, Vec<Vec<f32>>, bool)> = pool.install(|| {
+        if let Some(l) = learner {
+            let more = learner_states(s, &ok, l, threads);
+            ok.extend(more);
+        }
+        let smooth = worlds.map_or(0, |w| w.smooth_steps as usize);
+        let planned: Vec<Planned> = pool.install(|| {
             ok.into_par_iter()
                 .map(|d| {
-                    let seed = mix(s.seed ^ SALT_PLAN, d.index);
+                    let seed = match d.sub {
+                        0 => mix(s.seed ^ SALT_PLAN, d.index),
+                        k => mix(mix(s.seed ^ SALT_PLAN, d.index), k as u64),
+                    };
                     let problem = PlanProblem {
                         start: d.start,
                         params: &d.params,
@@ -296,17 +327,30 @@ pub fn generate_dataset(
                         &mcfg,
                         &mut rand_pcg::Pcg64Mcg::seed_from_u64(seed),
                     );
-                    let mut banks = vec![p.banks.clone()];
+                    let mut banks = Vec::new();
+                    let main = if smooth > 1 {
+                        let sm = smooth_banks(&p.banks, smooth, d.params.bank_limit);
+                        banks.push((sm.clone(), Role::Plan));
+                        banks.push((p.banks.clone(), Role::Raw));
+                        sm
+                    } else {
+                        banks.push((p.banks.clone(), Role::Plan));
+                        p.banks.clone()
+                    };
                     let mut r = rand_pcg::Pcg64Mcg::seed_from_u64(mix(seed ^ SALT_PERTURB, 0));
-                    for _ in 0..perturbed {
-                        banks.push(perturb(&p.banks, sigma, d.params.bank_limit, &mut r));
+                    // Perturbed replays of the attempt's own plan only.
+                    for _ in 0..if d.sub == 0 { perturbed } else { 0 } {
+                        banks.push((
+                            perturb(&main, sigma, d.params.bank_limit, &mut r),
+                            Role::Perturbed,
+                        ));
                     }
                     (d, seed, banks, p.predicted_in_field)
                 })
                 .collect()
         });
         let mut attempts = replay(s, planned, threads);
-        attempts.sort_by_key(|a| a.drawn.index);
+        attempts.sort_by_key(|a| (a.drawn.index, a.drawn.sub));
         // Merge the attempts without a world back in, in index order.
         let mut events: Vec<(u64, Option<Attempt>, Option<&'static str>)> = attempts
             .into_iter()
@@ -323,10 +367,29 @@ pub fn generate_dataset(
                     .or_insert(0) += 1;
                 continue;
             };
-            stats.planned_in_field += a.in_field_plan as u64;
+            let from_learner = a.drawn.sub > 0;
+            if !from_learner {
+                stats.planned_in_field += a.in_field_plan as u64;
+            }
+            // With smoothing, the smoothed plan is the demonstration if it lands in the field,
+            // else the raw plan; the other is dropped.
+            let ok_of = |role: Role| {
+                a.flights
+                    .iter()
+                    .any(|f| f.role == role && f.outcome.is_some_and(|r| r.success()))
+            };
+            let has_raw = a.flights.iter().any(|f| f.role == Role::Raw);
+            let use_smoothed = !has_raw || ok_of(Role::Plan) || !ok_of(Role::Raw);
+            stats.smoothed += (has_raw && use_smoothed) as u64;
             for f in &a.flights {
+                if (f.role == Role::Raw && use_smoothed) || (f.role == Role::Plan && !use_smoothed)
+                {
+                    continue;
+                }
                 let success = f.outcome.is_some_and(|r| r.success());
-                if !f.perturbed {
+                if from_learner {
+                    stats.learner_successes += success as u64;
+                } else if !f.perturbed {
                     if success {
                         stats.successes += 1;
                     } else {
@@ -340,6 +403,7 @@ pub fn generate_dataset(
                 write_episode(&data, &ep)?;
                 stats.kept += 1;
                 stats.perturbed += f.perturbed as u64;
+                stats.from_learner += from_learner as u64;
                 stats.steps += ep.actions.len() as u64;
                 if stats.kept >= job.episodes {
                     break 'attempts;
@@ -357,6 +421,7 @@ pub fn generate_dataset(
         scenario: std::fs::canonicalize(&scen_path).unwrap_or(scen_path.clone()),
         group: group.name.clone(),
         max_episode_steps: s.limits.max_steps,
+        observation: version,
     };
     write_metadata(&data, &job.name, stats.kept, stats.steps, &space, &env)?;
     if stats.kept < job.episodes {
@@ -382,6 +447,28 @@ pub fn generate_dataset(
         )));
     }
     Ok(stats)
+}
+
+/// An attempt's world, its planner seed, the flights to replay and whether the plan predicted
+/// a stop in the field.
+type Planned = (Drawn, u64, Vec<(Vec<f32>, Role)>, bool);
+
+/// A plan's banks smoothed by a centred moving average of `window` steps (fewer at the ends),
+/// clamped to the bank limit: the planner's banks are a random walk, and a policy learns a
+/// smooth function of the state better than the noise around it.
+fn smooth_banks(banks: &[f32], window: usize, limit: f32) -> Vec<f32> {
+    let n = banks.len();
+    let h = window / 2;
+    let mut prefix = vec![0f64; n + 1];
+    for (i, &b) in banks.iter().enumerate() {
+        prefix[i + 1] = prefix[i] + b as f64;
+    }
+    (0..n)
+        .map(|i| {
+            let (lo, hi) = (i.saturating_sub(h), (i + h + 1).min(n));
+            (((prefix[hi] - prefix[lo]) / (hi - lo) as f64) as f32).clamp(-limit, limit)
+        })
+        .collect()
 }
 
 /// A plan's banks with an offset of N(0, σ) held for 5–30 steps from a random step.
@@ -421,7 +508,16 @@ fn episode_of(id: u64, a: &Attempt, f: &Flight, version: ObsVersion) -> Episode 
         ObsVersion::V2 => out.extend_from_slice(&v2::observation(&ctx, x, y, z, th, prev)),
     };
     let mut observations = Vec::with_capacity((f.log.len() + 1) * version.dim());
-    obs(s0.pos.x, s0.pos.y, s0.pos.z, th0, 0.0, &mut observations);
+    // The bank flown just before the start: 0 at an attempt's start, the learner's last
+    // bank at one of its states.
+    obs(
+        s0.pos.x,
+        s0.pos.y,
+        s0.pos.z,
+        th0,
+        s0.bank,
+        &mut observations,
+    );
     let mut states = vec![[s0.pos.x, s0.pos.y, s0.pos.z, th0]];
     let mut actions = Vec::with_capacity(f.log.len());
     for r in &f.log {
@@ -456,6 +552,7 @@ fn episode_of(id: u64, a: &Attempt, f: &Flight, version: ObsVersion) -> Episode 
         wind: d.params.wind.to_array(),
         success,
         perturbed: f.perturbed,
+        from_learner: d.sub > 0,
         obs_dim: version.dim(),
         observations,
         states,
@@ -468,11 +565,9 @@ fn episode_of(id: u64, a: &Attempt, f: &Flight, version: ObsVersion) -> Episode 
 
 /// Flies every attempt's bank sequences in one engine world (every map of the batch spawned
 /// once) and reports each flight's outcome and trajectory.
-fn replay(
-    s: &Scenario,
-    planned: Vec<(Drawn, u64, Vec<Vec<f32>>, bool)>,
-    threads: usize,
-) -> Vec<Attempt> {
+/// An engine world of the scenario's simulation settings with the replay systems (and every
+/// controller plugin), as the dataset job flies its batches.
+fn batch_world(s: &Scenario, threads: usize) -> App {
     let mut opts = RunOptions::single(64);
     opts.threads = threads;
     let mut app = App::new();
@@ -484,27 +579,117 @@ fn replay(
     ));
     app.finish();
     app.cleanup();
+    app
+}
+
+/// Spawns `d`'s map in `w` unless the batch already has it (maps by identity), and registers
+/// its aircraft: the map, the aircraft type and the surface under the start.
+fn place(
+    w: &mut World,
+    map_ids: &mut HashMap<usize, MapId>,
+    d: &Drawn,
+) -> (MapId, AircraftType, u8) {
+    let key = Arc::as_ptr(&d.map) as usize;
+    let next = MapId(map_ids.len() as u16);
+    let id = *map_ids.entry(key).or_insert_with(|| {
+        spawn_map(w, next, d.map.grid.clone(), false);
+        next
+    });
+    let ty = {
+        let mut t = w.resource_mut::<AircraftTable>();
+        t.0.push(d.params);
+        AircraftType((t.0.len() - 1) as u16)
+    };
+    let g = &d.map.grid;
+    let surface = g.data.kinds[g.cell_clamped(d.start.pos.x, d.start.pos.y)];
+    (id, ty, surface)
+}
+
+/// Flies the learner from every attempt's start in one engine world and draws, per attempt,
+/// up to `l.states` of its airborne steps at least `l.min_height_m` high: the further starts
+/// of the planner ([`LearnerStates`]). Each state is keyed by (attempt, k), its draw by the
+/// attempt's seed, so the result does not depend on the batch or the thread count.
+fn learner_states(s: &Scenario, ok: &[Drawn], l: &LearnerStates, threads: usize) -> Vec<Drawn> {
+    let mut app = batch_world(s, threads);
+    let w = app.world_mut();
+    let mut map_ids: HashMap<usize, MapId> = HashMap::new();
+    let mut flown = Vec::with_capacity(ok.len());
+    for (k, d) in ok.iter().enumerate() {
+        let (map, ty, surface) = place(w, &mut map_ids, d);
+        let e = spawn_aircraft(
+            w,
+            AircraftSpawn {
+                state: d.start,
+                ty,
+                map,
+                goal: d.goal,
+                id: AircraftId {
+                    group: 0,
+                    index: k as u32,
+                },
+                rng_seed: mix(s.seed ^ SALT_LEARNER, d.index),
+                surface,
+            },
+            (
+                crate::plugins::learned::BcConfig {
+                    model: l.model.clone(),
+                },
+                TrajectoryLog::default(),
+            ),
+        );
+        flown.push(e);
+    }
+    while app.world().resource::<SimStatus>().active > 0 {
+        app.update();
+    }
+    let w = app.world();
+    let mut out = Vec::new();
+    for (d, e) in ok.iter().zip(flown) {
+        let log = w.get::<TrajectoryLog>(e).map(|t| &t.0[..]).unwrap_or(&[]);
+        // Step t's row is the state after step t; the learner flew on from there.
+        let airborne: Vec<usize> = (0..log.len())
+            .filter(|&t| log[t][2] >= l.min_height_m.max(1e-3))
+            .collect();
+        let mut r = rand_pcg::Pcg64Mcg::seed_from_u64(mix(s.seed ^ SALT_LEARNER, d.index));
+        let mut picked: Vec<usize> = Vec::new();
+        for _ in 0..(l.states as usize).min(airborne.len()) {
+            // Distinct steps: draw among those not yet picked.
+            let rest: Vec<usize> = airborne
+                .iter()
+                .copied()
+                .filter(|t| !picked.contains(t))
+                .collect();
+            picked.push(rest[r.random_range(0..rest.len())]);
+        }
+        picked.sort_unstable();
+        for (k, t) in picked.into_iter().enumerate() {
+            let [x, y, z, th, bank] = log[t];
+            let mut start = GliderState::new(Vec3::new(x, y, z), th);
+            start.bank = bank;
+            out.push(Drawn {
+                index: d.index,
+                sub: k as u32 + 1,
+                map: d.map.clone(),
+                goal: d.goal,
+                start,
+                params: d.params,
+            });
+        }
+    }
+    out
+}
+
+fn replay(s: &Scenario, planned: Vec<Planned>, threads: usize) -> Vec<Attempt> {
+    let mut app = batch_world(s, threads);
     let w = app.world_mut();
     // Maps by identity: an attempt's map is spawned once per batch.
     let mut map_ids: HashMap<usize, MapId> = HashMap::new();
     let mut out = Vec::new();
-    let mut meta: Vec<Vec<(Entity, bool)>> = Vec::new();
+    let mut meta: Vec<Vec<(Entity, Role)>> = Vec::new();
     for (k, (d, seed, banks, in_field_plan)) in planned.into_iter().enumerate() {
-        let key = Arc::as_ptr(&d.map) as usize;
-        let next = MapId(map_ids.len() as u16);
-        let id = *map_ids.entry(key).or_insert_with(|| {
-            spawn_map(w, next, d.map.grid.clone(), false);
-            next
-        });
-        let ty = {
-            let mut t = w.resource_mut::<AircraftTable>();
-            t.0.push(d.params);
-            AircraftType((t.0.len() - 1) as u16)
-        };
-        let g = &d.map.grid;
-        let surface = g.data.kinds[g.cell_clamped(d.start.pos.x, d.start.pos.y)];
+        let (id, ty, surface) = place(w, &mut map_ids, &d);
         let mut flights = Vec::new();
-        for (j, b) in banks.into_iter().enumerate() {
+        for (j, (b, role)) in banks.into_iter().enumerate() {
             let e = spawn_aircraft(
                 w,
                 AircraftSpawn {
@@ -521,7 +706,7 @@ fn replay(
                 },
                 (ReplayBanks(b), TrajectoryLog::default()),
             );
-            flights.push((e, j > 0));
+            flights.push((e, role));
         }
         meta.push(flights);
         out.push((d, seed, in_field_plan));
@@ -538,8 +723,9 @@ fn replay(
             in_field_plan,
             flights: fl
                 .into_iter()
-                .map(|(e, perturbed)| Flight {
-                    perturbed,
+                .map(|(e, role)| Flight {
+                    role,
+                    perturbed: role == Role::Perturbed,
                     outcome: w.get::<OutcomeRecord>(e).copied(),
                     log: w
                         .get::<TrajectoryLog>(e)

@@ -274,6 +274,7 @@ mod tests {
             wind: [0.0; 2],
             success: true,
             perturbed: false,
+            from_learner: false,
             obs_dim: OBS_DIM,
             observations: (0..=t).flat_map(|i| [i as f32; OBS_DIM]).collect(),
             states: Vec::new(),
@@ -319,6 +320,7 @@ mod tests {
             wind: [0.0; 2],
             success,
             perturbed,
+            from_learner: false,
             obs_dim: crate::observation::v2::DIM,
             observations: vec![0.5; (t + 1) * crate::observation::v2::DIM],
             states: (0..=t)

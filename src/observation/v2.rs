@@ -202,9 +202,11 @@ fn edge_distance(p: Vec2, d: Vec2, extent: f32) -> f32 {
 }
 
 /// Finite bounds of every entry on a map of side `extent` (m), ceiling `z_max` (m), with the
-/// bank limit (rad) and the largest wind (m/s) the data may hold.
+/// bank limit (rad) and the largest wind (m/s) the data may hold. The wind entries span at
+/// least ±1 m/s, so that a calm world's space is not a degenerate box.
 pub fn bounds(extent: f32, z_max: f32, bank_limit: f32, wind_max: f32) -> (Vec<f32>, Vec<f32>) {
     let diag = extent * std::f32::consts::SQRT_2 + 2.0 * extent;
+    let wind_max = wind_max.max(1.0);
     let mut low = vec![
         0.0,
         -1.0,

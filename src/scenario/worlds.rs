@@ -51,6 +51,37 @@ pub struct Worlds {
     /// Size of a perturbation: a bank offset of N(0, σ) held for 5–30 steps, degrees.
     #[serde(default = "d_sigma")]
     pub perturb_deg: f32,
+    /// Smooth every plan's banks by a centred moving average of this many steps before it is
+    /// replayed (0 or 1: not at all). The smoothed plan is the demonstration when it lands
+    /// in the target field in the full simulation, else the raw plan is (both are flown).
+    #[serde(default, skip_serializing_if = "is_zero_u32")]
+    pub smooth_steps: u32,
+    /// Plans from states a learned policy visits (DAgger with the planner as the expert; the
+    /// dataset is then not offline: a policy flew in the loop). None: the paper's way.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub learner: Option<LearnerStates>,
+}
+
+/// States a learned policy visits, as further starts of the planner (DAgger's aggregation
+/// step with the planner as the expert).
+///
+/// Every attempt's world is also flown by this behaviour-cloning model from the attempt's
+/// start; from `states` of its airborne steps, drawn uniformly, the planner plans again, and
+/// each of those plans, replayed in the full simulation, is a further episode of the attempt
+/// (`from_learner: true` in its metadata). Those are the states where the learner's own
+/// mistakes took it, labelled by the expert: what a policy trained on the plain
+/// demonstrations never saw.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct LearnerStates {
+    /// The learner's model folder (relative to the working directory, as a controller's).
+    pub model: String,
+    /// States per attempt (default 2).
+    #[serde(default = "d_two")]
+    pub states: u32,
+    /// Only states at least this high, m (default 20: below it there is little left to plan).
+    #[serde(default = "d_min_height")]
+    pub min_height_m: f32,
 }
 
 /// How an attempt's goal is chosen.
@@ -99,6 +130,15 @@ fn d_one() -> u32 {
 }
 fn d_sigma() -> f32 {
     10.0
+}
+fn is_zero_u32(v: &u32) -> bool {
+    *v == 0
+}
+fn d_two() -> u32 {
+    2
+}
+fn d_min_height() -> f32 {
+    20.0
 }
 
 /// The most maps a distribution may name.
@@ -224,6 +264,30 @@ impl Worlds {
                         range_m.0, height_m.1
                     ),
                 );
+            }
+        }
+        if self.smooth_steps > 61 {
+            return bad(
+                "smooth_steps",
+                format!("{} steps: at most 61", self.smooth_steps),
+            );
+        }
+        if let Some(l) = &self.learner {
+            if l.states == 0 || l.states > 64 {
+                return bad(
+                    "learner.states",
+                    format!("{}: 1 to 64 states per attempt", l.states),
+                );
+            }
+            if !(l.min_height_m.is_finite() && l.min_height_m >= 0.0) {
+                return bad(
+                    "learner.min_height_m",
+                    format!("{} must be finite and ≥ 0", l.min_height_m),
+                );
+            }
+            // Refused before planning: every batch would otherwise fly it and fault.
+            if let Err(e) = crate::learn::ModelSet::load(std::path::Path::new(&l.model)) {
+                return bad("learner.model", format!("cannot load the model: {e}"));
             }
         }
         if !self.keep_failures && self.perturbed > 0 {

@@ -8,10 +8,13 @@
 //! and writes observations, rewards and the termination and truncation flags into buffers the
 //! caller owns. The Python side hands in its numpy arrays, so nothing is copied per step.
 //!
-//! * **Observation** ([`OBS_DIM`] floats, [`crate::observation::OBS_LAYOUT`]): x, y, z, θ,
-//!   the goal-relative dx, dy, sin θ, cos θ and the previous applied bank (PAPER §3), from
-//!   the one builder the dataset and the learned controllers use
-//!   ([`crate::observation::observation`]), so they are the dataset's values bit for bit.
+//! * **Observation** of the version in [`EnvOptions::observation`]: v1
+//!   ([`crate::observation::OBS_DIM`] floats,
+//!   [`crate::observation::OBS_LAYOUT`]): x, y, z, θ, the goal-relative dx, dy, sin θ, cos θ
+//!   and the previous applied bank (PAPER §3); v2 (80 floats, [`crate::observation::v2`]):
+//!   egocentric, goal-relative, with the target field's geometry, the map edges and a terrain
+//!   patch. Both come from the one builder the dataset and the learned controllers use, so
+//!   they are the dataset's values bit for bit.
 //!   With `camera`, [`VecEnv::step`] also
 //!   renders each environment's downward frame (the group's `camera` settings) into an
 //!   `n × height × width × 3` byte buffer.
@@ -53,7 +56,7 @@ use crate::aircraft::{
 use crate::app::{DeadstickPlugins, RunOptions, sim_config};
 use crate::episode::{EndedThisStep, Outcome, OutcomeRecord, end_trial, trial_record};
 use crate::health::{DestroyedCrops, Health};
-use crate::observation::{OBS_DIM, observation};
+use crate::observation::{ObsVersion, observation, v2};
 use crate::scenario::{ControllerSpec, Scenario, StartSpec, sample_start_in, spawn_scenario};
 use crate::seed::mix;
 use crate::sim::SimSchedule;
@@ -92,6 +95,8 @@ pub struct VecEnv {
     z_max: f32,
     dt: f32,
     max_steps: u64,
+    /// Floats per observation (of `opts.observation`).
+    dim: usize,
     opts: EnvOptions,
     seeds: Vec<u64>,
     entities: Vec<Entity>,
@@ -257,6 +262,8 @@ impl VecEnv {
             z_max: s.limits.z_max_m,
             dt: s.limits.dt_s,
             max_steps: opts.max_steps.unwrap_or(s.limits.max_steps),
+            dim: opts.observation.dim(),
+            final_obs: vec![0.0; num_envs * opts.observation.dim()],
             opts,
             seeds: (0..num_envs as u64).map(|i| seed.wrapping_add(i)).collect(),
             entities: vec![Entity::PLACEHOLDER; num_envs],
@@ -267,7 +274,6 @@ impl VecEnv {
             done: vec![false; num_envs],
             running: vec![false; num_envs],
             ends: Vec::new(),
-            final_obs: vec![0.0; num_envs * OBS_DIM],
             final_image: vec![0; num_envs * image_len],
             camera,
             scratch: Vec::new(),
@@ -307,17 +313,47 @@ impl VecEnv {
     }
 
     /// Bounds of every observation entry (the observation space): the dataset's
-    /// ([`crate::observation::ObsBounds`]), with x, y, dx and dy widened by two steps of flight,
-    /// since the final observation of an aircraft that left the map lies just outside it.
-    pub fn obs_bounds(&self) -> ([f32; OBS_DIM], [f32; OBS_DIM]) {
-        let b = crate::observation::ObsBounds::new(self.grid.extent, self.z_max, self.bank_limit);
+    /// ([`crate::observation::ObsBounds`] for v1, with x, y, dx and dy widened by two steps of
+    /// flight, since the final observation of an aircraft that left the map lies just outside
+    /// it; [`v2::bounds`] for v2, with range and margin widened as much).
+    pub fn obs_bounds(&self) -> (Vec<f32>, Vec<f32>) {
         let m = 2.0 * (self.params.airspeed + self.params.wind.length()) * self.dt;
-        let (mut lo, mut hi) = (b.low, b.high);
-        for k in [0, 1, 4, 5] {
-            lo[k] -= m;
-            hi[k] += m;
+        match self.opts.observation {
+            ObsVersion::V1 => {
+                let b = crate::observation::ObsBounds::new(
+                    self.grid.extent,
+                    self.z_max,
+                    self.bank_limit,
+                );
+                let (mut lo, mut hi) = (b.low, b.high);
+                for k in [0, 1, 4, 5] {
+                    lo[k] -= m;
+                    hi[k] += m;
+                }
+                (lo.to_vec(), hi.to_vec())
+            }
+            ObsVersion::V2 => {
+                let (mut lo, mut hi) = v2::bounds(
+                    self.grid.extent,
+                    self.z_max,
+                    self.bank_limit,
+                    self.params.wind.length(),
+                );
+                hi[0] += m;
+                lo[4] -= m;
+                (lo, hi)
+            }
         }
-        (lo, hi)
+    }
+
+    /// Floats per observation.
+    pub fn obs_dim(&self) -> usize {
+        self.dim
+    }
+
+    /// The names of the observation entries, in order.
+    pub fn obs_layout(&self) -> Vec<String> {
+        self.opts.observation.layout()
     }
 
     /// The goal (x, y), m.
@@ -499,8 +535,8 @@ impl VecEnv {
         let bad = |what: &str, len: usize, want: usize| {
             EnvError::Invalid(format!("{what} buffer holds {len} values, expected {want}"))
         };
-        if b.obs.len() != n * OBS_DIM {
-            return Err(bad("observation", b.obs.len(), n * OBS_DIM));
+        if b.obs.len() != n * self.dim {
+            return Err(bad("observation", b.obs.len(), n * self.dim));
         }
         if b.reward.len() != n {
             return Err(bad("reward", b.reward.len(), n));
@@ -613,7 +649,12 @@ impl VecEnv {
         // Rewards and flags of the environments that advanced.
         if let Reward::Shaped { scale_m } = self.opts.reward {
             for i in (0..n).filter(|&i| self.running[i]) {
-                let d = Vec2::new(obs[i * OBS_DIM], obs[i * OBS_DIM + 1]).distance(self.goal.pos);
+                let e = self.entities[i];
+                let (x, y) = (
+                    self.world.get::<PosX>(e).map_or(0.0, |c| c.0),
+                    self.world.get::<PosY>(e).map_or(0.0, |c| c.0),
+                );
+                let d = Vec2::new(x, y).distance(self.goal.pos);
                 reward[i] += ((self.dist[i] - d) / scale_m) as f64;
                 self.dist[i] = d;
             }
@@ -646,7 +687,7 @@ impl VecEnv {
             AutoReset::SameStep => {
                 for k in 0..self.ends.len() {
                     let i = self.ends[k].env;
-                    let row = i * OBS_DIM..(i + 1) * OBS_DIM;
+                    let row = i * self.dim..(i + 1) * self.dim;
                     self.final_obs[row.clone()].copy_from_slice(&obs[row]);
                     if let Some(len) = self.image_len() {
                         let mut frame = std::mem::take(&mut self.final_image);
@@ -671,8 +712,9 @@ impl VecEnv {
         let e = self.entities[i];
         let w = &self.world;
         let v = |c: Option<f32>| c.unwrap_or(0.0);
+        let ctx = v2::Context::new(&self.grid, self.goal.pos, self.goal.field, &self.params);
         write_obs(
-            &mut obs[i * OBS_DIM..(i + 1) * OBS_DIM],
+            &mut obs[i * self.dim..(i + 1) * self.dim],
             [
                 v(w.get::<PosX>(e).map(|c| c.0)),
                 v(w.get::<PosY>(e).map(|c| c.0)),
@@ -680,7 +722,8 @@ impl VecEnv {
                 v(w.get::<DirX>(e).map(|c| c.0)),
                 v(w.get::<DirY>(e).map(|c| c.0)),
             ],
-            self.goal.pos,
+            &ctx,
+            self.opts.observation,
             self.prev_bank[i],
         );
     }
@@ -688,6 +731,8 @@ impl VecEnv {
     /// Writes every environment's observation; after a step (`actions`), the running
     /// environments' previous bank becomes the bank applied in it.
     fn observe(&mut self, obs: &mut [f32], actions: Option<&[f32]>) {
+        let ctx = v2::Context::new(&self.grid, self.goal.pos, self.goal.field, &self.params);
+        let (dim, version) = (self.dim, self.opts.observation);
         for (id, x, y, z, dx, dy, phase) in self.q_obs.iter(&self.world) {
             let i = id.index as usize;
             if let Some(a) = actions
@@ -696,9 +741,10 @@ impl VecEnv {
                 self.prev_bank[i] = applied_bank(a[i], &self.params, *phase);
             }
             write_obs(
-                &mut obs[i * OBS_DIM..(i + 1) * OBS_DIM],
+                &mut obs[i * dim..(i + 1) * dim],
                 [x.0, y.0, z.0, dx.0, dy.0],
-                self.goal.pos,
+                &ctx,
+                version,
                 self.prev_bank[i],
             );
         }
@@ -752,9 +798,16 @@ impl VecEnv {
     }
 }
 
-/// Writes the observation of the state (x, y, z, cos θ, sin θ) into `row`.
+/// Writes the observation (of version `v`, in context `ctx`) of the state
+/// (x, y, z, cos θ, sin θ) into `row`.
 #[inline]
-fn write_obs(row: &mut [f32], s: [f32; 5], goal: Vec2, prev: f32) {
+fn write_obs(row: &mut [f32], s: [f32; 5], ctx: &v2::Context, v: ObsVersion, prev: f32) {
     let [x, y, z, cx, sy] = s;
-    row.copy_from_slice(&observation(x, y, z, sy.atan2(cx), goal.into(), prev));
+    let th = sy.atan2(cx);
+    match v {
+        ObsVersion::V1 => {
+            row.copy_from_slice(&observation(x, y, z, th, ctx.goal.into(), prev));
+        }
+        ObsVersion::V2 => row.copy_from_slice(&v2::observation(ctx, x, y, z, th, prev)),
+    }
 }

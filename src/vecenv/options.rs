@@ -74,6 +74,9 @@ pub struct EnvOptions {
     pub camera: bool,
     /// Engine worker threads (1: the step runs on the calling thread).
     pub threads: usize,
+    /// The observation version (v1: the paper's 9 entries; v2: the 80 egocentric ones of
+    /// [`crate::observation::v2`], what the general models read).
+    pub observation: crate::observation::ObsVersion,
 }
 
 impl Default for EnvOptions {
@@ -85,6 +88,7 @@ impl Default for EnvOptions {
             max_steps: None,
             camera: false,
             threads: 1,
+            observation: crate::observation::ObsVersion::V1,
         }
     }
 }
@@ -117,7 +121,7 @@ pub struct EpisodeEnd {
 
 /// The buffers a step or reset writes into (`n` rows each).
 pub struct Buffers<'a> {
-    /// Observations, `n × OBS_DIM`.
+    /// Observations, `n × dim` (the version's [`crate::observation::ObsVersion::dim`]).
     pub obs: &'a mut [f32],
     /// Rewards (float64, as Gymnasium's vector environments return them).
     pub reward: &'a mut [f64],
