@@ -394,15 +394,19 @@ fn a_rows_prediction_is_bit_identical_whatever_the_batch_and_threads() {
     assert!(e.to_string().contains("not rows of 9"), "{e}");
 }
 
-#[test]
-fn training_writes_models_and_curves_and_resumes_where_it_stopped() {
-    let dir = tmp("train");
-    // A small dataset: a few demonstrations from a light planner (200 iterations).
-    let text = include_str!("fixtures/learn_tiny_mcts200.ron");
+/// A small dataset in `dir/ds`: `episodes` demonstrations from a light planner (200
+/// iterations).
+fn tiny_dataset(dir: &Path, episodes: u32) {
     let file = dir.join("tiny.ron");
-    std::fs::write(&file, text).expect("write");
+    std::fs::write(&file, include_str!("fixtures/learn_tiny_mcts200.ron")).expect("write");
     let out = std::process::Command::new(env!("CARGO_BIN_EXE_engine"))
-        .args(["dataset", "--quiet", "--episodes", "6", "--out"])
+        .args([
+            "dataset",
+            "--quiet",
+            "--episodes",
+            &episodes.to_string(),
+            "--out",
+        ])
         .arg(dir.join("ds"))
         .arg(&file)
         .output()
@@ -412,6 +416,12 @@ fn training_writes_models_and_curves_and_resumes_where_it_stopped() {
         "{}",
         String::from_utf8_lossy(&out.stderr)
     );
+}
+
+#[test]
+fn training_writes_models_and_curves_and_resumes_where_it_stopped() {
+    let dir = tmp("train");
+    tiny_dataset(&dir, 6);
     let mut cfg = TrainConfig::new("ds", "models");
     cfg.net = NetConfig {
         hidden: vec![16, 16],
@@ -458,7 +468,8 @@ fn training_writes_models_and_curves_and_resumes_where_it_stopped() {
     assert!(png.width() > 100 && png.height() > 100);
     let net =
         deadstick::learn::Net::load(&models, ModelKind::Policy).expect("trained policy loads");
-    assert_eq!(net.meta.step, st.best_step);
+    // Under the cosine the model is the last weights (Keep::Auto).
+    assert_eq!(net.meta.step, 60);
     // The interrupted and resumed run wrote the bytes an uninterrupted one writes (AdamW's
     // moments are in the checkpoint).
     let mut straight = cfg.clone();
@@ -502,4 +513,60 @@ fn training_writes_models_and_curves_and_resumes_where_it_stopped() {
     };
     let e = deadstick::learn::train(&fresh2, &dir, &mut |_| true).expect_err("sizes differ");
     assert!(e.to_string().contains("size 9"), "{e}");
+}
+
+#[test]
+fn the_kept_weights_are_the_last_or_the_best_as_configured() {
+    use deadstick::learn::{Keep, LrSchedule};
+    let dir = tmp("keep");
+    tiny_dataset(&dir, 4);
+    // A high constant rate on a tiny dataset: the validation loss is noisy, so the best
+    // evaluation is rarely the last.
+    let mut cfg = TrainConfig {
+        net: NetConfig {
+            hidden: vec![16],
+            ensemble: 1,
+        },
+        max_steps: 200,
+        eval_every: 10,
+        batch: 16,
+        lr: 0.05,
+        models: vec![ModelKind::Policy],
+        ..TrainConfig::new("ds", "best")
+    };
+    let mut distinct = 0;
+    for (keep, schedule, out, last) in [
+        (Keep::Best, LrSchedule::Cosine, "best", false),
+        (Keep::Last, LrSchedule::Constant, "last", true),
+        (Keep::Auto, LrSchedule::Constant, "auto_constant", false),
+        (Keep::Auto, LrSchedule::Cosine, "auto_cosine", true),
+    ] {
+        cfg.keep = keep;
+        cfg.lr_schedule = schedule;
+        cfg.out = out.into();
+        let st = deadstick::learn::train(&cfg, &dir, &mut |_| true).expect("trains");
+        let st = &st[0].1;
+        let net = deadstick::learn::Net::load(&dir.join(out), ModelKind::Policy).expect("loads");
+        let want = if last { st.step } else { st.best_step };
+        assert_eq!(
+            net.meta.step, want,
+            "{keep:?} {schedule:?}: {:?}",
+            st.history
+        );
+        let val = st
+            .history
+            .iter()
+            .find(|h| h.0 == want)
+            .expect("evaluated")
+            .2;
+        assert_eq!(net.meta.val_loss, val, "{keep:?} {schedule:?}");
+        distinct += (st.best_step != st.step) as u32;
+    }
+    assert!(
+        distinct > 0,
+        "some run's best weights are not its last: the test tells them apart"
+    );
+    // The default is not written into the configuration (older runs resume).
+    let json = serde_json::to_value(TrainConfig::new("a", "b")).expect("json");
+    assert!(json.get("keep").is_none(), "{json}");
 }

@@ -1,14 +1,16 @@
 #!/usr/bin/env bash
 # Dataset ablations of the v2 behaviour cloning policy, evaluated on held-out maps and goals
 # (scripts/ablation/{size,diversity}.ron: held-out terrain seeds and goals).
-#   size:      the first 500, 2 000 and 8 000 episodes of datasets/general (1 000 maps);
+#   size:      the first 500, 2 000, 8 000 and 16 000 episodes of datasets/general (1 000 maps);
 #   diversity: 2 000 episodes drawn from 1, 10, 100 and 1 000 maps (1 000: the same prefix).
 # Every arm trains a BC policy with the shipped recipe (2 × 256, batch 256, cosine) for
 # STEPS steps (default 20 000, the shipped recipe: at 6 000 steps every arm, the full 8 000
 # episodes included, landed on 0–25% of these starts, so shorter runs measure the training
-# length, not the data), then all arms fly the same starts. Resumable: datasets and
+# length, not the data) and keeps its last weights (the small arms' best validation loss
+# comes early, at a high learning rate, and those weights fly far worse), then all arms fly
+# the same starts. Resumable: datasets and
 # models that exist are kept. Run from the repository root after
-#   engine dataset scenarios/general.ron --out datasets/general --episodes 8000
+#   engine dataset scenarios/general.ron --out datasets/general --episodes 16000
 # Writes runs/ablation/{size,diversity}/success.png and summary.csv.
 set -euo pipefail
 cd "$(dirname "$0")/../.."
@@ -43,6 +45,7 @@ RON
 train n500 datasets/general 500
 train n2000 datasets/general 2000
 train n8000 datasets/general 8000
+train n16000 datasets/general 16000
 for m in 1 10 100; do train "m$m" "$W/data/m$m" 2000; done
 "$E" run scripts/ablation/size.ron --out "$W/size" --quiet
 "$E" run scripts/ablation/diversity.ron --out "$W/diversity" --quiet

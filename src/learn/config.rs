@@ -57,12 +57,51 @@ pub struct TrainConfig {
     /// (reward 0 at their end), it ranks states by their chance of a safe landing.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub value_discount: Option<f64>,
+    /// Which weights become the model (default [`Keep::Auto`]).
+    #[serde(default, skip_serializing_if = "Keep::is_auto")]
+    pub keep: Keep,
     /// Use only the dataset's first episodes (its prefix: ablations of dataset size).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub max_episodes: Option<u64>,
     /// Seed of the split, the initialisation and the minibatches.
     #[serde(default)]
     pub seed: u64,
+}
+
+/// Which weights of a run become the model.
+///
+/// Measured on the dataset ablation (README "Ablations"): a policy trained on 2 000 episodes
+/// reached its best validation loss at step 4 000–6 000 of 20 000 and then overfitted; those
+/// weights, taken at a high learning rate, landed from 8.5% of the held-out starts, the last
+/// weights of the same cosine run from 28.9%. The validation loss does not see what a
+/// closed-loop flight compounds.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub enum Keep {
+    /// The last weights under a cosine schedule (its decay averages the noise out), the best
+    /// validation loss under a constant rate.
+    #[default]
+    Auto,
+    /// The weights of the last evaluation.
+    Last,
+    /// The weights of the best validation loss.
+    Best,
+}
+
+impl Keep {
+    /// Whether it is [`Keep::Auto`] (not written into a configuration's JSON then, so that
+    /// runs made before it existed resume).
+    pub fn is_auto(&self) -> bool {
+        *self == Keep::Auto
+    }
+
+    /// Whether the last weights are kept under `schedule`.
+    pub fn last(self, schedule: LrSchedule) -> bool {
+        match self {
+            Keep::Auto => schedule == LrSchedule::Cosine,
+            Keep::Last => true,
+            Keep::Best => false,
+        }
+    }
 }
 
 /// The learning rate over a run of `max_steps`.
@@ -144,6 +183,7 @@ impl TrainConfig {
             value_horizon: d_h(),
             value_discount: None,
             max_episodes: None,
+            keep: Keep::Auto,
             seed: 0,
         }
     }

@@ -5,9 +5,10 @@
 //! seed), so no validation tuple shares an episode with a training one. Each model is trained
 //! with AdamW on minibatches drawn from a stream keyed by (seed, step), the loss being the
 //! MSE of standardised outputs summed over ensemble members. Every `eval_every` steps the
-//! validation loss is measured; the weights with the best validation loss are the model
-//! (`<kind>.safetensors` + `<kind>.json`), and training stops early after `patience`
-//! evaluations without improvement.
+//! validation loss is measured. The model (`<kind>.safetensors` + `<kind>.json`) is the last
+//! weights under a cosine schedule and the weights of the best validation loss under a
+//! constant rate (`keep`, [`Keep`]); training stops early after `patience` evaluations without
+//! improvement.
 //!
 //! **Resume.** After every evaluation one checkpoint file, `<kind>.last.safetensors`, is
 //! written atomically: the latest weights, AdamW's moments ([`super::adamw`]) and, in its
@@ -32,7 +33,7 @@
 //! from demonstrations only: successful, unperturbed episodes (a dataset with failures and
 //! perturbed replays gives them to the dynamics and the value).
 
-pub use super::config::{LrSchedule, TrainConfig};
+pub use super::config::{Keep, LrSchedule, TrainConfig};
 pub use super::data::{Split, Tuples, find_data_dir, load_split};
 
 use super::adamw::AdamW;
@@ -418,10 +419,15 @@ fn train_one(
             acc = (0.0, 0);
             state.history.push((state.step, train, val));
             let tensors = net.tensors();
-            if val < state.best_val {
+            let better = val < state.best_val;
+            if better {
                 state.best_val = val;
                 state.best_step = state.step;
                 state.since_best = 0;
+            } else {
+                state.since_best += 1;
+            }
+            if better || cfg.keep.last(cfg.lr_schedule) {
                 let meta = ModelMeta {
                     format: 1,
                     observation_version: v.number(),
@@ -442,8 +448,6 @@ fn train_one(
                     &out.join(format!("{stem}.safetensors")),
                 )?;
                 write_json(&out.join(format!("{stem}.json")), &meta)?;
-            } else {
-                state.since_best += 1;
             }
             state.done = state.step >= cfg.max_steps || state.since_best >= cfg.patience;
             let mut checkpoint = tensors;
