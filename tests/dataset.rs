@@ -42,6 +42,22 @@ fn run_dataset(file: &Path, root: &Path, episodes: u32, threads: u32) -> std::pr
         .expect("engine runs")
 }
 
+/// The dataset job of `file` into `root` for `episodes`, giving up after `max_attempts`.
+fn run_dataset_limited(
+    file: &Path,
+    root: &Path,
+    episodes: u32,
+    max_attempts: u32,
+) -> std::process::Output {
+    engine()
+        .args(["dataset", "--quiet", "--episodes", &episodes.to_string()])
+        .args(["--max-attempts", &max_attempts.to_string(), "--out"])
+        .arg(root)
+        .arg(file)
+        .output()
+        .expect("engine runs")
+}
+
 fn episode_bytes(root: &Path, n: u32) -> Vec<Vec<u8>> {
     let data = root.join("deadstick/ds-test-v0/data");
     (0..n)
@@ -145,20 +161,7 @@ fn bad_input_gets_a_clear_message_and_the_run_keeps_what_it_has() {
     // An unreachable goal: start 60 m up, far from the target field.
     let text = include_str!("fixtures/dataset_unreachable.ron");
     let file = scenario(&dir, text);
-    let out = engine()
-        .args([
-            "dataset",
-            "--quiet",
-            "--episodes",
-            "5",
-            "--max-attempts",
-            "40",
-            "--out",
-        ])
-        .arg(dir.join("root"))
-        .arg(&file)
-        .output()
-        .expect("runs");
+    let out = run_dataset_limited(&file, &dir.join("root"), 5, 40);
     assert!(!out.status.success());
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(
@@ -351,20 +354,7 @@ fn impossible_world_distributions_are_refused_naming_the_field_or_counted() {
     );
     let text = text.replace("goals: [Poi, ", "goals: [");
     let file = scenario(&dir, &text);
-    let out = engine()
-        .args([
-            "dataset",
-            "--quiet",
-            "--episodes",
-            "3",
-            "--max-attempts",
-            "10",
-            "--out",
-        ])
-        .arg(dir.join("r3"))
-        .arg(&file)
-        .output()
-        .expect("runs");
+    let out = run_dataset_limited(&file, &dir.join("r3"), 3, 10);
     assert!(!out.status.success());
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(

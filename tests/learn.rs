@@ -41,6 +41,32 @@ fn scenario_with(groups: &str) -> Scenario {
     Scenario::from_str_named(&text, Path::new("learned.ron")).expect("valid scenario")
 }
 
+/// Flies `n_bc` BC and `n_mbop` MBOP aircraft of the models in `dir` from held-out starts of
+/// the paper's map (another start stream than the demonstrations') and returns the two
+/// groups' summaries.
+fn fly_bc_and_mbop(
+    dir: &str,
+    n_bc: u32,
+    n_mbop: u32,
+) -> (
+    deadstick::results::GroupSummary,
+    deadstick::results::GroupSummary,
+) {
+    let s = scenario_with(&format!(
+        r#"GroupSpec(name: "bc", count: {n_bc}, start_seed: Some(424242), controller: Bc(BcConfig(model: "{dir}"))),
+           GroupSpec(name: "mbop", count: {n_mbop}, controller: Mbop(MbopConfig(model: "{dir}")))"#
+    ));
+    let r = run_scenario(&s, &RunOptions::default()).expect("run");
+    let group = |name: &str| {
+        r.summary
+            .iter()
+            .find(|g| g.group == name)
+            .cloned()
+            .unwrap_or_else(|| panic!("no {name} group"))
+    };
+    (group("bc"), group("mbop"))
+}
+
 #[test]
 fn shipped_models_load_and_bc_lands_in_the_target_field_on_nine_starts_in_ten() {
     let set = ModelSet::load(Path::new(SHIPPED)).expect("shipped models load");
@@ -48,27 +74,12 @@ fn shipped_models_load_and_bc_lands_in_the_target_field_on_nine_starts_in_ten() 
         set.mbop().is_ok(),
         "the shipped folder has dynamics and value"
     );
-    let s = scenario_with(&format!(
-        // Held-out starts (another start stream than the demonstrations').
-        r#"GroupSpec(name: "bc", count: 200, start_seed: Some(424242), controller: Bc(BcConfig(model: "{SHIPPED}"))),
-           GroupSpec(name: "mbop", count: 8, controller: Mbop(MbopConfig(model: "{SHIPPED}")))"#
-    ));
-    let r = run_scenario(&s, &RunOptions::default()).expect("run");
-    let bc = r
-        .summary
-        .iter()
-        .find(|g| g.group == "bc")
-        .expect("bc group");
+    let (bc, mbop) = fly_bc_and_mbop(SHIPPED, 200, 8);
     assert!(
         bc.success_rate >= 0.9,
         "BC lands safely in the target field on {:.1}% of held-out in-distribution starts",
         100.0 * bc.success_rate
     );
-    let mbop = r
-        .summary
-        .iter()
-        .find(|g| g.group == "mbop")
-        .expect("mbop group");
     assert_eq!(mbop.n, 8);
     assert_eq!(mbop.controller_failure, 0, "MBOP decisions stay finite");
 }
@@ -89,26 +100,12 @@ fn the_general_v2_policy_lands_on_a_map_it_never_saw() {
         2,
         "a head per trajectory"
     );
-    let s = scenario_with(&format!(
-        r#"GroupSpec(name: "bc", count: 100, start_seed: Some(424242), controller: Bc(BcConfig(model: "{general}"))),
-           GroupSpec(name: "mbop", count: 4, controller: Mbop(MbopConfig(model: "{general}")))"#
-    ));
-    let r = run_scenario(&s, &RunOptions::default()).expect("run");
-    let bc = r
-        .summary
-        .iter()
-        .find(|g| g.group == "bc")
-        .expect("bc group");
+    let (bc, mbop) = fly_bc_and_mbop(general, 100, 4);
     assert!(
         bc.success_rate >= 0.85,
         "BC v2 lands safely in the target field on {:.1}% of starts over an unseen map",
         100.0 * bc.success_rate
     );
-    let mbop = r
-        .summary
-        .iter()
-        .find(|g| g.group == "mbop")
-        .expect("mbop group");
     assert_eq!(
         (mbop.n, mbop.controller_failure),
         (4, 0),

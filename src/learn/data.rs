@@ -260,10 +260,10 @@ mod tests {
     use super::*;
     use crate::observation::OBS_DIM;
 
-    #[test]
-    fn value_targets_sum_the_next_h_rewards_and_stop_at_the_episode_end() {
-        let t = 5;
-        let ep = crate::dataset::Episode {
+    /// An unperturbed episode of `t` steps and `dim`-wide observations (all zero, no states,
+    /// no rewards) that the tests fill in.
+    fn episode(t: usize, dim: usize, success: bool) -> crate::dataset::Episode {
+        crate::dataset::Episode {
             id: 0,
             attempt: 0,
             seed: 0,
@@ -272,16 +272,28 @@ mod tests {
             map: ("m".into(), 0),
             field: 0,
             wind: [0.0; 2],
-            success: true,
+            success,
             perturbed: false,
             from_learner: false,
-            obs_dim: OBS_DIM,
-            observations: (0..=t).flat_map(|i| [i as f32; OBS_DIM]).collect(),
+            obs_dim: dim,
+            observations: vec![0.0; (t + 1) * dim],
             states: Vec::new(),
+            actions: vec![0.0; t],
+            rewards: vec![0.0; t],
+            terminations: vec![false; t],
+            truncations: vec![false; t],
+        }
+    }
+
+    #[test]
+    fn value_targets_sum_the_next_h_rewards_and_stop_at_the_episode_end() {
+        let t = 5;
+        let ep = crate::dataset::Episode {
+            observations: (0..=t).flat_map(|i| [i as f32; OBS_DIM]).collect(),
             actions: vec![0.26; t],
             rewards: vec![0.0, 0.0, 0.0, 0.0, 1.0],
             terminations: vec![false, false, false, false, true],
-            truncations: vec![false; t],
+            ..episode(t, OBS_DIM, true)
         };
         let mut out = HashMap::new();
         for k in ModelKind::ALL {
@@ -310,26 +322,14 @@ mod tests {
     fn failures_and_perturbed_replays_teach_the_value_and_dynamics_but_not_the_policy() {
         let t = 4;
         let mk = |success: bool, perturbed: bool| crate::dataset::Episode {
-            id: 0,
-            attempt: 0,
-            seed: 0,
-            start: [0.0; 4],
-            goal: [0.0; 2],
-            map: ("m".into(), 0),
-            field: 0,
-            wind: [0.0; 2],
-            success,
             perturbed,
-            from_learner: false,
-            obs_dim: crate::observation::v2::DIM,
             observations: vec![0.5; (t + 1) * crate::observation::v2::DIM],
             states: (0..=t)
                 .map(|i| [10.0 * i as f32, 0.0, 100.0 - i as f32, 0.0])
                 .collect(),
-            actions: vec![0.0; t],
             rewards: vec![0.0, 0.0, 0.0, if success { 1.0 } else { 0.0 }],
             terminations: vec![false, false, false, true],
-            truncations: vec![false; t],
+            ..episode(t, crate::observation::v2::DIM, success)
         };
         let mut out = HashMap::new();
         for k in ModelKind::ALL {

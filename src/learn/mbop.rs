@@ -123,17 +123,8 @@ pub fn trajopt(
     }
     assert_eq!(plans.len(), b * h, "plans: B x H");
     assert_eq!(noise.len(), b * n * h, "noise: B x N x H");
-    let rows = b * n;
-    let mut actions = vec![0f32; rows * h];
-    let mut ret = vec![0f32; rows];
-    // Trajectories are independent: roll them out in chunks of about CHUNK rows, each
-    // through all H steps, so the activations stay small and are reused from cache.
-    let per = chunk_rows(rows);
     let (d_pi, d_f) = (OBS_DIM + 1, OBS_DIM + 2);
-    // Chunks run in parallel; each is single-threaded.
-    let roll = |ci: usize, acts: &mut [f32], rets: &mut [f32]| -> Result<(), LearnError> {
-        let c0 = ci * per;
-        let c1 = (c0 + per).min(rows);
+    let roll = |c0: usize, c1: usize, acts: &mut [f32], rets: &mut [f32]| {
         let m = c1 - c0;
         // The state lives in the policy's input rows [s, 1]; the dynamics' rows are [s, a, 1].
         let mut x_pi = vec![1f32; m * d_pi];
@@ -177,13 +168,32 @@ pub fn trajopt(
         }
         Ok(())
     };
+    let (actions, ret) = roll_chunks(b * n, h, roll)?;
+    Ok(combine(p, b, &ret, &actions, plans))
+}
+
+/// Rolls `rows` independent trajectories of `h` steps out in chunks of about [`CHUNK`] rows,
+/// each through all `h` steps so that the activations stay small and are reused from cache.
+/// Chunks run in parallel, each single-threaded: `roll(c0, c1, actions, returns)` fills the
+/// actions (`(c1 − c0)` × `h`) and returns of rows `c0..c1`. Returns all actions and returns.
+fn roll_chunks(
+    rows: usize,
+    h: usize,
+    roll: impl Fn(usize, usize, &mut [f32], &mut [f32]) -> Result<(), LearnError> + Sync,
+) -> Result<(Vec<f32>, Vec<f32>), LearnError> {
     use rayon::prelude::*;
+    let mut actions = vec![0f32; rows * h];
+    let mut ret = vec![0f32; rows];
+    let per = chunk_rows(rows);
     actions
         .par_chunks_mut(per * h)
         .zip(ret.par_chunks_mut(per))
         .enumerate()
-        .try_for_each(|(ci, (acts, rets))| roll(ci, acts, rets))?;
-    Ok(combine(p, b, &ret, &actions, plans))
+        .try_for_each(|(ci, (acts, rets))| {
+            let c0 = ci * per;
+            roll(c0, (c0 + per).min(rows), acts, rets)
+        })?;
+    Ok((actions, ret))
 }
 
 /// Step `t` of the chunk's trajectories from row `c0` on: each action mixes the policy's
@@ -326,14 +336,8 @@ pub fn trajopt_v2(
             "trajopt_v2 needs models of observation version 2".into(),
         ));
     }
-    let rows = b * n;
-    let mut actions = vec![0f32; rows * h];
-    let mut ret = vec![0f32; rows];
-    let per = chunk_rows(rows);
     let (d_pi, d_f) = (dim + 1, dim + 2);
-    let roll = |ci: usize, acts: &mut [f32], rets: &mut [f32]| -> Result<(), LearnError> {
-        let c0 = ci * per;
-        let c1 = (c0 + per).min(rows);
+    let roll = |c0: usize, c1: usize, acts: &mut [f32], rets: &mut [f32]| {
         let m = c1 - c0;
         let mut st: Vec<Kinematics> = (c0..c1).map(|r| kin[r / n]).collect();
         let mut x_pi = vec![1f32; m * d_pi];
@@ -374,11 +378,6 @@ pub fn trajopt_v2(
         }
         Ok(())
     };
-    use rayon::prelude::*;
-    actions
-        .par_chunks_mut(per * h)
-        .zip(ret.par_chunks_mut(per))
-        .enumerate()
-        .try_for_each(|(ci, (acts, rets))| roll(ci, acts, rets))?;
+    let (actions, ret) = roll_chunks(b * n, h, roll)?;
     Ok(combine(p, b, &ret, &actions, plans))
 }
