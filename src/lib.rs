@@ -14,6 +14,8 @@
 //!   whose tiles and obstacles are entities linked to it.
 //! * [`aircraft`] holds the pure 3D Dubins glide kernel ([`aircraft::dynamics::step`]), the
 //!   aircraft's own components and the system that applies the kernel to every aircraft.
+//! * [`sites`] finds each map's landing strips and decides which an aircraft can still reach
+//!   (Dubins glides in the air mass), and what a trial's feasibility record says.
 //! * [`collision`], [`health`] and [`episode`] detect obstacle and water contacts, apply damage
 //!   and end each aircraft's trial with an [`episode::Outcome`]; each attaches its own
 //!   components, and the episode owns the trial counts.
@@ -40,7 +42,7 @@
 #![warn(missing_docs)]
 
 // Layers, each importing only from those above it in this list (no cycle):
-// sim and utilities; terrain, aircraft; collision; health; episode; observation, controller,
+// sim and utilities; terrain, aircraft; collision, sites; health; episode; observation, controller,
 // vision; the plugins; scenario; app, vecenv, results; jobs.
 pub mod fsutil;
 pub mod plot;
@@ -52,6 +54,7 @@ pub mod terrain;
 
 pub mod collision;
 pub mod health;
+pub mod sites;
 
 pub mod episode;
 

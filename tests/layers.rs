@@ -9,7 +9,7 @@ const LAYERS: &[&[&str]] = &[
     &["fsutil", "plot", "seed", "sim"],
     &["terrain"],
     &["aircraft"],
-    &["collision"],
+    &["collision", "sites"],
     &["health"],
     &["episode"],
     &["observation", "controller"],

@@ -1,0 +1,51 @@
+//! Criterion bench: the landing-site catalogue of a 256² and a 1024² map (computed once per
+//! map), and the reachability of every site of the 256² catalogue from one aircraft (the
+//! target is under 50 µs per aircraft for 100 sites), in still air and in a 8 m/s wind.
+use criterion::{Criterion, criterion_group, criterion_main};
+use deadstick::aircraft::dynamics::{GlideParams, GliderState};
+use deadstick::sites::{ReachOptions, SiteOptions, catalogue, reach_all};
+use deadstick::terrain::{MapGrid, TerrainParams, generate};
+use glam::{Vec2, Vec3};
+use std::hint::black_box;
+
+fn map(size: u32) -> MapGrid {
+    let t = TerrainParams {
+        size,
+        tile_entities: false,
+        ..Default::default()
+    };
+    MapGrid::new("bench", 7, &t, generate(&t, 7))
+}
+
+fn sites(c: &mut Criterion) {
+    let p = GlideParams::default();
+    let o = SiteOptions::default();
+    let mut g = c.benchmark_group("site_catalogue");
+    g.sample_size(20);
+    for size in [256u32, 1024] {
+        let grid = map(size);
+        g.bench_function(format!("{size}"), |b| {
+            b.iter(|| black_box(catalogue(&grid, &p, &o)))
+        });
+    }
+    g.finish();
+    let grid = map(256);
+    let cat = catalogue(&grid, &p, &o);
+    let s = GliderState::new(Vec3::new(1200.0, 2900.0, 420.0), 0.7);
+    let r = ReachOptions::default();
+    let mut g = c.benchmark_group(format!("reach_{}_sites", cat.sites.len()));
+    g.bench_function("calm", |b| {
+        b.iter(|| black_box(reach_all(&cat, &s, &p, &r)))
+    });
+    let windy = GlideParams {
+        wind: Vec2::new(-6.0, 5.3),
+        ..p
+    };
+    g.bench_function("wind_8", |b| {
+        b.iter(|| black_box(reach_all(&cat, &s, &windy, &r)))
+    });
+    g.finish();
+}
+
+criterion_group!(benches, sites);
+criterion_main!(benches);

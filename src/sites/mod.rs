@@ -1,0 +1,462 @@
+//! Landing sites: where an aircraft whose engine has quit can put down, and which of those it
+//! can still reach.
+//!
+//! A [`SiteCatalogue`] is computed once per (map, aircraft type), deterministically, from the
+//! map grid alone ([`catalogue`]). Every field whose surface the user allows (grass by
+//! default; see [`SiteOptions::surfaces`]) gets candidate strips through the centre of its
+//! largest all-admissible square (the field's pole, [`crate::terrain::poi::poles_per_label`]),
+//! one per direction of a fan of [`SiteOptions::directions`] courses. A strip ([`Site`]) is the
+//! clear run through that centre along the course, inside the one field, on admissible tiles
+//! without obstacles, with an end margin cut off each end. It is kept when:
+//!
+//! * its length holds the still-air ground roll plus [`SiteOptions::roll_margin_m`];
+//! * nothing stands above the glide path under its approach: along
+//!   [`SiteOptions::approach_m`] before the touchdown point, every obstacle is at least
+//!   [`SiteOptions::clearance_m`] below the still-air glide line;
+//! * the approach starts on the map.
+//!
+//! Its quality in [0, 1] is the product of a surface weight (grass 1, sand 0.7, crops 0.5,
+//! orchard 0.4), a length term (`min(1, length / (2 × needed))`) and a width term
+//! (`min(1, half width / 40 m)`, the half side of the field's pole square).
+//!
+//! [`reach`] decides which sites an aircraft can reach from its state (Dubins paths at the bank
+//! limit in the air mass, the sink, the wind and a height margin), and [`Feasibility`] is what
+//! a trial's record says about it.
+
+pub mod reach;
+
+pub use reach::{Reach, ReachOptions, reach_site};
+
+use crate::aircraft::dynamics::GlideParams;
+use crate::terrain::{MapGrid, TerrainKind, poi};
+use bevy_ecs::prelude::*;
+use glam::Vec2;
+use serde::{Deserialize, Serialize};
+
+/// How a map's landing sites are found (every field has a default).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SiteOptions {
+    /// Surfaces a strip may lie on (water is never admissible).
+    pub surfaces: Vec<TerrainKind>,
+    /// Courses tried per field, evenly spread over 360°.
+    pub directions: u32,
+    /// Run cut off each end of the clear run, m.
+    pub end_margin_m: f32,
+    /// Length a strip needs beyond the still-air ground roll, m.
+    pub roll_margin_m: f32,
+    /// Length of approach checked for obstacles before touchdown, m.
+    pub approach_m: f32,
+    /// Height by which obstacles must stay below the glide line, m.
+    pub clearance_m: f32,
+    /// Smallest pole square a field needs to get strips, tiles.
+    pub min_side_tiles: u32,
+}
+
+impl Default for SiteOptions {
+    fn default() -> Self {
+        SiteOptions {
+            surfaces: vec![TerrainKind::Grass],
+            directions: 16,
+            end_margin_m: 24.0,
+            roll_margin_m: 30.0,
+            approach_m: 400.0,
+            clearance_m: 3.0,
+            min_side_tiles: 3,
+        }
+    }
+}
+
+impl SiteOptions {
+    /// Checks the values; the error is `(field, message)`.
+    #[allow(clippy::neg_cmp_op_on_partial_ord, clippy::nonminimal_bool)]
+    pub fn validate(&self) -> Result<(), (String, String)> {
+        let e = |f: &str, m: &str| Err((f.to_string(), m.to_string()));
+        if self.surfaces.is_empty() {
+            return e("surfaces", "no surface is allowed: at least one is needed");
+        }
+        if self.surfaces.contains(&TerrainKind::Water) {
+            return e("surfaces", "water is never a landing surface");
+        }
+        if !(1..=360).contains(&self.directions) {
+            return e("directions", "must be 1 to 360");
+        }
+        for (f, v) in [
+            ("end_margin_m", self.end_margin_m),
+            ("roll_margin_m", self.roll_margin_m),
+            ("approach_m", self.approach_m),
+            ("clearance_m", self.clearance_m),
+        ] {
+            if !(v.is_finite() && v >= 0.0) {
+                return e(f, "must be a finite number ≥ 0");
+            }
+        }
+        if self.min_side_tiles == 0 {
+            return e("min_side_tiles", "must be at least 1");
+        }
+        Ok(())
+    }
+}
+
+/// Surface weight in a site's quality.
+pub fn surface_weight(kind: TerrainKind) -> f32 {
+    match kind {
+        TerrainKind::Grass => 1.0,
+        TerrainKind::Sand => 0.7,
+        TerrainKind::Crops => 0.5,
+        TerrainKind::Orchard => 0.4,
+        TerrainKind::Forest => 0.1,
+        TerrainKind::Water => 0.0,
+    }
+}
+
+/// One landing strip.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Site {
+    /// Voronoi field the strip lies in.
+    pub field: u32,
+    /// Its surface.
+    pub kind: TerrainKind,
+    /// Threshold: the first touchdown point, m.
+    pub touchdown: [f32; 2],
+    /// Unit landing course (the heading at touchdown and during the roll).
+    pub course: [f32; 2],
+    /// Usable length from the threshold, m.
+    pub length_m: f32,
+    /// Half side of the field's pole square (lateral room), m.
+    pub half_width_m: f32,
+    /// Room for a straight final before the threshold, on the map and at most 3 km, m.
+    pub final_room_m: f32,
+    /// Quality in [0, 1] (see the module docs).
+    pub quality: f32,
+}
+
+impl Site {
+    /// Threshold as a vector.
+    pub fn threshold(&self) -> Vec2 {
+        Vec2::from_array(self.touchdown)
+    }
+
+    /// Course as a vector.
+    pub fn dir(&self) -> Vec2 {
+        Vec2::from_array(self.course)
+    }
+
+    /// The goal point controllers aim at: the middle of the strip.
+    pub fn aim(&self) -> Vec2 {
+        self.threshold() + self.dir() * (0.5 * self.length_m)
+    }
+}
+
+/// The landing sites of one map for one aircraft type, in a deterministic order (by field,
+/// then course).
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct SiteCatalogue {
+    /// The strips.
+    pub sites: Vec<Site>,
+}
+
+/// Length of clear run from `from` along `dir` over tiles of `field` whose kind is admissible
+/// and that hold no obstacle, sampled every quarter tile, up to `cap`.
+fn clear_run(grid: &MapGrid, ok: &[bool; 6], field: u32, from: Vec2, dir: Vec2, cap: f32) -> f32 {
+    let step = 0.25 * grid.tile_m;
+    let mut d = 0.0;
+    while d < cap {
+        let p = from + dir * (d + step);
+        let Some(cell) = grid.cell(p.x, p.y) else {
+            break;
+        };
+        if !ok[grid.data.kinds[cell] as usize]
+            || grid.data.fields[cell] != field
+            || grid.data.cell_obstacle[cell] != u32::MAX
+        {
+            break;
+        }
+        d += step;
+    }
+    d
+}
+
+/// The strips through `centre` inside `field`, one per course of the fan that passes the checks
+/// of the module docs. `half_width_m` is the lateral room recorded on them.
+pub fn strips_through(
+    grid: &MapGrid,
+    centre: Vec2,
+    field: u32,
+    half_width_m: f32,
+    p: &GlideParams,
+    o: &SiteOptions,
+) -> Vec<Site> {
+    let mut ok = [false; 6];
+    for k in &o.surfaces {
+        ok[*k as usize] = true;
+    }
+    ok[TerrainKind::Water as usize] = false;
+    let Some(cell) = grid.cell(centre.x, centre.y) else {
+        return Vec::new();
+    };
+    let kind = TerrainKind::from_u8(grid.data.kinds[cell]);
+    if !ok[kind as usize] || grid.data.fields[cell] != field {
+        return Vec::new();
+    }
+    let need = p.roll_distance() + o.roll_margin_m;
+    let ratio = p.glide_ratio();
+    let cap = 4.0 * need + 2.0 * o.end_margin_m;
+    let mut out = Vec::new();
+    for k in 0..o.directions {
+        let a = k as f32 * std::f32::consts::TAU / o.directions as f32;
+        let u = Vec2::new(a.cos(), a.sin());
+        let back = clear_run(grid, &ok, field, centre, -u, cap);
+        let fwd = clear_run(grid, &ok, field, centre, u, cap);
+        let length = back + fwd - 2.0 * o.end_margin_m;
+        if length < need {
+            continue;
+        }
+        let threshold = centre - u * (back - o.end_margin_m);
+        // The approach: on the map, and every obstacle under it below the glide line.
+        let start = threshold - u * o.approach_m;
+        if !grid.contains(start.x, start.y) {
+            continue;
+        }
+        let mut clear = true;
+        let mut x = 0.0;
+        while x < o.approach_m {
+            let q = threshold - u * x;
+            let h = grid.obstacle_height_at(q);
+            if h > 0.0 && h + o.clearance_m > x / ratio {
+                clear = false;
+                break;
+            }
+            x += 0.5 * grid.tile_m;
+        }
+        if !clear {
+            continue;
+        }
+        // Room for a final: along −u from the threshold to 150 m inside the map's edge.
+        let room = (0..=24)
+            .map(|k| k as f32 * 125.0)
+            .take_while(|d| {
+                let q = threshold - u * *d;
+                q.x > 150.0 && q.y > 150.0 && q.x < grid.extent - 150.0 && q.y < grid.extent - 150.0
+            })
+            .last()
+            .unwrap_or(0.0);
+        let quality = surface_weight(kind)
+            * (length / (2.0 * need)).min(1.0)
+            * (half_width_m / 40.0).min(1.0);
+        out.push(Site {
+            field,
+            kind,
+            touchdown: threshold.to_array(),
+            course: u.to_array(),
+            length_m: length,
+            half_width_m,
+            final_room_m: room,
+            quality,
+        });
+    }
+    out
+}
+
+/// The catalogue of `grid` for an aircraft with parameters `p` (see the module docs). One
+/// O(tiles) pass finds every field's pole; the strips cost O(fields × directions × run).
+pub fn catalogue(grid: &MapGrid, p: &GlideParams, o: &SiteOptions) -> SiteCatalogue {
+    let n = grid.size as usize;
+    let mut ok = [false; 6];
+    for k in &o.surfaces {
+        ok[*k as usize] = true;
+    }
+    ok[TerrainKind::Water as usize] = false;
+    let mask: Vec<bool> = grid
+        .data
+        .kinds
+        .iter()
+        .zip(&grid.data.cell_obstacle)
+        .map(|(&k, &ob)| ok[k as usize] && ob == u32::MAX)
+        .collect();
+    let poles = poi::poles_per_label(&mask, &grid.data.fields, n, n);
+    let mut sites = Vec::new();
+    for (field, pole) in poles {
+        if pole.side < o.min_side_tiles {
+            continue;
+        }
+        let (cx, cy) = pole.centre_tiles();
+        let centre = Vec2::new(cx * grid.tile_m, cy * grid.tile_m);
+        let half = 0.5 * pole.side as f32 * grid.tile_m;
+        sites.extend(strips_through(grid, centre, field, half, p, o));
+    }
+    SiteCatalogue { sites }
+}
+
+/// What a trial's record says about whether its task could be done at all, computed from its
+/// start state at spawn (see [`reach`]).
+#[derive(Component, Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Feasibility {
+    /// The aircraft's goal could be reached from its start (some strip through the goal or in
+    /// the goal's field is reachable).
+    pub goal_reachable: bool,
+    /// Some site of the catalogue could be reached.
+    pub any_reachable: bool,
+    /// Height to spare at the goal's best strip, m (negative: short by that much; none when
+    /// no strip through the goal or in its field holds the roll).
+    pub margin_m: Option<f32>,
+    /// Height to spare at the best-margin site of the catalogue, m (none without sites).
+    pub best_margin_m: Option<f32>,
+    /// Quality of the best reachable site less that of the goal's strip (0 when the goal is
+    /// the best; the best's quality when the goal is unreachable; none when nothing is).
+    pub regret: Option<f32>,
+    /// Sites in the catalogue.
+    pub sites: u32,
+}
+
+/// The chosen site of an aircraft whose goal is `BestReachable`: controllers that fly to a
+/// strip (the scripted pattern) use its threshold and course.
+#[derive(Component, Clone, Copy, Debug, PartialEq)]
+pub struct LandingSite(pub Site);
+
+/// How `BestReachable` ranks the reachable sites.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub enum Rank {
+    /// Most height to spare.
+    Margin,
+    /// Best quality (ties: more height to spare).
+    Quality,
+    /// Height to spare plus this many metres per unit of quality.
+    Weighted(f32),
+}
+
+impl Default for Rank {
+    fn default() -> Self {
+        Rank::Weighted(200.0)
+    }
+}
+
+impl Rank {
+    fn score(&self, quality: f32, margin: f32) -> f32 {
+        match *self {
+            Rank::Margin => margin,
+            Rank::Quality => quality * 1e6 + margin,
+            Rank::Weighted(w) => margin + w * quality,
+        }
+    }
+
+    /// Checks the value.
+    pub fn validate(&self) -> Result<(), String> {
+        match self {
+            Rank::Weighted(w) if !(w.is_finite() && *w >= 0.0) => {
+                Err("the weight must be a finite number of metres ≥ 0".into())
+            }
+            _ => Ok(()),
+        }
+    }
+}
+
+/// Every site's verdict for one aircraft, in catalogue order (`None`: the strip cannot hold
+/// the roll in this wind).
+pub fn reach_all(
+    cat: &SiteCatalogue,
+    s: &crate::aircraft::dynamics::GliderState,
+    p: &GlideParams,
+    o: &ReachOptions,
+) -> Vec<Option<Reach>> {
+    cat.sites
+        .iter()
+        .map(|site| reach_site(s, site, p, site.kind.roll_friction(), o))
+        .collect()
+}
+
+/// The best reachable site by `rank`, or when none is reachable the one with most height to
+/// spare (still a best effort), with the aircraft's [`Feasibility`]. `None` when the catalogue
+/// holds no site that can hold the roll.
+pub fn choose(
+    cat: &SiteCatalogue,
+    s: &crate::aircraft::dynamics::GliderState,
+    p: &GlideParams,
+    o: &ReachOptions,
+    rank: Rank,
+) -> Option<(Site, Reach, Feasibility)> {
+    let verdicts = reach_all(cat, s, p, o);
+    let mut best: Option<(usize, f32)> = None;
+    let mut fallback: Option<(usize, f32)> = None;
+    let mut best_q: Option<f32> = None;
+    for (i, v) in verdicts.iter().enumerate() {
+        let Some(r) = v else { continue };
+        let q = cat.sites[i].quality;
+        if r.reachable {
+            best_q = Some(best_q.map_or(q, |b: f32| b.max(q)));
+            let sc = rank.score(q, r.margin_m);
+            if best.is_none_or(|(_, b)| sc > b) {
+                best = Some((i, sc));
+            }
+        }
+        if fallback.is_none_or(|(_, b)| r.margin_m > b) {
+            fallback = Some((i, r.margin_m));
+        }
+    }
+    let (i, _) = best.or(fallback)?;
+    let r = verdicts[i].expect("chosen verdicts exist");
+    let site = cat.sites[i];
+    let f = Feasibility {
+        goal_reachable: r.reachable,
+        any_reachable: best.is_some(),
+        margin_m: Some(r.margin_m),
+        best_margin_m: fallback.map(|f| f.1),
+        regret: best_q.map(|b| if r.reachable { b - site.quality } else { b }),
+        sites: cat.sites.len() as u32,
+    };
+    Some((site, r, f))
+}
+
+/// The [`Feasibility`] of a fixed goal (`pos` in `field`): it is reachable when a strip through
+/// the goal or a catalogue site in its field is.
+#[allow(clippy::too_many_arguments)]
+pub fn goal_feasibility(
+    grid: &MapGrid,
+    cat: &SiteCatalogue,
+    pos: Vec2,
+    field: u32,
+    s: &crate::aircraft::dynamics::GliderState,
+    p: &GlideParams,
+    so: &SiteOptions,
+    o: &ReachOptions,
+) -> Feasibility {
+    let verdicts = reach_all(cat, s, p, o);
+    let half = grid.clearance_at(pos).0;
+    let own = strips_through(grid, pos, field, half, p, so);
+    let mut goal: Option<(f32, f32)> = None; // (margin, quality) of the goal's best strip
+    for (site, v) in own
+        .iter()
+        .map(|st| (st, reach_site(s, st, p, st.kind.roll_friction(), o)))
+        .chain(cat.sites.iter().zip(verdicts.iter().copied()))
+    {
+        if site.field != field {
+            continue;
+        }
+        if let Some(r) = v
+            && goal.is_none_or(|(m, _)| r.margin_m > m)
+        {
+            goal = Some((r.margin_m, site.quality));
+        }
+    }
+    let mut best_margin: Option<f32> = None;
+    let mut best_q: Option<f32> = None;
+    for (site, v) in cat.sites.iter().zip(&verdicts) {
+        let Some(r) = v else { continue };
+        best_margin = Some(best_margin.map_or(r.margin_m, |b| b.max(r.margin_m)));
+        if r.reachable {
+            best_q = Some(best_q.map_or(site.quality, |b| b.max(site.quality)));
+        }
+    }
+    let goal_reachable = goal.is_some_and(|(m, _)| m >= o.margin_m);
+    Feasibility {
+        goal_reachable,
+        any_reachable: best_q.is_some() || goal_reachable,
+        margin_m: goal.map(|g| g.0),
+        best_margin_m: best_margin,
+        regret: best_q.map(|b| match goal {
+            Some((_, q)) if goal_reachable => (b - q).max(0.0),
+            _ => b,
+        }),
+        sites: cat.sites.len() as u32,
+    }
+}
