@@ -35,6 +35,12 @@ pub trait ControllerConfig {
         Ok(())
     }
 
+    /// Whether the controller can fly to a goal chosen per aircraft (`BestReachable`): the
+    /// error says why not. Controllers that read their aircraft's `Goal` can.
+    fn flies_any_goal(&self) -> Result<(), String> {
+        Ok(())
+    }
+
     /// Attaches the controller to a spawned aircraft: inserts the config as its component.
     fn attach(&self, aircraft: &mut EntityWorldMut);
 }

@@ -451,9 +451,8 @@ fn write_map_png(
         .find(|g| s.map_index(g) == Some(mi))
         .and_then(|g| g.goal.clone())
         .unwrap_or_else(|| s.goal.clone());
-    let goal =
-        deadstick::scenario::resolve_goal(&grid, &goal_spec).map_err(|m| s.invalid("goal", m))?;
-    let img = png::render_map(&grid, scale, Some(goal.pos));
+    let goal = drawn_goal(s, &grid, &goal_spec)?;
+    let img = png::render_map(&grid, scale, goal);
     let bytes = png::encode_png(&img)?;
     write_atomic(path, &bytes).with_context(|| format!("writing {}", path.display()))?;
     Ok(())
@@ -529,14 +528,10 @@ fn render(
     let frame_img =
         image::RgbImage::from_raw(cam.width, cam.height, frame).context("frame size")?;
     let goal_spec = group.goal.clone().unwrap_or_else(|| s.goal.clone());
-    let goal =
-        deadstick::scenario::resolve_goal(&grid, &goal_spec).map_err(|m| s.invalid("goal", m))?;
+    let goal = drawn_goal(&s, &grid, &goal_spec)?;
     let outputs = [
         ("base.png".to_string(), base.to_rgb_image()),
-        (
-            "map.png".to_string(),
-            png::render_map(&grid, 4, Some(goal.pos)),
-        ),
+        ("map.png".to_string(), png::render_map(&grid, 4, goal)),
         (format!("camera_a{aircraft}_s{step}.png"), frame_img),
     ];
     for (name, img) in outputs {
@@ -820,4 +815,17 @@ fn merge(dirs: &[PathBuf], out: &std::path::Path) -> anyhow::Result<()> {
         out.join("results.json").display()
     );
     Ok(())
+}
+
+/// The goal point a map drawing shows: none for a goal chosen per aircraft (`BestReachable`).
+fn drawn_goal(
+    s: &Scenario,
+    grid: &deadstick::terrain::MapGrid,
+    spec: &deadstick::scenario::GoalSpec,
+) -> anyhow::Result<Option<glam::Vec2>> {
+    if spec.per_aircraft() {
+        return Ok(None);
+    }
+    let goal = deadstick::scenario::resolve_goal(grid, spec).map_err(|m| s.invalid("goal", m))?;
+    Ok(Some(goal.pos))
 }

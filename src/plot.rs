@@ -1,5 +1,5 @@
-//! Charts as PNG bytes: training loss curves (the paper's Figure 8) and success-rate bars with
-//! error bars (Figure 9). Drawn with `plotters` into an RGB buffer and encoded with `image`;
+//! Charts as PNG bytes: training loss curves (the paper's Figure 8), success-rate bars with
+//! error bars (Figure 9), and success against severity with interval bands (sweeps). Drawn with `plotters` into an RGB buffer and encoded with `image`;
 //! text uses the DejaVu Sans font shipped in `assets/` (registered once, no system fonts).
 
 use plotters::prelude::*;
@@ -172,6 +172,93 @@ pub fn bar_chart(title: &str, y_label: &str, bars: &[Bar]) -> Result<Vec<u8>, St
         chart
             .configure_series_labels()
             .position(SeriesLabelPosition::UpperRight)
+            .label_font((FONT, 12))
+            .border_style(BLACK)
+            .background_style(WHITE.mix(0.8))
+            .draw()
+            .map_err(|e| e.to_string())?;
+        root.present().map_err(|e| e.to_string())?;
+    }
+    encode(buf, w, h)
+}
+
+/// One line of a curve chart: its name and (x, y, band low, band high) points.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Curve {
+    /// Legend name.
+    pub name: String,
+    /// Points in x order.
+    pub points: Vec<(f64, f64, f64, f64)>,
+}
+
+/// Lines with shaded interval bands, y in [0, 1] (success against severity).
+pub fn curve_chart(
+    title: &str,
+    x_label: &str,
+    y_label: &str,
+    curves: &[Curve],
+) -> Result<Vec<u8>, String> {
+    font();
+    let xs = curves.iter().flat_map(|c| c.points.iter().map(|p| p.0));
+    let lo = xs.clone().fold(f64::INFINITY, f64::min);
+    let hi = xs.fold(f64::NEG_INFINITY, f64::max);
+    let (lo, hi) = if lo.is_finite() && hi > lo {
+        (lo, hi)
+    } else if lo.is_finite() {
+        (lo - 1.0, lo + 1.0)
+    } else {
+        (0.0, 1.0)
+    };
+    let pad = 0.03 * (hi - lo);
+    let (w, h) = (720u32, 440u32);
+    let mut buf = vec![255u8; (w * h * 3) as usize];
+    {
+        let root = BitMapBackend::with_buffer(&mut buf, (w, h)).into_drawing_area();
+        let mut chart = ChartBuilder::on(&root)
+            .caption(title, (FONT, 20))
+            .margin(12)
+            .x_label_area_size(40)
+            .y_label_area_size(56)
+            .build_cartesian_2d((lo - pad)..(hi + pad), 0f64..1.05)
+            .map_err(|e| e.to_string())?;
+        chart
+            .configure_mesh()
+            .x_desc(x_label)
+            .y_desc(y_label)
+            .label_style((FONT, 12))
+            .draw()
+            .map_err(|e| e.to_string())?;
+        let palette = [BLUE, RED, GREEN, MAGENTA, CYAN, BLACK];
+        for (i, c) in curves.iter().enumerate() {
+            let col = palette[i % palette.len()];
+            let band: Vec<(f64, f64)> = c
+                .points
+                .iter()
+                .map(|p| (p.0, p.3))
+                .chain(c.points.iter().rev().map(|p| (p.0, p.2)))
+                .collect();
+            chart
+                .draw_series(std::iter::once(Polygon::new(band, col.mix(0.15).filled())))
+                .map_err(|e| e.to_string())?;
+            chart
+                .draw_series(LineSeries::new(
+                    c.points.iter().map(|p| (p.0, p.1)),
+                    col.stroke_width(2),
+                ))
+                .map_err(|e| e.to_string())?
+                .label(c.name.as_str())
+                .legend(move |(x, y)| PathElement::new([(x, y), (x + 16, y)], col.stroke_width(2)));
+            chart
+                .draw_series(
+                    c.points
+                        .iter()
+                        .map(|p| Circle::new((p.0, p.1), 3, col.filled())),
+                )
+                .map_err(|e| e.to_string())?;
+        }
+        chart
+            .configure_series_labels()
+            .position(SeriesLabelPosition::LowerLeft)
             .label_font((FONT, 12))
             .border_style(BLACK)
             .background_style(WHITE.mix(0.8))

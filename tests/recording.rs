@@ -8,6 +8,21 @@ fn rerun_cli() -> String {
     std::env::var("DEADSTICK_RERUN").unwrap_or_else(|_| "rerun".into())
 }
 
+/// `engine run FILE --rrd DIR/run.rrd`, which must succeed; the recording's path.
+fn record(dir: &std::path::Path, file: &std::path::Path) -> std::path::PathBuf {
+    let rrd = dir.join("run.rrd");
+    let st = Command::new(env!("CARGO_BIN_EXE_engine"))
+        .args(["run", "--quiet", "--out"])
+        .arg(dir.join("out"))
+        .arg(file)
+        .arg("--rrd")
+        .arg(&rrd)
+        .status()
+        .expect("engine runs");
+    assert!(st.success());
+    rrd
+}
+
 #[test]
 fn engine_run_writes_a_recording_that_rerun_verifies_and_lists() {
     let dir = std::env::temp_dir().join(format!("deadstick-rrd-{}", std::process::id()));
@@ -16,16 +31,7 @@ fn engine_run_writes_a_recording_that_rerun_verifies_and_lists() {
     let text = include_str!("fixtures/recording_small_camera.ron");
     let file = dir.join("small.ron");
     std::fs::write(&file, text).expect("write");
-    let rrd = dir.join("run.rrd");
-    let st = Command::new(env!("CARGO_BIN_EXE_engine"))
-        .args(["run", "--quiet", "--out"])
-        .arg(dir.join("out"))
-        .arg(&file)
-        .arg("--rrd")
-        .arg(&rrd)
-        .status()
-        .expect("engine runs");
-    assert!(st.success());
+    let rrd = record(&dir, &file);
     assert!(rrd.exists(), "the recording is in place after the run");
     let verify = Command::new(rerun_cli())
         .args(["rrd", "verify"])
@@ -77,4 +83,41 @@ fn engine_run_writes_a_recording_that_rerun_verifies_and_lists() {
             "no {timeline} timeline"
         );
     }
+}
+
+#[test]
+fn a_recording_shows_the_landing_strips_chosen_for_best_reachable_goals() {
+    let dir = std::env::temp_dir().join(format!("deadstick-rrd-sites-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).expect("dir");
+    let file = dir.join("sites.ron");
+    std::fs::write(
+        &file,
+        r#"Scenario(
+    name: "sites",
+    goal: BestReachable(),
+    groups: [GroupSpec(
+        name: "any", count: 8, controller: Scripted(ScriptedConfig()),
+        start: StartSpec(centre_tiles: (128.0, 128.0, 20.0), half_xy_tiles: (100.0, 100.0), depth_tiles: 5.0),
+    )],
+)"#,
+    )
+    .expect("write");
+    let rrd = record(&dir, &file);
+    let verify = Command::new(rerun_cli())
+        .args(["rrd", "verify"])
+        .arg(&rrd)
+        .status()
+        .expect("rrd verify runs");
+    assert!(verify.success());
+    let print = Command::new(rerun_cli())
+        .args(["rrd", "print", "-vv"])
+        .arg(&rrd)
+        .output()
+        .expect("rrd print");
+    let text = String::from_utf8_lossy(&print.stdout).to_string()
+        + &String::from_utf8_lossy(&print.stderr);
+    assert!(
+        text.contains("/world/main/sites") && text.contains("LineStrips3D"),
+        "`rerun rrd print` does not list the chosen strips"
+    );
 }

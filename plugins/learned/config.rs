@@ -105,6 +105,20 @@ fn check_models(dir: &str, mbop: bool, checked: &mut HashSet<String>) -> Result<
     Ok(())
 }
 
+/// A per-aircraft goal needs an observation that is relative to the goal and nothing else:
+/// v2. A v1 model also reads absolute x, y and θ, learnt around one goal of one map.
+fn goal_relative(dir: &str) -> Result<(), String> {
+    let set = ModelSet::load(Path::new(dir)).map_err(|e| format!("cannot load the model: {e}"))?;
+    match set.policy.obs() {
+        crate::observation::ObsVersion::V1 => Err(format!(
+            "the model in {dir} reads observation v1 (absolute x, y and θ, learnt around one \
+             goal): it cannot fly to a goal chosen per aircraft; use a v2 model (for example \
+             models/general) or a fixed goal"
+        )),
+        _ => Ok(()),
+    }
+}
+
 /// The methods both learned configs share: the model folder, its check and the attachment.
 macro_rules! learned_config_common {
     ($mbop:expr) => {
@@ -122,6 +136,10 @@ macro_rules! learned_config_common {
 
         fn attach(&self, aircraft: &mut EntityWorldMut) {
             aircraft.insert(self.clone());
+        }
+
+        fn flies_any_goal(&self) -> Result<(), String> {
+            goal_relative(&self.model)
         }
     };
 }

@@ -13,6 +13,8 @@
 //! * `maps/<map>/image`: each map as a static image; `world/<map>/ground`: the same image as a
 //!   textured ground plane in 3D; `world/<map>/obstacles` (points at their tops, coloured by
 //!   kind); `world/<map>/goal` and `world/<map>/target_field` (the field's outline);
+//!   `world/<map>/sites`: the landing strips chosen for `BestReachable` goals, as lines from
+//!   threshold to end;
 //! * `world/aircraft/<group>`: one batched points entity per group, coloured by controller
 //!   (positions buffered and sent as columns every [`RerunConfig::position_flush`] steps:
 //!   one chunk per group instead of one message per step);
@@ -126,12 +128,15 @@ pub(crate) struct GroupInfo {
 
 pub(crate) enum Msg {
     Static {
-        maps: Vec<(MapGrid, Vec2, u32)>,
+        maps: Vec<MapEntry>,
         groups: Vec<GroupInfo>,
     },
     Step(Box<StepMsg>),
     Finish,
 }
+
+/// One map as the recorder gets it: grid, goal, target field, chosen landing strips.
+pub(crate) type MapEntry = (MapGrid, Vec2, u32, Vec<[[f32; 3]; 2]>);
 
 pub(crate) struct MapStatic {
     pub(crate) name: String,
@@ -140,6 +145,7 @@ pub(crate) struct MapStatic {
     pub(crate) obstacles: Vec<([f32; 3], [u8; 3])>,
     pub(crate) goal: [f32; 2],
     pub(crate) outline: Vec<[[f32; 3]; 2]>,
+    pub(crate) strips: Vec<[[f32; 3]; 2]>,
 }
 
 pub(crate) struct StepMsg {
@@ -358,12 +364,28 @@ fn static_message(world: &mut World) -> Msg {
     for (m, g) in gq.iter(world) {
         goals.entry(m.0).or_insert((g.pos, g.field));
     }
+    // The strips chosen for `BestReachable` goals, once each, in a stable order.
+    let mut strips: HashMap<u16, Vec<[[f32; 3]; 2]>> = HashMap::new();
+    let mut sq = world.query::<(&MapId, &crate::sites::LandingSite)>();
+    for (m, site) in sq.iter(world) {
+        let a = site.0.threshold();
+        let b = a + site.0.dir() * site.0.length_m;
+        strips
+            .entry(m.0)
+            .or_default()
+            .push([[a.x, a.y, 1.0], [b.x, b.y, 1.0]]);
+    }
+    for v in strips.values_mut() {
+        v.sort_by(|a, b| a.partial_cmp(b).unwrap_or(std::cmp::Ordering::Equal));
+        v.dedup();
+    }
     let mut q = world.query::<(&MapId, &MapGrid)>();
-    let mut maps: Vec<(u16, (MapGrid, Vec2, u32))> = q
+    let mut maps: Vec<(u16, MapEntry)> = q
         .iter(world)
         .map(|(id, grid)| {
             let (goal, field) = goals.get(&id.0).copied().unwrap_or((Vec2::ZERO, u32::MAX));
-            (id.0, (grid.clone(), goal, field))
+            let s = strips.remove(&id.0).unwrap_or_default();
+            (id.0, (grid.clone(), goal, field, s))
         })
         .collect();
     maps.sort_by_key(|(id, _)| *id);

@@ -102,8 +102,8 @@ impl Writer {
                     self.check(r);
                 }
                 self.groups = groups;
-                for (grid, goal, field) in maps {
-                    self.log_map(map_static(&grid, goal, field));
+                for (grid, goal, field, strips) in maps {
+                    self.log_map(map_static(&grid, goal, field, strips));
                 }
             }
             Msg::Step(s) => self.log_step(*s),
@@ -150,6 +150,15 @@ impl Writer {
             .rec
             .log_static(format!("world/{}/target_field", m.name), &outline);
         self.check(r);
+        if !m.strips.is_empty() {
+            let strips = ::rerun::LineStrips3D::new(m.strips)
+                .with_colors([::rerun::Color::from_rgb(255, 215, 0)])
+                .with_radii([4.0f32]);
+            let r = self
+                .rec
+                .log_static(format!("world/{}/sites", m.name), &strips);
+            self.check(r);
+        }
         let r = self.rec.log_static(
             format!("maps/{}/goal", m.name),
             &::rerun::Points2D::new([[m.goal[0] / e * w as f32, (1.0 - m.goal[1] / e) * h as f32]])
@@ -263,7 +272,7 @@ impl Writer {
 }
 
 /// What the recorder logs once per map (built on the recorder thread).
-fn map_static(grid: &MapGrid, goal: Vec2, field: u32) -> MapStatic {
+fn map_static(grid: &MapGrid, goal: Vec2, field: u32, strips: Vec<[[f32; 3]; 2]>) -> MapStatic {
     let img = crate::terrain::png::render_map(grid, (512 / grid.size).max(1), Some(goal));
     let obstacles = grid
         .data
@@ -316,5 +325,6 @@ fn map_static(grid: &MapGrid, goal: Vec2, field: u32) -> MapStatic {
         obstacles,
         goal: goal.to_array(),
         outline,
+        strips,
     }
 }

@@ -19,6 +19,9 @@
 //! * **Final**: track the centreline to touchdown; small residual excess is burnt with S-turns
 //!   that stop short of touchdown, so the roll starts aligned with the field.
 //!
+//! An aircraft with a chosen landing site (`BestReachable`, [`crate::sites::LandingSite`])
+//! lands on the site's course.
+//!
 //! Steering turns a desired heading into bank with a first-order heading loop
 //! (bank = heading error / (τ c_φ), clamped).
 //!
@@ -31,6 +34,7 @@ pub use config::ScriptedConfig;
 
 use crate::aircraft::{AircraftId, KinematicsQuery, glider_state};
 use crate::prelude::*;
+use crate::sites::LandingSite;
 use std::collections::HashMap;
 
 /// A planned landing: touchdown point and landing course.
@@ -87,31 +91,52 @@ impl Plugin for ScriptedPlugin {
     }
 }
 
+/// (map, goal x and y bits, aircraft type, fixed course bits): one plan each.
+type PlanKey = (u16, u32, u32, u16, Option<(u32, u32)>);
+
 #[derive(Default)]
-struct PlanCache(HashMap<(u16, u32, u32, u16), ApproachPlan>);
+struct PlanCache(HashMap<PlanKey, ApproachPlan>);
+
+/// What the set-up observer reads of a new scripted aircraft.
+type SetupQuery<'a> = (
+    &'a ScriptedConfig,
+    &'a Goal,
+    &'a MapId,
+    &'a AircraftType,
+    &'a AircraftId,
+    Option<&'a LandingSite>,
+);
 
 /// Observer: plans the approach of a new `Scripted` aircraft.
 #[allow(clippy::too_many_arguments)]
 fn setup_scripted(
     add: On<Add<ScriptedConfig>>,
-    q: Query<(&ScriptedConfig, &Goal, &MapId, &AircraftType, &AircraftId)>,
+    q: Query<SetupQuery>,
     maps: Query<(&MapId, &MapGrid)>,
     table: Res<AircraftTable>,
     mut cache: Local<PlanCache>,
     mut commands: Commands,
 ) {
-    let Ok((cfg, goal, map, ty, id)) = q.get(add.entity) else {
+    let Ok((cfg, goal, map, ty, id, site)) = q.get(add.entity) else {
         return;
     };
     let Some((_, grid)) = maps.iter().find(|(m, _)| **m == *map) else {
         return;
     };
     let params = table.0[ty.0 as usize];
-    let key = (map.0, goal.pos.x.to_bits(), goal.pos.y.to_bits(), ty.0);
+    // A chosen landing site fixes the course; otherwise the best of 32 is taken.
+    let course = site.map(|s| s.0.dir());
+    let key = (
+        map.0,
+        goal.pos.x.to_bits(),
+        goal.pos.y.to_bits(),
+        ty.0,
+        course.map(|c| (c.x.to_bits(), c.y.to_bits())),
+    );
     let plan = *cache
         .0
         .entry(key)
-        .or_insert_with(|| plan_approach(grid, goal, &params, cfg));
+        .or_insert_with(|| plan_approach(grid, goal, &params, cfg, course));
     commands.entity(add.entity).insert(ScriptedGlide {
         cfg: cfg.clone(),
         plan,
@@ -149,14 +174,15 @@ pub fn pattern_radius(p: &GlideParams) -> f32 {
 /// Shortest final approach after the base turn, m.
 const FINAL_MIN: f32 = 400.0;
 
-/// Chooses the landing direction, touchdown point and pattern side (see the module docs).
+/// Chooses the landing direction (of 32, or the given `course`), touchdown point and pattern
+/// side (see the module docs).
 pub fn plan_approach(
     grid: &MapGrid,
     goal: &Goal,
     p: &GlideParams,
     cfg: &ScriptedConfig,
+    course: Option<Vec2>,
 ) -> ApproachPlan {
-    let roll = p.roll_distance();
     let ratio = p.glide_ratio();
     let r = pattern_radius(p);
     let margin = 24.0;
@@ -164,10 +190,18 @@ pub fn plan_approach(
     let edge = 120.0;
     let on_map =
         |q: Vec2| q.x > edge && q.y > edge && q.x < grid.extent - edge && q.y < grid.extent - edge;
-    for k in 0..32 {
-        let a = k as f32 * std::f32::consts::TAU / 32.0;
-        let u = Vec2::new(a.cos(), a.sin());
+    let courses: Vec<Vec2> = match course {
+        Some(u) => vec![u],
+        None => (0..32)
+            .map(|k| {
+                let a = k as f32 * std::f32::consts::TAU / 32.0;
+                Vec2::new(a.cos(), a.sin())
+            })
+            .collect(),
+    };
+    for u in courses {
         let n = Vec2::new(-u.y, u.x);
+        let roll = p.roll_distance();
         let fwd = clear_run(grid, goal, goal.pos, u, 3000.0);
         let back = clear_run(grid, goal, goal.pos, -u, 3000.0);
         // Stop point s along u (goal = 0): roll occupies [s - roll, s], inside [-back, fwd].
@@ -247,8 +281,9 @@ pub fn scripted_bank(s: &GliderState, c: &ScriptedGlide, p: &GlideParams) -> (f3
     let r = pattern_radius(p);
     let theta = s.heading();
     let mut mode = c.mode;
-    let mut side = c.side;
-    let rel = pos - plan.touchdown;
+    let side = c.side;
+    let touchdown = plan.touchdown;
+    let rel = pos - touchdown;
     let along = rel.dot(u); // negative before touchdown
     let xt = rel.dot(n); // towards the downwind side
     let steer = |desired: f32| -> f32 {
@@ -260,7 +295,7 @@ pub fn scripted_bank(s: &GliderState, c: &ScriptedGlide, p: &GlideParams) -> (f3
     let burnable = 2.0 * cfg.final_m / ratio;
 
     // Downwind-leg coordinates: origin abeam the shortest final, direction w.
-    let d0 = plan.touchdown - u * FINAL_MIN + n * 2.0 * r;
+    let d0 = touchdown - u * FINAL_MIN + n * 2.0 * r;
     let s_dw = (pos - d0).dot(w);
     let l_dw = (pos - d0).dot(n); // positive: outside the leg (away from the centreline)
 
@@ -308,7 +343,22 @@ pub fn scripted_bank(s: &GliderState, c: &ScriptedGlide, p: &GlideParams) -> (f3
             return (turn_dir * bank, mode, side);
         }
     }
-    // Final: track the centreline, S-turns to burn residual height.
+    let (h, side) = final_heading(rel, u, z, ratio, side, cfg);
+    (steer(h), mode, side)
+}
+
+/// Final: the heading that tracks the centreline through the touchdown point (`rel` is the
+/// aircraft's position relative to it), with S-turns that burn residual height and stop
+/// 350 m short of touchdown; and the S-turn side.
+fn final_heading(
+    rel: Vec2,
+    u: Vec2,
+    z: f32,
+    ratio: f32,
+    mut side: f32,
+    cfg: &ScriptedConfig,
+) -> (f32, f32) {
+    let along = rel.dot(u);
     let to_go = (-along).max(0.0);
     let need = to_go / ratio;
     let excess = z - need;
@@ -322,7 +372,7 @@ pub fn scripted_bank(s: &GliderState, c: &ScriptedGlide, p: &GlideParams) -> (f3
         let cos_off = (to_go / avail.max(1.0)).clamp(cfg.max_offset_deg.to_radians().cos(), 1.0);
         h += side * cos_off.acos();
     }
-    (steer(h), mode, side)
+    (h, side)
 }
 
 /// Writes the bank command of every active scripted aircraft (in parallel).
@@ -344,7 +394,8 @@ pub fn fly_scripted(
         if s.phase != Phase::Flying {
             return;
         }
-        let (bank, mode, side) = scripted_bank(&s, &c, &table[ty.0 as usize]);
+        let p = &table[ty.0 as usize];
+        let (bank, mode, side) = scripted_bank(&s, &c, p);
         input.bank = bank;
         if c.mode != mode || c.side != side {
             c.mode = mode;

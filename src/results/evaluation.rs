@@ -62,6 +62,119 @@ pub struct EvalRow {
     pub dist_median_m: Option<f64>,
     /// 90th percentile of that distance, m (none without landings).
     pub dist_p90_m: Option<f64>,
+    /// Trials whose goal was reachable from the start ([`crate::sites::Feasibility`]).
+    #[serde(default)]
+    pub feasible: usize,
+    /// Successes among those.
+    #[serde(default)]
+    pub success_feasible: usize,
+    /// Success rate among feasible trials (none without any).
+    #[serde(default)]
+    pub rate_feasible: Option<f64>,
+    /// Its 95% Wilson interval, low end.
+    #[serde(default)]
+    pub wilson_lo_feasible: Option<f64>,
+    /// Its 95% Wilson interval, high end.
+    #[serde(default)]
+    pub wilson_hi_feasible: Option<f64>,
+    /// Trials from which some site of the map was reachable.
+    #[serde(default)]
+    pub any_feasible: usize,
+    /// Mean regret (quality of the best reachable site less the goal's) over the trials from
+    /// which some site was reachable.
+    #[serde(default)]
+    pub regret_mean: Option<f64>,
+}
+
+/// One step of a sweep's curve for one controller.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct CurvePoint {
+    /// The swept value.
+    pub value: f64,
+    /// Trials.
+    pub n: usize,
+    /// Success rate, with its 95% Wilson interval.
+    pub rate: f64,
+    /// Interval low end.
+    pub lo: f64,
+    /// Interval high end.
+    pub hi: f64,
+    /// Trials whose goal was reachable.
+    pub feasible: usize,
+    /// Success among those (none without any).
+    pub rate_feasible: Option<f64>,
+}
+
+/// Success against severity for one (sweep, controller).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct SweepCurve {
+    /// Sweep name.
+    pub sweep: String,
+    /// What is swept (axis label).
+    pub quantity: String,
+    /// Controller.
+    pub controller: String,
+    /// The steps in the sweep's order.
+    pub points: Vec<CurvePoint>,
+}
+
+/// The curves of every sweep of the run's evaluation, from its rows.
+pub fn curves(r: &RunReport) -> Vec<SweepCurve> {
+    let Some(ev) = &r.scenario.evaluation else {
+        return Vec::new();
+    };
+    let mut out = Vec::new();
+    for sw in &ev.sweeps {
+        for c in &ev.controllers {
+            let points: Vec<CurvePoint> = sw
+                .values
+                .iter()
+                .filter_map(|&v| {
+                    let name = sw.condition_name(v);
+                    let row = r
+                        .evaluation
+                        .iter()
+                        .find(|e| e.condition == name && e.controller == c.name)?;
+                    Some(CurvePoint {
+                        value: v as f64,
+                        n: row.n,
+                        rate: row.rate,
+                        lo: row.wilson_lo,
+                        hi: row.wilson_hi,
+                        feasible: row.feasible,
+                        rate_feasible: row.rate_feasible,
+                    })
+                })
+                .collect();
+            if !points.is_empty() {
+                out.push(SweepCurve {
+                    sweep: sw.name.clone(),
+                    quantity: sw.field.label(),
+                    controller: c.name.clone(),
+                    points,
+                });
+            }
+        }
+    }
+    out
+}
+
+/// The chart of one sweep: success against the swept value, a line per controller with its
+/// Wilson band, PNG bytes.
+pub fn curve_chart(title: &str, curves: &[&SweepCurve]) -> Result<Vec<u8>, String> {
+    let series: Vec<crate::plot::Curve> = curves
+        .iter()
+        .map(|c| crate::plot::Curve {
+            name: c.controller.clone(),
+            points: c
+                .points
+                .iter()
+                .map(|p| (p.value, p.rate, p.lo, p.hi))
+                .collect(),
+        })
+        .collect();
+    let x_label = curves.first().map_or(String::new(), |c| c.quantity.clone());
+    crate::plot::curve_chart(title, &x_label, "success rate (95% Wilson band)", &series)
 }
 
 /// The 95% Wilson score interval of `k` successes in `n` trials.
@@ -169,6 +282,21 @@ pub fn evaluate(r: &RunReport) -> Vec<EvalRow> {
                 .collect();
             dist.sort_by(|a, b| a.total_cmp(b));
             let (lo, hi) = wilson(success, n);
+            let feasible = rows.iter().filter(|(_, a)| a.feasible()).count();
+            let success_feasible = rows
+                .iter()
+                .filter(|(_, a)| a.feasible() && a.success)
+                .count();
+            let (flo, fhi) = wilson(success_feasible, feasible);
+            let regrets: Vec<f64> = rows
+                .iter()
+                .filter_map(|(_, a)| a.feasibility.and_then(|f| f.regret))
+                .map(f64::from)
+                .collect();
+            let any_feasible = rows
+                .iter()
+                .filter(|(_, a)| a.feasibility.is_none_or(|f| f.any_reachable))
+                .count();
             Some(EvalRow {
                 condition: cond,
                 controller: ctrl,
@@ -189,19 +317,31 @@ pub fn evaluate(r: &RunReport) -> Vec<EvalRow> {
                 controller_failure: count(Outcome::ControllerFailure),
                 dist_median_m: quantile(&dist, 0.5),
                 dist_p90_m: quantile(&dist, 0.9),
+                feasible,
+                success_feasible,
+                rate_feasible: (feasible > 0).then(|| success_feasible as f64 / feasible as f64),
+                wilson_lo_feasible: (feasible > 0).then_some(flo),
+                wilson_hi_feasible: (feasible > 0).then_some(fhi),
+                any_feasible,
+                regret_mean: (!regrets.is_empty())
+                    .then(|| regrets.iter().sum::<f64>() / regrets.len() as f64),
             })
         })
         .collect()
 }
 
+fn f4(v: Option<f64>) -> String {
+    v.map_or(String::new(), |v| format!("{v:.4}"))
+}
+
 /// The rows as CSV (`summary.csv`).
 pub fn summary_csv(rows: &[EvalRow]) -> String {
     let mut s = String::from(
-        "condition,controller,seeds,n,success,rate,wilson_lo,wilson_hi,seed_mean,seed_sd,landed_rate,tree,water,damage,out_of_bounds,timeout,controller_failure,dist_median_m,dist_p90_m\n",
+        "condition,controller,seeds,n,success,rate,wilson_lo,wilson_hi,seed_mean,seed_sd,landed_rate,tree,water,damage,out_of_bounds,timeout,controller_failure,dist_median_m,dist_p90_m,feasible,success_feasible,rate_feasible,wilson_lo_feasible,wilson_hi_feasible,any_feasible,regret_mean\n",
     );
     for r in rows {
         s += &format!(
-            "{},{},{},{},{},{:.4},{:.4},{:.4},{:.4},{:.4},{:.4},{},{},{},{},{},{},{},{}\n",
+            "{},{},{},{},{},{:.4},{:.4},{:.4},{:.4},{:.4},{:.4},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}\n",
             r.condition,
             r.controller,
             r.seeds,
@@ -220,7 +360,14 @@ pub fn summary_csv(rows: &[EvalRow]) -> String {
             r.timeout,
             r.controller_failure,
             r.dist_median_m.map_or(String::new(), |v| format!("{v:.1}")),
-            r.dist_p90_m.map_or(String::new(), |v| format!("{v:.1}"))
+            r.dist_p90_m.map_or(String::new(), |v| format!("{v:.1}")),
+            r.feasible,
+            r.success_feasible,
+            f4(r.rate_feasible),
+            f4(r.wilson_lo_feasible),
+            f4(r.wilson_hi_feasible),
+            r.any_feasible,
+            f4(r.regret_mean)
         );
     }
     s
@@ -229,7 +376,7 @@ pub fn summary_csv(rows: &[EvalRow]) -> String {
 /// The rows as a fixed-width table.
 pub fn table(rows: &[EvalRow]) -> String {
     let mut s = format!(
-        "{:<14} {:<10} {:>5} {:>7} {:>15} {:>13} {:>7} {:>5} {:>5} {:>6} {:>4} {:>5} {:>4} {:>8} {:>8}\n",
+        "{:<14} {:<10} {:>5} {:>7} {:>15} {:>13} {:>7} {:>5} {:>5} {:>6} {:>4} {:>5} {:>4} {:>8} {:>8} {:>5} {:>8}\n",
         "condition",
         "controller",
         "n",
@@ -244,11 +391,13 @@ pub fn table(rows: &[EvalRow]) -> String {
         "tmout",
         "fail",
         "d_med_m",
-        "d_p90_m"
+        "d_p90_m",
+        "feas",
+        "succ|f"
     );
     for r in rows {
         s += &format!(
-            "{:<14} {:<10} {:>5} {:>6.1}% {:>6.1}–{:>5.1}% {:>6.1}±{:>4.1}% {:>6.1}% {:>5} {:>5} {:>6} {:>4} {:>5} {:>4} {} {}\n",
+            "{:<14} {:<10} {:>5} {:>6.1}% {:>6.1}–{:>5.1}% {:>6.1}±{:>4.1}% {:>6.1}% {:>5} {:>5} {:>6} {:>4} {:>5} {:>4} {} {} {:>5} {:>7}\n",
             r.condition,
             r.controller,
             r.n,
@@ -265,7 +414,10 @@ pub fn table(rows: &[EvalRow]) -> String {
             r.timeout,
             r.controller_failure,
             opt(r.dist_median_m, 8),
-            opt(r.dist_p90_m, 8)
+            opt(r.dist_p90_m, 8),
+            r.feasible,
+            r.rate_feasible
+                .map_or("-".to_string(), |v| format!("{:.1}%", 100.0 * v))
         );
     }
     s

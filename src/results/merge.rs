@@ -1,5 +1,5 @@
 //! A run folder's files and shard merging: [`write_report`] writes `results.json`,
-//! `summary.csv` and `success.png` (each atomically); [`merge_shards`] (`engine merge`) joins
+//! `summary.csv`, `success.png` and a `sweep_<name>.png` per sweep (each atomically); [`merge_shards`] (`engine merge`) joins
 //! the folders of `--shard I/N` runs of one scenario into the report of the single run.
 
 use super::RunReport;
@@ -20,8 +20,8 @@ pub enum OutputError {
     Invalid(String),
 }
 
-/// Writes `results.json`, `summary.csv` and `success.png` of a report into `dir` (each to a
-/// temporary name, then renamed).
+/// Writes `results.json`, `summary.csv`, `success.png` and the sweep charts of a report into
+/// `dir` (each to a temporary name, then renamed).
 pub fn write_report(report: &RunReport, dir: &std::path::Path) -> Result<(), OutputError> {
     let write = |name: &str, bytes: &[u8]| {
         let path = dir.join(name);
@@ -34,7 +34,22 @@ pub fn write_report(report: &RunReport, dir: &std::path::Path) -> Result<(), Out
     )?;
     let png = super::evaluation::chart(&report.scenario.name, &report.evaluation)
         .map_err(|e| OutputError::Invalid(format!("drawing success.png: {e}")))?;
-    write("success.png", &png)
+    write("success.png", &png)?;
+    let mut sweeps: Vec<&str> = Vec::new();
+    for c in &report.curves {
+        if !sweeps.contains(&c.sweep.as_str()) {
+            sweeps.push(&c.sweep);
+        }
+    }
+    for sw in sweeps {
+        let curves: Vec<_> = report.curves.iter().filter(|c| c.sweep == sw).collect();
+        let name = format!("sweep_{sw}.png");
+        let png =
+            super::evaluation::curve_chart(&format!("{}: {sw}", report.scenario.name), &curves)
+                .map_err(|e| OutputError::Invalid(format!("drawing {name}: {e}")))?;
+        write(&name, &png)?;
+    }
+    Ok(())
 }
 
 /// `engine merge`: the aircraft of the shard run folders `dirs` (each run with `--shard I/N`

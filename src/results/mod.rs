@@ -18,6 +18,7 @@ use crate::aircraft::{AircraftId, Goal, KinematicsQuery, glider_state};
 use crate::episode::{Outcome, OutcomeRecord, trial_record};
 use crate::health::CrashCause;
 use crate::scenario::Scenario;
+use crate::sites::{Feasibility, LandingSite, Site};
 use bevy_ecs::prelude::*;
 use serde::{Deserialize, Serialize};
 
@@ -52,6 +53,22 @@ pub struct AircraftResult {
     pub success: bool,
     /// The paper's binary reward.
     pub reward: f32,
+    /// Whether the task could be done at all from the start: the goal's and any site's
+    /// reachability, the margin, the regret ([`crate::sites`]; none in files written before
+    /// it existed).
+    #[serde(default)]
+    pub feasibility: Option<Feasibility>,
+    /// The strip chosen for a `BestReachable` goal.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub site: Option<Site>,
+}
+
+impl AircraftResult {
+    /// The goal could be reached from the start (trials without a record count as feasible,
+    /// as they always did).
+    pub fn feasible(&self) -> bool {
+        self.feasibility.is_none_or(|f| f.goal_reachable)
+    }
 }
 
 /// Counts for one group.
@@ -84,6 +101,12 @@ pub struct GroupSummary {
     pub controller_failure: usize,
     /// Mean distance from the stopping point to the goal over all aircraft, m.
     pub mean_distance_m: f64,
+    /// Aircraft whose goal was reachable from the start.
+    #[serde(default)]
+    pub feasible: usize,
+    /// Successes among those.
+    #[serde(default)]
+    pub success_feasible: usize,
 }
 
 /// Everything a run produced.
@@ -101,14 +124,25 @@ pub struct RunReport {
     /// The slice of the groups this run flew (`--shard I/N`), if any.
     #[serde(default)]
     pub shard: Option<(u32, u32)>,
+    /// Success against severity of every sweep of the evaluation (see
+    /// [`evaluation::curves`]).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub curves: Vec<evaluation::SweepCurve>,
 }
 
 /// Gathers the outcome of every aircraft in the world.
 pub fn collect_report(world: &mut World, s: &Scenario) -> RunReport {
-    let mut q = world.query::<(&AircraftId, &Goal, Option<&OutcomeRecord>, KinematicsQuery)>();
+    let mut q = world.query::<(
+        &AircraftId,
+        &Goal,
+        Option<&OutcomeRecord>,
+        Option<&Feasibility>,
+        Option<&LandingSite>,
+        KinematicsQuery,
+    )>();
     let mut rows: Vec<(AircraftId, AircraftResult)> = q
         .iter(world)
-        .map(|(id, goal, rec, k)| {
+        .map(|(id, goal, rec, feas, site, k)| {
             let st = glider_state(k);
             let g = &s.groups[id.group as usize];
             let mi = s.map_index(g).unwrap_or(0);
@@ -138,6 +172,8 @@ pub fn collect_report(world: &mut World, s: &Scenario) -> RunReport {
                     in_target_field: rec.in_target_field,
                     success: rec.success(),
                     reward: rec.reward,
+                    feasibility: feas.copied(),
+                    site: site.map(|s| s.0),
                 },
             )
         })
@@ -173,8 +209,10 @@ impl RunReport {
             aircraft,
             evaluation: Vec::new(),
             shard,
+            curves: Vec::new(),
         };
         r.evaluation = evaluation::evaluate(&r);
+        r.curves = evaluation::curves(&r);
         r
     }
 }
@@ -206,6 +244,10 @@ pub fn summarise<'a>(
         if a.success {
             s.success += 1;
         }
+        if a.feasible() {
+            s.feasible += 1;
+            s.success_feasible += a.success as usize;
+        }
     }
     if s.n > 0 {
         s.success_rate = s.success as f64 / s.n as f64;
@@ -218,7 +260,7 @@ impl RunReport {
     /// The summary as a fixed-width table.
     pub fn table(&self) -> String {
         let mut out = format!(
-            "{:<16} {:<16} {:>6} {:>7} {:>8} {:>8} {:>6} {:>6} {:>7} {:>5} {:>8} {:>5} {:>10}\n",
+            "{:<16} {:<16} {:>6} {:>7} {:>8} {:>8} {:>6} {:>6} {:>7} {:>5} {:>8} {:>5} {:>10} {:>8} {:>7}\n",
             "group",
             "controller",
             "n",
@@ -231,11 +273,13 @@ impl RunReport {
             "oob",
             "timeout",
             "fail",
-            "mean_d_m"
+            "mean_d_m",
+            "feasible",
+            "rate_f"
         );
         for s in &self.summary {
             out += &format!(
-                "{:<16} {:<16} {:>6} {:>7} {:>8} {:>7.1}% {:>6} {:>6} {:>7} {:>5} {:>8} {:>5} {:>10.1}\n",
+                "{:<16} {:<16} {:>6} {:>7} {:>8} {:>7.1}% {:>6} {:>6} {:>7} {:>5} {:>8} {:>5} {:>10.1} {:>8} {:>6.1}%\n",
                 s.group,
                 s.controller,
                 s.n,
@@ -248,7 +292,9 @@ impl RunReport {
                 s.out_of_bounds,
                 s.timed_out,
                 s.controller_failure,
-                s.mean_distance_m
+                s.mean_distance_m,
+                s.feasible,
+                100.0 * s.success_feasible as f64 / s.feasible.max(1) as f64
             );
         }
         out

@@ -94,6 +94,12 @@ impl ControllerSpec {
         self.config().map_or(Ok(()), |c| c.check_model(checked))
     }
 
+    /// Whether the controller can fly to a per-aircraft goal (see
+    /// [`ControllerConfig::flies_any_goal`]).
+    pub fn flies_any_goal(&self) -> Result<(), String> {
+        self.config().map_or(Ok(()), |c| c.flies_any_goal())
+    }
+
     /// Attaches the controller to a spawned aircraft (nothing for `External`).
     pub fn attach(&self, aircraft: &mut EntityWorldMut) {
         if let Some(c) = self.config() {

@@ -30,9 +30,10 @@ pub mod validate;
 pub mod worlds;
 
 pub use controller::ControllerSpec;
-pub use evaluation::{Cell, Condition, EvalController, Evaluation};
+pub use evaluation::{Cell, Condition, EvalController, Evaluation, Sweep, SweepField};
 pub use schema::{
-    AircraftSpec, GoalSpec, GroupSpec, HeadingSpec, Limits, MapSpec, Outputs, StartSpec,
+    AircraftSpec, GoalSpec, GroupSpec, HeadingSpec, LandingSpec, Limits, MapSpec, Outputs,
+    StartSpec,
 };
 pub use spawn::{
     Spawned, resolve_goal, sample_start as spawn_start, sample_start_in, spawn_scenario,
@@ -135,6 +136,9 @@ pub struct Scenario {
     /// Crops destroyed by one aircraft are destroyed for all (default: per aircraft).
     #[serde(default)]
     pub shared_crop_destruction: bool,
+    /// Landing sites and reachability (`BestReachable` goals, every trial's feasibility).
+    #[serde(default)]
+    pub landing: schema::LandingSpec,
     /// Where the scenario was read from (not part of the file).
     #[serde(skip)]
     pub source: Option<PathBuf>,
@@ -184,7 +188,9 @@ impl Scenario {
             ev.validate().map_err(locate_err)?;
             // A resolved scenario (written beside results) already holds its cells.
             if !s.groups.iter().any(|g| g.cell.is_some()) {
-                let cells = ev.expand(s.seed);
+                let (sweep_conditions, sweep_maps) = ev.sweep_conditions(&s.maps);
+                s.maps.extend(sweep_maps);
+                let cells = ev.expand(s.seed, &sweep_conditions);
                 s.groups.extend(cells);
             }
         }

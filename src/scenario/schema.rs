@@ -45,6 +45,34 @@ pub enum GoalSpec {
     Tile(u32, u32),
     /// A point in metres.
     Metres(f32, f32),
+    /// Chosen per aircraft at spawn from its start: the best reachable strip of the map's
+    /// site catalogue by `rank` (see [`crate::sites`]), or when none is reachable the one
+    /// closest to reach (the trial is then recorded as infeasible). The catalogue and the
+    /// reachability test are the scenario's `landing` settings.
+    BestReachable {
+        /// How reachable sites are ranked (default `Weighted(200.0)`: height to spare plus
+        /// 200 m per unit of quality).
+        #[serde(default)]
+        rank: crate::sites::Rank,
+    },
+}
+
+impl GoalSpec {
+    /// Whether the goal is chosen per aircraft (not one point per map).
+    pub fn per_aircraft(&self) -> bool {
+        matches!(self, GoalSpec::BestReachable { .. })
+    }
+}
+
+/// A scenario's landing-site settings: how each map's catalogue is built and how reachability
+/// is judged, for `BestReachable` goals and for the feasibility every trial records.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, Default)]
+#[serde(deny_unknown_fields, default)]
+pub struct LandingSpec {
+    /// The catalogue.
+    pub sites: crate::sites::SiteOptions,
+    /// The reachability test.
+    pub reach: crate::sites::ReachOptions,
 }
 
 /// Heading distribution at the start.

@@ -11,6 +11,9 @@ use crate::aircraft::{AircraftId, AircraftSpawn, AircraftTable, AircraftType, Go
 use crate::health::{Health, SharedDestruction};
 use crate::seed::mix;
 use crate::sim::GroupNames;
+use crate::sites::{
+    Feasibility, LandingSite, Site, SiteCatalogue, catalogue, choose, goal_feasibility,
+};
 use crate::terrain::{MapGrid, MapId, TerrainKind, generate, poi, spawn_map};
 use bevy_ecs::prelude::*;
 use glam::{Vec2, Vec3};
@@ -32,6 +35,13 @@ pub fn resolve_goal(grid: &MapGrid, spec: &GoalSpec) -> Result<Goal, String> {
         }
         GoalSpec::Tile(x, y) => grid.tile_centre(*x, *y),
         GoalSpec::Metres(x, y) => Vec2::new(*x, *y),
+        GoalSpec::BestReachable { .. } => {
+            return Err(format!(
+                "`BestReachable` is chosen per aircraft when a scenario is run (`engine run`); \
+                 this needs one fixed goal on map `{}` (Poi, Tile or Metres)",
+                grid.name
+            ));
+        }
     };
     if !grid.contains(pos.x, pos.y) {
         return Err(format!(
@@ -89,10 +99,122 @@ pub fn sample_start_in(st: &super::StartSpec, base: u64, index: u64, tile_m: f32
 pub struct Spawned {
     /// Map entities in scenario order.
     pub maps: Vec<Entity>,
-    /// Resolved goal per group.
-    pub goals: Vec<Goal>,
+    /// Resolved goal per group (`None` for a goal chosen per aircraft: `BestReachable`).
+    pub goals: Vec<Option<Goal>>,
     /// Aircraft spawned.
     pub aircraft: usize,
+}
+
+/// One aircraft before it is spawned: its start, goal, feasibility and chosen site.
+struct Trial {
+    start: GliderState,
+    goal: Goal,
+    feasibility: Feasibility,
+    site: Option<Site>,
+}
+
+/// The site catalogues of a scenario, one per (map, aircraft parameters), built on first use.
+#[derive(Default)]
+struct Catalogues(Vec<(usize, crate::aircraft::dynamics::GlideParams, SiteCatalogue)>);
+
+impl Catalogues {
+    fn get(
+        &mut self,
+        mi: usize,
+        grid: &MapGrid,
+        p: &crate::aircraft::dynamics::GlideParams,
+        o: &crate::sites::SiteOptions,
+    ) -> &SiteCatalogue {
+        let i = match self.0.iter().position(|(m, q, _)| *m == mi && q == p) {
+            Some(i) => i,
+            None => {
+                self.0.push((mi, *p, catalogue(grid, p, o)));
+                self.0.len() - 1
+            }
+        };
+        &self.0[i].2
+    }
+}
+
+/// The trials of group `gi`: starts, goals (fixed, or chosen per aircraft) and feasibility.
+fn group_trials(
+    s: &Scenario,
+    gi: usize,
+    grid: &MapGrid,
+    cat: &SiteCatalogue,
+    fixed: Option<Goal>,
+    goal_field: &str,
+) -> Result<Vec<Trial>, ScenarioError> {
+    let g = &s.groups[gi];
+    let p = g.aircraft.params();
+    let (so, ro) = (&s.landing.sites, &s.landing.reach);
+    let rank = match g.goal.as_ref().unwrap_or(&s.goal) {
+        GoalSpec::BestReachable { rank } => Some(*rank),
+        _ => None,
+    };
+    if rank.is_some() && cat.sites.is_empty() {
+        return Err(s.invalid(
+            goal_field,
+            format!(
+                "map `{}` has no admissible landing site for `BestReachable` (surfaces {:?}, \
+                 strips of at least the {:.0} m ground roll + {} m, clear approaches)",
+                grid.name,
+                so.surfaces,
+                p.roll_distance(),
+                so.roll_margin_m
+            ),
+        ));
+    }
+    let trials = (0..g.count)
+        .into_par_iter()
+        .map(|i| {
+            let start = sample_start(s, gi, i, grid.tile_m);
+            match (rank, fixed) {
+                (Some(rank), _) => {
+                    // Some site holds the roll in still air; in a wind none may: then the
+                    // best effort is the longest strip, recorded as infeasible.
+                    let (site, feasibility) = match choose(cat, &start, &p, ro, rank) {
+                        Some((site, _, f)) => (site, f),
+                        None => {
+                            let site = *cat
+                                .sites
+                                .iter()
+                                .max_by(|a, b| a.length_m.total_cmp(&b.length_m))
+                                .expect("the catalogue is not empty");
+                            let f = Feasibility {
+                                goal_reachable: false,
+                                any_reachable: false,
+                                margin_m: None,
+                                best_margin_m: None,
+                                regret: None,
+                                sites: cat.sites.len() as u32,
+                            };
+                            (site, f)
+                        }
+                    };
+                    Trial {
+                        start,
+                        goal: Goal {
+                            pos: site.aim(),
+                            field: site.field,
+                        },
+                        feasibility,
+                        site: Some(site),
+                    }
+                }
+                (None, Some(goal)) => Trial {
+                    start,
+                    goal,
+                    feasibility: goal_feasibility(
+                        grid, cat, goal.pos, goal.field, &start, &p, so, ro,
+                    ),
+                    site: None,
+                },
+                (None, None) => unreachable!("a fixed goal is resolved before its trials"),
+            }
+        })
+        .collect();
+    Ok(trials)
 }
 
 /// Spawns the scenario's maps and aircraft into `world`.
@@ -104,6 +226,8 @@ pub fn spawn_scenario(world: &mut World, s: &Scenario) -> Result<Spawned, Scenar
         .map(|m| MapGrid::new(&m.name, m.seed, &m.terrain, generate(&m.terrain, m.seed)))
         .collect();
     let mut goals = Vec::with_capacity(s.groups.len());
+    let mut trials = Vec::with_capacity(s.groups.len());
+    let mut cats = Catalogues::default();
     for (gi, g) in s.groups.iter().enumerate() {
         let mi = s
             .map_index(g)
@@ -112,7 +236,14 @@ pub fn spawn_scenario(world: &mut World, s: &Scenario) -> Result<Spawned, Scenar
             Some(goal) => (goal, format!("groups[{gi}].goal")),
             None => (&s.goal, "goal".to_string()),
         };
-        goals.push(resolve_goal(&grids[mi], spec).map_err(|m| s.invalid(&field, m))?);
+        let fixed = if spec.per_aircraft() {
+            None
+        } else {
+            Some(resolve_goal(&grids[mi], spec).map_err(|m| s.invalid(&field, m))?)
+        };
+        let cat = cats.get(mi, &grids[mi], &g.aircraft.params(), &s.landing.sites);
+        trials.push(group_trials(s, gi, &grids[mi], cat, fixed, &field)?);
+        goals.push(fixed);
     }
     if s.shared_crop_destruction {
         world.init_resource::<SharedDestruction>();
@@ -133,15 +264,17 @@ pub fn spawn_scenario(world: &mut World, s: &Scenario) -> Result<Spawned, Scenar
             table.0.push(g.aircraft.params());
             AircraftType((table.0.len() - 1) as u16)
         };
-        let goal = goals[gi];
         let tile_m = tiles_m[mi];
         let size = s.maps[mi].terrain.size as i32;
         let inv = 1.0 / tile_m;
         let kinds = &kinds[mi];
         let group_key = crate::seed::key(&g.name);
+        let group_trials = &trials[gi];
         let batch: Vec<_> = (0..g.count)
             .map(|i| {
-                let st = sample_start(s, gi, i, tile_m);
+                let t = &group_trials[i as usize];
+                let st = t.start;
+                let goal = t.goal;
                 let ix = ((st.pos.x * inv) as i32).clamp(0, size - 1);
                 let iy = ((st.pos.y * inv) as i32).clamp(0, size - 1);
                 let surface = kinds[(iy * size + ix) as usize];
@@ -160,10 +293,15 @@ pub fn spawn_scenario(world: &mut World, s: &Scenario) -> Result<Spawned, Scenar
                     rng_seed: mix(s.seed ^ SALT_AIRCRAFT, mix(group_key, i as u64)),
                     surface,
                 };
-                (a.bundle(), Health::new(g.health))
+                (a.bundle(), Health::new(g.health), t.feasibility)
             })
             .collect();
         let spawned = world.spawn_batch(batch).collect::<Vec<Entity>>();
+        for (&e, t) in spawned.iter().zip(group_trials) {
+            if let Some(site) = t.site {
+                world.entity_mut(e).insert(LandingSite(site));
+            }
+        }
         // Each controller plugin and the camera attach their own components.
         for &e in &spawned {
             g.controller.attach(&mut world.entity_mut(e));

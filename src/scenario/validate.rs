@@ -153,6 +153,14 @@ impl Scenario {
             );
         }
         self.validate_goal(&self.goal, "goal", None)?;
+        self.landing
+            .sites
+            .validate()
+            .map_err(|(f, m)| (format!("landing.sites.{f}"), m))?;
+        self.landing
+            .reach
+            .validate()
+            .map_err(|(f, m)| (format!("landing.reach.{f}"), m))?;
         if self.groups.is_empty() {
             return err("groups", "at least one aircraft group is needed");
         }
@@ -236,6 +244,11 @@ impl Scenario {
                 return err(f("controller"), m);
             }
             if let Err(m) = g.controller.check_model(&mut checked_models) {
+                return err(f("controller"), m);
+            }
+            if g.goal.as_ref().unwrap_or(&self.goal).per_aircraft()
+                && let Err(m) = g.controller.flies_any_goal()
+            {
                 return err(f("controller"), m);
             }
             let t = &self.maps[mi].terrain;
@@ -322,6 +335,12 @@ impl Scenario {
             let ext = t.extent_m();
             let p = match goal {
                 GoalSpec::Poi | GoalSpec::PoiAnyGrass => continue,
+                GoalSpec::BestReachable { rank } => {
+                    if let Err(m) = rank.validate() {
+                        return Err((format!("{field}.rank"), m));
+                    }
+                    continue;
+                }
                 GoalSpec::Tile(x, y) => {
                     if *x >= t.size || *y >= t.size {
                         return Err((

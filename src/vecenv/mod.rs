@@ -239,7 +239,13 @@ impl VecEnv {
             }
             _ => None,
         };
-        let goal = spawned.goals[0];
+        let goal = spawned.goals[0].ok_or_else(|| {
+            EnvError::Invalid(
+                "the environment needs one fixed goal (Poi, Tile or Metres): `BestReachable` is \
+                 chosen per aircraft by `engine run`"
+                    .into(),
+            )
+        })?;
         let params = g.aircraft.params();
         let q_obs = world.query::<ObsQuery>();
         let q_act = world.query_filtered::<(&AircraftId, &mut ControlInput), With<Active>>();

@@ -1,0 +1,439 @@
+//! Landing sites: the catalogue's strips are what it claims, reachability agrees with the
+//! glide's physics and with the full simulation, `BestReachable` goals and feasibility reach
+//! the results, sweeps expand into curves, and bad input is refused naming the field.
+use deadstick::aircraft::dynamics::{GlideParams, GliderState};
+use deadstick::sites::{ReachOptions, Site, SiteOptions, catalogue, reach_site};
+use deadstick::terrain::{MapGrid, TerrainKind, TerrainParams, generate};
+use glam::{Vec2, Vec3};
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+fn engine() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_engine"))
+}
+
+fn tmp(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("deadstick-sites-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).expect("tmp dir");
+    d
+}
+
+fn map(seed: u64) -> MapGrid {
+    let t = TerrainParams {
+        tile_entities: false,
+        ..Default::default()
+    };
+    MapGrid::new("main", seed, &t, generate(&t, seed))
+}
+
+#[test]
+fn every_strip_lies_on_clear_admissible_ground_and_holds_the_roll() {
+    let p = GlideParams::default();
+    let o = SiteOptions::default();
+    for seed in [7u64, 5005, 8008] {
+        let grid = map(seed);
+        let cat = catalogue(&grid, &p, &o);
+        assert!(
+            cat.sites.len() > 20,
+            "seed {seed}: {} sites",
+            cat.sites.len()
+        );
+        assert_eq!(cat, catalogue(&grid, &p, &o), "deterministic");
+        for s in &cat.sites {
+            assert!(s.length_m >= p.roll_distance() + o.roll_margin_m, "{s:?}");
+            assert!((0.0..=1.0).contains(&s.quality), "{s:?}");
+            assert_eq!(s.kind, TerrainKind::Grass);
+            let (a, u) = (s.threshold(), s.dir());
+            let mut d = 0.0;
+            while d <= s.length_m {
+                let q = a + u * d;
+                let c = grid.cell(q.x, q.y).expect("strip on the map");
+                assert_eq!(grid.data.kinds[c], TerrainKind::Grass as u8, "{s:?} at {d}");
+                assert_eq!(grid.data.fields[c], s.field, "{s:?} at {d}");
+                assert!(grid.obstacle_in(c).is_none(), "{s:?} at {d}");
+                d += 2.0;
+            }
+            // Nothing above the still-air glide line under the approach.
+            let mut x = 8.0;
+            while x < o.approach_m {
+                let q = a - u * x;
+                let h = grid.obstacle_height_at(q);
+                assert!(
+                    h + o.clearance_m <= x / p.glide_ratio() || h == 0.0,
+                    "{s:?} at -{x}"
+                );
+                x += 8.0;
+            }
+        }
+    }
+    // Beaches admitted: more sites, some of them sand.
+    let grid = map(5005);
+    let both = SiteOptions {
+        surfaces: vec![TerrainKind::Grass, TerrainKind::Sand],
+        ..Default::default()
+    };
+    let cat = catalogue(&grid, &p, &both);
+    assert!(cat.sites.iter().any(|s| s.kind == TerrainKind::Sand));
+}
+
+/// A strip at the origin along +x, long enough for any roll here.
+fn strip() -> Site {
+    Site {
+        field: 0,
+        kind: TerrainKind::Grass,
+        touchdown: [2000.0, 2000.0],
+        course: [1.0, 0.0],
+        length_m: 600.0,
+        half_width_m: 100.0,
+        final_room_m: 1500.0,
+        quality: 1.0,
+    }
+}
+
+#[test]
+fn a_straight_in_glide_needs_the_sink_over_the_ground_speed() {
+    let o = ReachOptions::default();
+    let site = strip();
+    for wind in [0.0f32, -8.0, 6.0] {
+        let p = GlideParams {
+            wind: Vec2::new(wind, 0.0),
+            ..Default::default()
+        };
+        // 3 km before the threshold on the centreline, heading along the course.
+        let d = 3000.0;
+        let need = p.sink_rate * d / (p.airspeed + wind);
+        for (z, reachable) in [
+            (need + o.margin_m + 5.0, true),
+            (need + o.margin_m - 5.0, false),
+        ] {
+            let s = GliderState::new(Vec3::new(2000.0 - d, 2000.0, z), 0.0);
+            let r = reach_site(&s, &site, &p, 1.0, &o).expect("the strip holds the roll");
+            assert!(
+                (r.margin_m - (z - need)).abs() < 1.0,
+                "wind {wind}: margin {} against {}",
+                r.margin_m,
+                z - need
+            );
+            assert_eq!(r.reachable, reachable, "wind {wind}, z {z}: {r:?}");
+        }
+    }
+    // A turn costs height: the same distance behind the strip, facing away, needs more.
+    let p = GlideParams::default();
+    let ahead = GliderState::new(Vec3::new(-1000.0, 2000.0, 600.0), 0.0);
+    let away = GliderState::new(Vec3::new(-1000.0, 2000.0, 600.0), std::f32::consts::PI);
+    let (a, b) = (
+        reach_site(&ahead, &site, &p, 1.0, &o).expect("a"),
+        reach_site(&away, &site, &p, 1.0, &o).expect("b"),
+    );
+    let half_turn = p.sink_rate * std::f32::consts::PI * p.min_turn_radius() / p.airspeed;
+    assert!(a.margin_m - b.margin_m > 0.8 * half_turn, "{a:?} {b:?}");
+    // Too high to lose: 300 m before the threshold at 200 m.
+    let high = GliderState::new(Vec3::new(1700.0, 2000.0, 200.0), 0.0);
+    let r = reach_site(&high, &site, &p, 1.0, &o).expect("r");
+    assert!(r.too_high && !r.reachable, "{r:?}");
+    // A tailwind's roll that the strip cannot hold.
+    let short = Site {
+        length_m: 260.0,
+        ..strip()
+    };
+    let tail = GlideParams {
+        wind: Vec2::new(8.0, 0.0),
+        ..Default::default()
+    };
+    assert!(reach_site(&ahead, &short, &tail, 1.0, &o).is_none());
+}
+
+fn write(dir: &Path, text: &str) -> PathBuf {
+    let p = dir.join("s.ron");
+    std::fs::write(&p, text).expect("write scenario");
+    p
+}
+
+fn run(file: &Path, out: &Path) -> std::process::Output {
+    engine()
+        .args(["run", "--quiet", "--out"])
+        .arg(out)
+        .arg(file)
+        .output()
+        .expect("engine runs")
+}
+
+fn json(path: &Path) -> serde_json::Value {
+    serde_json::from_slice(&std::fs::read(path).expect("read")).expect("json")
+}
+
+const ANYWHERE: &str = r#"Scenario(
+    name: "anywhere_test",
+    seed: 3,
+    goal: BestReachable(rank: Weighted(200.0)),
+    evaluation: Some(Evaluation(
+        conditions: [
+            Condition(
+                name: "anywhere",
+                start: Some(StartSpec(
+                    centre_tiles: (128.0, 128.0, 30.0),
+                    half_xy_tiles: (118.0, 118.0),
+                    depth_tiles: 26.0,
+                    heading_deg: Uniform(0.0, 360.0),
+                )),
+            ),
+        ],
+        sweeps: [
+            Sweep(
+                name: "height",
+                field: StartHeightM,
+                values: [120.0, 250.0, 480.0],
+                base: Some(Condition(
+                    name: "",
+                    start: Some(StartSpec(
+                        centre_tiles: (128.0, 128.0, 30.0),
+                        half_xy_tiles: (118.0, 118.0),
+                        depth_tiles: 3.0,
+                        heading_deg: Uniform(0.0, 360.0),
+                    )),
+                )),
+            ),
+        ],
+        controllers: [
+            EvalController(name: "mcts", controller: Mcts(MctsConfig())),
+        ],
+        seeds: 1,
+        per_cell: 100,
+    )),
+)"#;
+
+#[test]
+fn best_reachable_goals_record_their_site_and_feasibility_and_agree_with_the_simulation() {
+    let dir = tmp("anywhere");
+    let file = write(&dir, ANYWHERE);
+    let out_dir = dir.join("run");
+    let out = run(&file, &out_dir);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let r = json(&out_dir.join("results.json"));
+    let aircraft = r["aircraft"].as_array().expect("aircraft");
+    let anywhere: Vec<_> = aircraft
+        .iter()
+        .filter(|a| {
+            a["group"]
+                .as_str()
+                .is_some_and(|g| g.starts_with("anywhere/"))
+        })
+        .collect();
+    assert_eq!(anywhere.len(), 100);
+    let (mut feasible, mut fp, mut infeasible, mut fneg) = (0, 0, 0, 0);
+    for a in &anywhere {
+        let site = &a["site"];
+        let f = &a["feasibility"];
+        assert!(site["length_m"].as_f64().expect("site") > 0.0, "{a}");
+        // The goal is the chosen strip's middle.
+        let (t, c, l) = (
+            &site["touchdown"],
+            &site["course"],
+            site["length_m"].as_f64().unwrap(),
+        );
+        let mid = [
+            t[0].as_f64().unwrap() + c[0].as_f64().unwrap() * l / 2.0,
+            t[1].as_f64().unwrap() + c[1].as_f64().unwrap() * l / 2.0,
+        ];
+        assert!((a["goal"][0].as_f64().unwrap() - mid[0]).abs() < 0.1, "{a}");
+        assert!((a["goal"][1].as_f64().unwrap() - mid[1]).abs() < 0.1, "{a}");
+        let ok = f["goal_reachable"].as_bool().expect("feasibility");
+        let success = a["success"].as_bool().expect("success");
+        if ok {
+            feasible += 1;
+            fp += !success as usize;
+        } else {
+            infeasible += 1;
+            fneg += success as usize;
+            assert!(
+                !f["any_reachable"].as_bool().unwrap(),
+                "chose an unreachable site: {a}"
+            );
+        }
+    }
+    // Starts up to 480 m over a 4 km map: most are feasible, some are not.
+    assert!(
+        feasible > 60 && infeasible > 3,
+        "{feasible} feasible, {infeasible} not"
+    );
+    // Called reachable: the planner gets there; called unreachable: it mostly does not
+    // (it may land elsewhere in the field than on a strip).
+    assert!(
+        (fp as f64) / (feasible as f64) < 0.2,
+        "{fp} of {feasible} feasible starts failed"
+    );
+    assert!(
+        (fneg as f64) / (infeasible as f64) < 0.5,
+        "{fneg} of {infeasible} infeasible starts succeeded"
+    );
+    // The report: success among feasible trials, and a curve per sweep.
+    let row = r["evaluation"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|e| e["condition"] == "anywhere")
+        .expect("row");
+    assert_eq!(row["feasible"].as_u64().unwrap() as usize, feasible);
+    let rate_f = row["rate_feasible"].as_f64().expect("rate among feasible");
+    assert!((rate_f - (feasible - fp) as f64 / feasible as f64).abs() < 1e-9);
+    let curves = r["curves"].as_array().expect("curves");
+    assert_eq!(curves.len(), 1);
+    let pts = curves[0]["points"].as_array().unwrap();
+    let xs: Vec<f64> = pts.iter().map(|p| p["value"].as_f64().unwrap()).collect();
+    assert_eq!(xs.len(), 3);
+    for (x, want) in xs.iter().zip([120.0, 250.0, 480.0]) {
+        assert!((x - want).abs() < 1e-6, "{xs:?}");
+    }
+    assert!(out_dir.join("sweep_height.png").is_file());
+    // Higher starts are more often feasible.
+    let feas: Vec<u64> = pts
+        .iter()
+        .map(|p| p["feasible"].as_u64().unwrap())
+        .collect();
+    assert!(feas[0] < feas[1] && feas[1] <= feas[2], "{feas:?}");
+}
+
+#[test]
+fn fixed_goals_record_their_feasibility() {
+    let dir = tmp("fixed");
+    let text = r#"Scenario(
+    name: "fixed",
+    groups: [
+        GroupSpec(name: "high", count: 20, controller: Scripted(ScriptedConfig())),
+        GroupSpec(
+            name: "low", count: 20, controller: Scripted(ScriptedConfig()),
+            start: StartSpec(centre_tiles: (20.0, 20.0, 3.0), half_xy_tiles: (5.0, 5.0), depth_tiles: 1.0),
+        ),
+    ],
+)"#;
+    let file = write(&dir, text);
+    let out_dir = dir.join("run");
+    let out = run(&file, &out_dir);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let r = json(&out_dir.join("results.json"));
+    for a in r["aircraft"].as_array().unwrap() {
+        let f = &a["feasibility"];
+        let high = a["group"] == "high";
+        assert_eq!(f["goal_reachable"].as_bool(), Some(high), "{a}");
+        assert!(a.get("site").is_none(), "a fixed goal has no chosen site");
+        if !high {
+            assert!(f["margin_m"].as_f64().unwrap() < 0.0, "{a}");
+            assert!(!a["success"].as_bool().unwrap());
+        }
+    }
+    let low = r["summary"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|s| s["group"] == "low")
+        .unwrap();
+    assert_eq!(low["feasible"], 0);
+}
+
+fn refused(text: &str, name: &str) -> String {
+    let dir = tmp(name);
+    let file = write(&dir, text);
+    let out = run(&file, &dir.join("run"));
+    assert!(!out.status.success(), "{name} was accepted");
+    let err = String::from_utf8_lossy(&out.stderr).into_owned();
+    assert!(
+        err.contains("s.ron:"),
+        "{name}: the error names the file: {err}"
+    );
+    err
+}
+
+#[test]
+fn bad_landing_input_is_refused_naming_the_field() {
+    let best = |extra: &str, controller: &str| {
+        format!(
+            r#"Scenario(
+    name: "bad",
+    {extra}
+    groups: [GroupSpec(name: "g", count: 2, controller: {controller})],
+)"#
+        )
+    };
+    let scripted = "Scripted(ScriptedConfig())";
+    let goal = "goal: BestReachable(),";
+    let sweep = |s: &str| {
+        format!(
+            r#"Scenario(
+    name: "bad",
+    evaluation: Some(Evaluation(
+        sweeps: [{s}],
+        controllers: [EvalController(name: "scripted", controller: Scripted(ScriptedConfig()))],
+    )),
+)"#
+        )
+    };
+    // (case, scenario text, what the error must say)
+    let cases: Vec<(&str, String, [&str; 2])> = vec![
+        (
+            "v1",
+            best(goal, r#"Bc(BcConfig(model: "models/default"))"#),
+            ["groups[0].controller", "observation v1"],
+        ),
+        (
+            "margin",
+            best(
+                &format!("{goal} landing: LandingSpec(reach: ReachOptions(margin_m: inf)),"),
+                scripted,
+            ),
+            ["landing.reach.margin_m", "finite"],
+        ),
+        (
+            "water",
+            best(
+                &format!("{goal} landing: LandingSpec(sites: SiteOptions(surfaces: [Water])),"),
+                scripted,
+            ),
+            ["landing.sites.surfaces", "water"],
+        ),
+        (
+            "nosite",
+            best(
+                &format!(
+                    "{goal} maps: [MapSpec(name: \"sea\", terrain: TerrainParams(water_threshold: 0.9))],"
+                ),
+                scripted,
+            ),
+            ["`goal`", "no admissible landing site"],
+        ),
+        (
+            "rank",
+            best("goal: BestReachable(rank: Weighted(-1.0)),", scripted),
+            ["goal.rank", "weight"],
+        ),
+        (
+            "empty",
+            sweep(r#"Sweep(name: "w", field: WindMps(0.0), values: [])"#),
+            ["evaluation.sweeps[0].values", "no steps"],
+        ),
+        (
+            "field",
+            sweep(r#"Sweep(name: "w", field: Altitude, values: [1.0])"#),
+            ["Altitude", "s.ron:"],
+        ),
+        (
+            "twice",
+            sweep(r#"Sweep(name: "w", field: SinkRateMps, values: [3.0, 3.0])"#),
+            ["evaluation.sweeps[0].values", "listed twice"],
+        ),
+    ];
+    for (name, text, want) in cases {
+        let e = refused(&text, name);
+        for w in want {
+            assert!(e.contains(w), "{name}: the error does not say {w:?}: {e}");
+        }
+    }
+}
