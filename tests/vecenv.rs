@@ -258,6 +258,18 @@ fn group_choice_and_bad_input_are_clear() {
         },
     ));
     assert!(e.contains("no `camera`"), "{e}");
+    // A goal chosen per aircraft has no one point for the environment's observation.
+    assert_eq!(SCEN.matches("goal: Poi,").count(), 1);
+    let per_aircraft = Scenario::from_str_named(
+        &SCEN.replace("goal: Poi,", "goal: BestReachable(),"),
+        Path::new("env.ron"),
+    )
+    .expect("scenario");
+    let e = err(VecEnv::new(&per_aircraft, 1, 0, EnvOptions::default()));
+    assert!(
+        e.contains("one fixed goal") && e.contains("BestReachable"),
+        "{e}"
+    );
     let mut env = VecEnv::new(&s, 2, 0, EnvOptions::default()).expect("env");
     let mut out = Out::new(2);
     let e = env.step(&[0.0], out.bufs()).expect_err("short actions");
