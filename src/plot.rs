@@ -1,5 +1,6 @@
 //! Charts as PNG bytes: training loss curves (the paper's Figure 8), success-rate bars with
-//! error bars (Figure 9), and success against severity with interval bands (sweeps). Drawn with `plotters` into an RGB buffer and encoded with `image`;
+//! error bars (Figure 9), and success against severity with interval bands (sweeps). Drawn
+//! with `plotters` into an RGB buffer and encoded with `image`;
 //! text uses the DejaVu Sans font shipped in `assets/` (registered once, no system fonts).
 
 use plotters::prelude::*;

@@ -183,6 +183,7 @@ pub fn plan_approach(
     cfg: &ScriptedConfig,
     course: Option<Vec2>,
 ) -> ApproachPlan {
+    let roll = p.roll_distance();
     let ratio = p.glide_ratio();
     let r = pattern_radius(p);
     let margin = 24.0;
@@ -201,7 +202,6 @@ pub fn plan_approach(
     };
     for u in courses {
         let n = Vec2::new(-u.y, u.x);
-        let roll = p.roll_distance();
         let fwd = clear_run(grid, goal, goal.pos, u, 3000.0);
         let back = clear_run(grid, goal, goal.pos, -u, 3000.0);
         // Stop point s along u (goal = 0): roll occupies [s - roll, s], inside [-back, fwd].
@@ -282,8 +282,7 @@ pub fn scripted_bank(s: &GliderState, c: &ScriptedGlide, p: &GlideParams) -> (f3
     let theta = s.heading();
     let mut mode = c.mode;
     let side = c.side;
-    let touchdown = plan.touchdown;
-    let rel = pos - touchdown;
+    let rel = pos - plan.touchdown;
     let along = rel.dot(u); // negative before touchdown
     let xt = rel.dot(n); // towards the downwind side
     let steer = |desired: f32| -> f32 {
@@ -295,7 +294,7 @@ pub fn scripted_bank(s: &GliderState, c: &ScriptedGlide, p: &GlideParams) -> (f3
     let burnable = 2.0 * cfg.final_m / ratio;
 
     // Downwind-leg coordinates: origin abeam the shortest final, direction w.
-    let d0 = touchdown - u * FINAL_MIN + n * 2.0 * r;
+    let d0 = plan.touchdown - u * FINAL_MIN + n * 2.0 * r;
     let s_dw = (pos - d0).dot(w);
     let l_dw = (pos - d0).dot(n); // positive: outside the leg (away from the centreline)
 

@@ -77,7 +77,7 @@ impl Sweep {
     }
 
     /// The conditions and (for a tree-density sweep) the maps of the steps; `maps` are the
-    /// scenario's maps, `tile_m` the tile size of the base's map.
+    /// scenario's maps (the base's map gives the tile size of a start height).
     pub fn expand(&self, maps: &[super::MapSpec]) -> (Vec<Condition>, Vec<super::MapSpec>) {
         let base = self.base.clone().unwrap_or(Condition {
             name: String::new(),

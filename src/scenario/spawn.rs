@@ -12,7 +12,7 @@ use crate::health::{Health, SharedDestruction};
 use crate::seed::mix;
 use crate::sim::GroupNames;
 use crate::sites::{
-    Feasibility, LandingSite, Site, SiteCatalogue, catalogue, choose, goal_feasibility,
+    Feasibility, LandingSite, Site, SiteCatalogue, catalogue, choose, goal_feasibility, goal_strips,
 };
 use crate::terrain::{MapGrid, MapId, TerrainKind, generate, poi, spawn_map};
 use bevy_ecs::prelude::*;
@@ -165,6 +165,10 @@ fn group_trials(
             ),
         ));
     }
+    // A fixed goal's own strips, once for the group.
+    let own = fixed.map_or_else(Vec::new, |goal| {
+        goal_strips(grid, goal.pos, goal.field, &p, so)
+    });
     let trials = (0..g.count)
         .into_par_iter()
         .map(|i| {
@@ -205,9 +209,7 @@ fn group_trials(
                 (None, Some(goal)) => Trial {
                     start,
                     goal,
-                    feasibility: goal_feasibility(
-                        grid, cat, goal.pos, goal.field, &start, &p, so, ro,
-                    ),
+                    feasibility: goal_feasibility(cat, &own, goal.field, &start, &p, ro),
                     site: None,
                 },
                 (None, None) => unreachable!("a fixed goal is resolved before its trials"),

@@ -98,6 +98,18 @@ impl SiteOptions {
     }
 }
 
+impl SiteOptions {
+    /// Per terrain kind (by discriminant): may a strip lie on it? Water never.
+    pub fn admissible(&self) -> [bool; 6] {
+        let mut ok = [false; 6];
+        for k in &self.surfaces {
+            ok[*k as usize] = true;
+        }
+        ok[TerrainKind::Water as usize] = false;
+        ok
+    }
+}
+
 /// Surface weight in a site's quality.
 pub fn surface_weight(kind: TerrainKind) -> f32 {
     match kind {
@@ -187,11 +199,7 @@ pub fn strips_through(
     p: &GlideParams,
     o: &SiteOptions,
 ) -> Vec<Site> {
-    let mut ok = [false; 6];
-    for k in &o.surfaces {
-        ok[*k as usize] = true;
-    }
-    ok[TerrainKind::Water as usize] = false;
+    let ok = o.admissible();
     let Some(cell) = grid.cell(centre.x, centre.y) else {
         return Vec::new();
     };
@@ -262,11 +270,7 @@ pub fn strips_through(
 /// O(tiles) pass finds every field's pole; the strips cost O(fields × directions × run).
 pub fn catalogue(grid: &MapGrid, p: &GlideParams, o: &SiteOptions) -> SiteCatalogue {
     let n = grid.size as usize;
-    let mut ok = [false; 6];
-    for k in &o.surfaces {
-        ok[*k as usize] = true;
-    }
-    ok[TerrainKind::Water as usize] = false;
+    let ok = o.admissible();
     let mask: Vec<bool> = grid
         .data
         .kinds
@@ -407,22 +411,29 @@ pub fn choose(
     Some((site, r, f))
 }
 
-/// The [`Feasibility`] of a fixed goal (`pos` in `field`): it is reachable when a strip through
-/// the goal or a catalogue site in its field is.
-#[allow(clippy::too_many_arguments)]
-pub fn goal_feasibility(
+/// The strips through a fixed goal (`pos` in `field`), with the lateral room there: computed
+/// once per goal, for [`goal_feasibility`].
+pub fn goal_strips(
     grid: &MapGrid,
-    cat: &SiteCatalogue,
     pos: Vec2,
+    field: u32,
+    p: &GlideParams,
+    so: &SiteOptions,
+) -> Vec<Site> {
+    strips_through(grid, pos, field, grid.clearance_at(pos).0, p, so)
+}
+
+/// The [`Feasibility`] of a fixed goal in `field` whose own strips are `own`
+/// ([`goal_strips`]): it is reachable when one of those or a catalogue site in its field is.
+pub fn goal_feasibility(
+    cat: &SiteCatalogue,
+    own: &[Site],
     field: u32,
     s: &crate::aircraft::dynamics::GliderState,
     p: &GlideParams,
-    so: &SiteOptions,
     o: &ReachOptions,
 ) -> Feasibility {
     let verdicts = reach_all(cat, s, p, o);
-    let half = grid.clearance_at(pos).0;
-    let own = strips_through(grid, pos, field, half, p, so);
     let mut goal: Option<(f32, f32)> = None; // (margin, quality) of the goal's best strip
     for (site, v) in own
         .iter()
