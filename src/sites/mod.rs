@@ -434,7 +434,10 @@ pub fn goal_feasibility(
     o: &ReachOptions,
 ) -> Feasibility {
     let verdicts = reach_all(cat, s, p, o);
-    let mut goal: Option<(f32, f32)> = None; // (margin, quality) of the goal's best strip
+    // The goal's best strip by margin, and whether any of its strips is reachable (a strip
+    // can have the most height to spare and still be too high to lose).
+    let mut goal: Option<(f32, f32)> = None; // (margin, quality)
+    let mut goal_reachable = false;
     for (site, v) in own
         .iter()
         .map(|st| (st, reach_site(s, st, p, st.kind.roll_friction(), o)))
@@ -443,9 +446,9 @@ pub fn goal_feasibility(
         if site.field != field {
             continue;
         }
-        if let Some(r) = v
-            && goal.is_none_or(|(m, _)| r.margin_m > m)
-        {
+        let Some(r) = v else { continue };
+        goal_reachable |= r.reachable;
+        if goal.is_none_or(|(m, _)| r.margin_m > m) {
             goal = Some((r.margin_m, site.quality));
         }
     }
@@ -458,7 +461,6 @@ pub fn goal_feasibility(
             best_q = Some(best_q.map_or(site.quality, |b| b.max(site.quality)));
         }
     }
-    let goal_reachable = goal.is_some_and(|(m, _)| m >= o.margin_m);
     Feasibility {
         goal_reachable,
         any_reachable: best_q.is_some() || goal_reachable,
