@@ -36,13 +36,14 @@ fn main() {
             &AircraftId,
             deadstick::aircraft::KinematicsQuery,
             Option<&OutcomeRecord>,
+            Option<&deadstick::plugins::scripted::ScriptedGlide>,
         )>();
         let step = w.resource::<SimClock>().step;
-        for (id, k, rec) in q.iter(w) {
+        for (id, k, rec, sg) in q.iter(w) {
             let st = deadstick::aircraft::glider_state(k);
             if id.group == group && id.index == index {
                 println!(
-                    "{} {:.0} {:.0} {:.0} {:.0} {:.1} {:?} {:?}",
+                    "{} {:.0} {:.0} {:.0} {:.0} {:.1} {:?} {:?} {:?}",
                     step,
                     st.pos.x,
                     st.pos.y,
@@ -50,7 +51,9 @@ fn main() {
                     st.heading().to_degrees(),
                     st.bank.to_degrees(),
                     st.phase,
-                    rec.map(|r| r.outcome)
+                    rec.map(|r| r.outcome),
+                    sg.and_then(|g| g.path)
+                        .map(|g| (g.mode, g.final_m.round(), g.spare_m.round()))
                 );
             }
         }

@@ -163,6 +163,20 @@ fn json(path: &Path) -> serde_json::Value {
     serde_json::from_slice(&std::fs::read(path).expect("read")).expect("json")
 }
 
+/// Runs the scenario `text` in a fresh folder named `name`: its `results.json` and run folder.
+fn run_ok(name: &str, text: &str) -> (serde_json::Value, PathBuf) {
+    let dir = tmp(name);
+    let file = write(&dir, text);
+    let out_dir = dir.join("run");
+    let out = run(&file, &out_dir);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    (json(&out_dir.join("results.json")), out_dir)
+}
+
 const ANYWHERE: &str = r#"Scenario(
     name: "anywhere_test",
     seed: 3,
@@ -205,16 +219,7 @@ const ANYWHERE: &str = r#"Scenario(
 
 #[test]
 fn best_reachable_goals_record_their_site_and_feasibility_and_agree_with_the_simulation() {
-    let dir = tmp("anywhere");
-    let file = write(&dir, ANYWHERE);
-    let out_dir = dir.join("run");
-    let out = run(&file, &out_dir);
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    let r = json(&out_dir.join("results.json"));
+    let (r, out_dir) = run_ok("anywhere", ANYWHERE);
     let aircraft = r["aircraft"].as_array().expect("aircraft");
     let anywhere: Vec<_> = aircraft
         .iter()
@@ -300,7 +305,6 @@ fn best_reachable_goals_record_their_site_and_feasibility_and_agree_with_the_sim
 
 #[test]
 fn fixed_goals_record_their_feasibility() {
-    let dir = tmp("fixed");
     let text = r#"Scenario(
     name: "fixed",
     groups: [
@@ -311,15 +315,7 @@ fn fixed_goals_record_their_feasibility() {
         ),
     ],
 )"#;
-    let file = write(&dir, text);
-    let out_dir = dir.join("run");
-    let out = run(&file, &out_dir);
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    let r = json(&out_dir.join("results.json"));
+    let (r, _) = run_ok("fixed", text);
     for a in r["aircraft"].as_array().unwrap() {
         let f = &a["feasibility"];
         let high = a["group"] == "high";
@@ -337,6 +333,112 @@ fn fixed_goals_record_their_feasibility() {
         .find(|s| s["group"] == "low")
         .unwrap();
     assert_eq!(low["feasible"], 0);
+}
+
+/// The paper's map, goal and start cube in a 6 m/s crosswind (across the PoI field's
+/// east-west strips), flown by the scripted pattern and by path guidance.
+const CROSSWIND: &str = r#"Scenario(
+    name: "crosswind_test",
+    seed: 12,
+    goal: Poi,
+    evaluation: Some(Evaluation(
+        conditions: [
+            Condition(name: "crosswind", aircraft: Some(AircraftSpec(wind_mps: (0.0, 6.0)))),
+        ],
+        controllers: [
+            EvalController(name: "pattern", controller: Scripted(ScriptedConfig(guidance: Pattern))),
+            EvalController(name: "path", controller: Scripted(ScriptedConfig(guidance: Path))),
+        ],
+        seeds: 1,
+        per_cell: 40,
+    )),
+)"#;
+
+#[test]
+fn path_guidance_lands_the_scripted_baseline_in_a_crosswind() {
+    let (r, _) = run_ok("crosswind", CROSSWIND);
+    let rate = |name: &str| {
+        let row = r["evaluation"]
+            .as_array()
+            .expect("evaluation rows")
+            .iter()
+            .find(|row| row["controller"] == name)
+            .unwrap_or_else(|| panic!("no row for {name}: {r}"));
+        row["rate"].as_f64().expect("rate")
+    };
+    let (pattern, path) = (rate("pattern"), rate("path"));
+    // Planned in the air mass, path guidance lands nearly all of them; the still-air
+    // pattern drifts off (measured 100% against 37.5%).
+    assert!(path >= 0.9, "path guidance landed {path}");
+    assert!(path > pattern + 0.2, "path {path}, pattern {pattern}");
+}
+
+/// Flies path guidance in open air (no terrain) from 300 random starts around a strip, and
+/// returns (reachable starts, of them touched down on the strip aligned with it).
+fn fly_open_air(wind: Vec2) -> (usize, usize) {
+    use deadstick::aircraft::dynamics::{Phase, step};
+    use deadstick::plugins::scripted::{PathGuide, ScriptedConfig, path::path_bank};
+    use rand::{RngExt, SeedableRng};
+    let p = GlideParams {
+        wind,
+        ..Default::default()
+    };
+    let cfg = ScriptedConfig::default();
+    let site = Site {
+        length_m: 500.0,
+        ..strip()
+    };
+    let v_td = p.airspeed + wind.dot(site.dir());
+    let roll = v_td * v_td / (2.0 * p.roll_decel);
+    let mut rng = rand_pcg::Pcg64Mcg::seed_from_u64(17);
+    let (mut reachable, mut landed) = (0, 0);
+    for _ in 0..300 {
+        let start = Vec3::new(
+            rng.random_range(500.0..3500.0),
+            rng.random_range(500.0..3500.0),
+            rng.random_range(60.0..460.0),
+        );
+        let mut s = GliderState::new(start, rng.random_range(0.0..std::f32::consts::TAU));
+        let verdict = reach_site(&s, &site, &p, 1.0, &ReachOptions::default()).expect("roll fits");
+        if !verdict.reachable {
+            continue;
+        }
+        reachable += 1;
+        let mut g = PathGuide::new(site.threshold(), site.dir(), 500.0, 1500.0, 1.0, 1.0, 1e6);
+        for _ in 0..1000 {
+            if s.phase != Phase::Flying {
+                break;
+            }
+            let bank = path_bank(&s, &mut g, &p, &cfg, 1.0);
+            s = step(&s, bank, &p, 1.0, 1.0);
+        }
+        let rel = s.pos.truncate() - site.threshold();
+        let along = rel.dot(site.dir());
+        let lateral = rel.perp_dot(site.dir());
+        let aligned = s.dir.angle_to(site.dir()).abs() < 10f32.to_radians();
+        if s.phase != Phase::Flying
+            && (-5.0..=site.length_m - roll).contains(&along)
+            && lateral.abs() < 50.0
+            && aligned
+        {
+            landed += 1;
+        }
+    }
+    (reachable, landed)
+}
+
+#[test]
+fn path_guidance_lands_open_air_starts_called_reachable_on_the_strip() {
+    // Measured: 119 of 143 (83%) in still air, 100 of 143 (70%) in an 8 m/s crosswind.
+    for (wind, floor) in [(Vec2::ZERO, 0.75), (Vec2::new(0.0, 8.0), 0.6)] {
+        let (reachable, landed) = fly_open_air(wind);
+        assert!(reachable > 100, "wind {wind}: {reachable} reachable starts");
+        let rate = landed as f64 / reachable as f64;
+        assert!(
+            rate > floor,
+            "wind {wind}: {landed} of {reachable} on the strip"
+        );
+    }
 }
 
 fn refused(text: &str, name: &str) -> String {
@@ -413,6 +515,14 @@ fn bad_landing_input_is_refused_naming_the_field() {
             "rank",
             best("goal: BestReachable(rank: Weighted(-1.0)),", scripted),
             ["goal.rank", "weight"],
+        ),
+        (
+            "path_radius",
+            best(
+                goal,
+                "Scripted(ScriptedConfig(guidance: Path, path_radius_factor: 0.5))",
+            ),
+            ["groups[0].controller", "path_radius_factor"],
         ),
         (
             "empty",

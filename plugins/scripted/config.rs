@@ -6,6 +6,16 @@ use crate::controller::ControllerConfig;
 use bevy_ecs::prelude::*;
 use serde::{Deserialize, Serialize};
 
+/// How the scripted controller flies to its strip.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default, Serialize, Deserialize)]
+pub enum Guidance {
+    /// Air-mass Dubins paths to the final, with energy management ([`super::path`]).
+    #[default]
+    Path,
+    /// The still-air traffic pattern (the module docs of [`super`]).
+    Pattern,
+}
+
 /// Settings of the scripted glide controller.
 #[derive(Component, Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -20,6 +30,16 @@ pub struct ScriptedConfig {
     pub max_offset_deg: f32,
     /// Half width of the S-turns that burn height on final, m.
     pub weave_m: f32,
+    /// Pattern or path guidance.
+    pub guidance: Guidance,
+    /// Path guidance: turn radius of the planned paths as a multiple of the full-bank radius.
+    pub path_radius_factor: f32,
+    /// Path guidance: shortest straight final, m.
+    pub path_final_m: f32,
+    /// Path guidance: height the planned path keeps to spare, m.
+    pub path_margin_m: f32,
+    /// Path guidance: how far inside the map's edge the paths and orbits stay, m.
+    pub path_edge_m: f32,
 }
 
 impl Default for ScriptedConfig {
@@ -30,6 +50,11 @@ impl Default for ScriptedConfig {
             steer_tau_s: 3.0,
             max_offset_deg: 70.0,
             weave_m: 90.0,
+            guidance: Guidance::Path,
+            path_radius_factor: 1.1,
+            path_final_m: 120.0,
+            path_margin_m: 15.0,
+            path_edge_m: 60.0,
         }
     }
 }
@@ -49,6 +74,15 @@ impl ControllerConfig for ScriptedConfig {
             return Err(
                 "needs final_m > 0, steer_tau_s > 0, weave_m ≥ 0, margin_m ≥ 0, 0 ≤ max_offset_deg < 90"
                     .into(),
+            );
+        }
+        if !(c.path_radius_factor.is_finite() && c.path_radius_factor >= 1.0)
+            || !(c.path_final_m.is_finite() && c.path_final_m > 0.0)
+            || !c.path_margin_m.is_finite()
+            || !(c.path_edge_m.is_finite() && c.path_edge_m >= 0.0)
+        {
+            return Err(
+                "needs path_radius_factor ≥ 1, path_final_m > 0, a finite path_margin_m and path_edge_m ≥ 0".into(),
             );
         }
         Ok(())

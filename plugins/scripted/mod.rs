@@ -7,7 +7,16 @@
 //! path. The touchdown point is placed so that the aircraft stops as close to the goal as that
 //! run allows.
 //!
-//! Each step [`scripted_bank`] flies a traffic pattern with continuous energy management:
+//! Each step it flies to that strip by one of two guidances ([`ScriptedConfig::guidance`]):
+//!
+//! **Path guidance** (`Path`, the default; [`path`]) plans in the air mass, so it holds in a
+//! wind: each step it re-plans the shortest Dubins path to a final on the strip's course (the
+//! model that judges a landing site reachable) and manages energy by the final's length, by
+//! turning away and by orbits. An aircraft with a chosen landing site (`BestReachable`,
+//! [`crate::sites::LandingSite`]) lands on that site's strip instead of the plan's.
+//!
+//! **The traffic pattern** (`Pattern`, [`scripted_bank`]) is the still-air pattern with
+//! continuous energy management:
 //! * **Enter**: head for the downwind leg (a line parallel to the final approach, two turn
 //!   radii to the side, flown away from the field), joining it at a shallow angle. If the
 //!   height in excess of the shortest pattern is more than the downwind leg can absorb,
@@ -19,8 +28,7 @@
 //! * **Final**: track the centreline to touchdown; small residual excess is burnt with S-turns
 //!   that stop short of touchdown, so the roll starts aligned with the field.
 //!
-//! An aircraft with a chosen landing site (`BestReachable`, [`crate::sites::LandingSite`])
-//! lands on the site's course.
+//! With the pattern, an aircraft with a chosen landing site lands on the site's course.
 //!
 //! Steering turns a desired heading into bank with a first-order heading loop
 //! (bank = heading error / (τ c_φ), clamped).
@@ -29,8 +37,10 @@
 //! one is set up by this plugin's observer.
 
 pub mod config;
+pub mod path;
 
-pub use config::ScriptedConfig;
+pub use config::{Guidance, ScriptedConfig};
+pub use path::{PathGuide, PathMode};
 
 use crate::aircraft::{AircraftId, KinematicsQuery, glider_state};
 use crate::prelude::*;
@@ -79,6 +89,8 @@ pub struct ScriptedGlide {
     pub mode: Mode,
     /// Side of the current S-turn or offset (+1 left, −1 right).
     pub side: f32,
+    /// Path guidance ([`path`]), when it flies this aircraft instead of the pattern.
+    pub path: Option<PathGuide>,
 }
 
 /// Registers the set-up observer and [`fly_scripted`] in `SimSystems::Control`.
@@ -137,11 +149,37 @@ fn setup_scripted(
         .0
         .entry(key)
         .or_insert_with(|| plan_approach(grid, goal, &params, cfg, course));
+    let side = if id.index % 2 == 0 { 1.0 } else { -1.0 };
+    let path = (cfg.guidance == Guidance::Path).then(|| match site {
+        Some(LandingSite(st)) => PathGuide::new(
+            st.threshold(),
+            st.dir(),
+            st.length_m,
+            st.final_room_m,
+            st.kind.roll_friction(),
+            side,
+            grid.extent,
+        ),
+        None => {
+            // The plan's strip: its roll and the clear run beyond its stop.
+            let ahead = clear_run(grid, goal, plan.stop, plan.course, 1000.0);
+            PathGuide::new(
+                plan.touchdown,
+                plan.course,
+                (plan.stop - plan.touchdown).length() + ahead,
+                cfg.final_m,
+                TerrainKind::Grass.roll_friction(),
+                side,
+                grid.extent,
+            )
+        }
+    });
     commands.entity(add.entity).insert(ScriptedGlide {
         cfg: cfg.clone(),
         plan,
         mode: Mode::Enter,
-        side: if id.index % 2 == 0 { 1.0 } else { -1.0 },
+        side,
+        path,
     });
 }
 
@@ -259,7 +297,7 @@ pub fn plan_approach(
     })
 }
 
-fn wrap(a: f32) -> f32 {
+pub(crate) fn wrap(a: f32) -> f32 {
     let t = std::f32::consts::TAU;
     a - t * ((a + std::f32::consts::PI) / t).floor()
 }
@@ -377,6 +415,7 @@ fn final_heading(
 /// Writes the bank command of every active scripted aircraft (in parallel).
 pub fn fly_scripted(
     table: Res<AircraftTable>,
+    clock: Res<crate::sim::SimClock>,
     mut q: Query<
         (
             KinematicsQuery,
@@ -394,6 +433,13 @@ pub fn fly_scripted(
             return;
         }
         let p = &table[ty.0 as usize];
+        if let Some(mut g) = c.path {
+            input.bank = path::path_bank(&s, &mut g, p, &c.cfg, clock.dt);
+            if c.path != Some(g) {
+                c.path = Some(g);
+            }
+            return;
+        }
         let (bank, mode, side) = scripted_bank(&s, &c, p);
         input.bank = bank;
         if c.mode != mode || c.side != side {

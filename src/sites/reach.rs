@@ -21,6 +21,9 @@
 //! final of ¼, ½, ¾ or all of the room the map leaves ([`Site::final_room_m`]) needs a height
 //! within that reach either. Above that an aircraft can always orbit its excess away.
 //!
+//! [`air_path`] is public: the scripted controller's
+//! path guidance (`plugins/scripted/path.rs`) flies the very paths this model measures.
+//!
 //! What this leaves out, on purpose: obstacles and the map's edge along the way (the
 //! catalogue checks the approach of each strip), and the controller's own flying (the test
 //! against the full simulation in `tests/sites.rs` measures how far that matters).
@@ -88,16 +91,49 @@ pub struct Reach {
     pub touchdown: Vec2,
 }
 
-/// Air-path time to touchdown at the ground point `x_rel` (relative to the aircraft) on
-/// course `u`, and the part of it spent turning, from heading `theta`.
-fn time_to(
+/// The air-mass path to touchdown at the ground point `x_rel` (relative to the aircraft) on
+/// course `u` with a straight final of `f` m, from heading `theta` at radius `rho`: the
+/// shortest Dubins path to the final's gate where the gate will be when the aircraft gets
+/// there (the fixed point in the module docs).
+#[derive(Clone, Copy, Debug)]
+pub struct AirPath {
+    /// The Dubins path to the gate, in the air mass, starting at the aircraft (origin).
+    pub path: DubinsPath,
+    /// Air-path time to touchdown (path and final), s.
+    pub t: f32,
+    /// The part of it spent turning, s.
+    pub t_arc: f32,
+}
+
+impl AirPath {
+    /// Height this path costs with sink rate `sink` and the turn sink factor `turn_sink`.
+    pub fn height(&self, sink: f32, turn_sink: f32) -> f32 {
+        sink * (self.t + self.t_arc * (turn_sink - 1.0))
+    }
+}
+
+/// The sink factor at the bank limit (1 with a constant sink).
+pub fn turn_sink_factor(p: &GlideParams) -> f32 {
+    match p.sink_model {
+        SinkModel::Constant => 1.0,
+        SinkModel::LoadFactor => {
+            let c = p.bank_limit.cos().max(1e-3);
+            1.0 / (c * c.sqrt())
+        }
+    }
+}
+
+/// See [`AirPath`]: the path of one Dubins word (`Some`), or the shortest of all (`None`);
+/// `None` when that word has no path (the shortest always exists for a valid radius).
+pub fn air_path(
     theta: f32,
     x_rel: Vec2,
     u: Vec2,
     p: &GlideParams,
     rho: f32,
     f: f32,
-) -> Option<(f32, f32)> {
+    word: Option<PathType>,
+) -> Option<AirPath> {
     let v = p.airspeed;
     let course = u.y.atan2(u.x);
     let q0 = PosRot::from_floats(0.0, 0.0, theta);
@@ -109,20 +145,25 @@ fn time_to(
         // Gate in the air mass at the moment the final starts.
         let g = x_rel - p.wind * t - u * f;
         let q1 = PosRot::from_floats(g.x, g.y, course);
-        // Beyond four radii a CCC word is never the shortest.
-        let words: &[PathType] = if g.length() > 4.0 * rho {
-            &PathType::CSC
-        } else {
-            &PathType::ALL
+        let path = match word {
+            Some(w) => DubinsPath::new(q0, q1, rho, w).ok()?,
+            // Beyond four radii a CCC word is never the shortest.
+            None if g.length() > 4.0 * rho => {
+                DubinsPath::shortest_in(q0, q1, rho, &PathType::CSC).ok()?
+            }
+            None => DubinsPath::shortest_in(q0, q1, rho, &PathType::ALL).ok()?,
         };
-        let path = DubinsPath::shortest_in(q0, q1, rho, words).ok()?;
         let len = path.length();
         let arcs = match path.path_type {
             PathType::LRL | PathType::RLR => len,
             _ => (path.param[0] + path.param[2]) * rho,
         };
         let t_new = (len + f) / v;
-        out = Some((t_new, arcs / v));
+        out = Some(AirPath {
+            path,
+            t: t_new,
+            t_arc: arcs / v,
+        });
         let done = calm || (t_new - t).abs() < 0.25;
         t = t_new;
         if done {
@@ -155,13 +196,7 @@ pub fn reach_site(
     let rho = o.radius_factor * p.min_turn_radius();
     let pos = s.pos.truncate();
     let theta = s.heading();
-    let turn_sink = match p.sink_model {
-        SinkModel::Constant => 1.0,
-        SinkModel::LoadFactor => {
-            let c = p.bank_limit.cos().max(1e-3);
-            1.0 / (c * c.sqrt())
-        }
-    };
+    let turn_sink = turn_sink_factor(p);
     // A lower bound first: the ground distance at the fastest ground speed. A site short
     // by more than the margin on it is out of reach without a Dubins path (its margin is then
     // that bound: an upper bound of the true one).
@@ -187,7 +222,8 @@ pub fn reach_site(
     };
     for &offset in offsets {
         let x = x0 + u * offset;
-        let Some((t, t_arc)) = time_to(theta, x - pos, u, p, rho, o.final_m) else {
+        let Some(AirPath { t, t_arc, .. }) = air_path(theta, x - pos, u, p, rho, o.final_m, None)
+        else {
             continue;
         };
         let need = p.sink_rate * (t + t_arc * (turn_sink - 1.0));
@@ -212,10 +248,13 @@ pub fn reach_site(
         let absorb = ((x - pos).length() + slack) * p.sink_rate / p.airspeed;
         let room = site.final_room_m.max(o.final_m);
         let fits = |f: f32| {
-            time_to(theta, x - pos, u, p, rho, f).is_some_and(|(t, t_arc)| {
-                let spare = s.pos.z - p.sink_rate * (t + t_arc * (turn_sink - 1.0)) - o.margin_m;
-                (0.0..=absorb).contains(&spare)
-            })
+            air_path(theta, x - pos, u, p, rho, f, None).is_some_and(
+                |AirPath { t, t_arc, .. }| {
+                    let spare =
+                        s.pos.z - p.sink_rate * (t + t_arc * (turn_sink - 1.0)) - o.margin_m;
+                    (0.0..=absorb).contains(&spare)
+                },
+            )
         };
         let finals = [o.final_m, 0.25 * room, 0.5 * room, 0.75 * room, room];
         if r.margin_m - o.margin_m > absorb && !finals.iter().any(|&f| fits(f)) {
