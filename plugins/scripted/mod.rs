@@ -297,6 +297,12 @@ pub fn plan_approach(
     })
 }
 
+/// The bank that turns the heading from `theta` towards `desired` with time constant `tau`
+/// s (bank = heading error / (τ c_φ)), clamped to the limit: both guidances steer with it.
+pub(crate) fn steer(theta: f32, desired: f32, tau: f32, p: &GlideParams) -> f32 {
+    (wrap(desired - theta) / (tau * p.c_phi)).clamp(-p.bank_limit, p.bank_limit)
+}
+
 pub(crate) fn wrap(a: f32) -> f32 {
     let t = std::f32::consts::TAU;
     a - t * ((a + std::f32::consts::PI) / t).floor()
@@ -323,10 +329,7 @@ pub fn scripted_bank(s: &GliderState, c: &ScriptedGlide, p: &GlideParams) -> (f3
     let rel = pos - plan.touchdown;
     let along = rel.dot(u); // negative before touchdown
     let xt = rel.dot(n); // towards the downwind side
-    let steer = |desired: f32| -> f32 {
-        let err = wrap(desired - theta);
-        (err / (cfg.steer_tau_s * p.c_phi)).clamp(-p.bank_limit, p.bank_limit)
-    };
+    let steer = |desired: f32| steer(theta, desired, cfg.steer_tau_s, p);
     let base_turn = std::f32::consts::PI * r;
     let orbit_loss = std::f32::consts::TAU * p.min_turn_radius() / ratio;
     let burnable = 2.0 * cfg.final_m / ratio;

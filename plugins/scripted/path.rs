@@ -4,33 +4,36 @@
 //! bank alone sets the turn. Each decision re-plans the shortest Dubins path
 //! ([`crate::sites::reach::air_path`], the very model that judges a site reachable) from the
 //! aircraft to the gate of a straight final on the strip's course, at the place the gate will
-//! have drifted to when the aircraft gets there, and flies the first piece of it: an arc at
-//! the path's bank, shortened so that it ends exactly on the straight.
+//! have drifted to when the aircraft gets there, and flies its chords: the bank turns the
+//! heading by the path's turn between half a step and one and a half steps ahead, because
+//! each kernel step moves along its old heading and turns at its end.
 //!
 //! **Which path.** A ladder of finals runs from [`ScriptedConfig::path_final_m`] to the
 //! room the map leaves, at [`ScriptedConfig::path_radius_factor`] × the full-bank radius,
 //! with a 60 m final at full bank as the fallback. Of these, the path that stays on the map
-//! (sampled every 50 m of its drifting ground track) and leaves closest to
-//! [`ScriptedConfig::path_margin_m`] of spare height is flown. The final being flown is kept
-//! while its spare height stays in a 30 m band, so the gate does not jump about.
+//! (sampled every 50 m of its drifting ground track; the other Dubins words are tried when
+//! every shortest path leaves it) and leaves closest to [`ScriptedConfig::path_margin_m`] of
+//! spare height is flown. The final being flown is kept while its spare height stays in a
+//! 10 m band above the margin, so the gate does not jump about.
 //!
-//! **Too high.** When even the best path leaves more than the band, a one-step look-ahead
-//! compares following it with turning away at full bank to either side. It takes the command
+//! **Too high.** With more than an orbit's excess (about 230 m here) it orbits at full bank,
+//! on the side whose circle stays on the map. With less, a one-step look-ahead compares
+//! following the path with turning away at full bank to either side, and takes the command
 //! after which the best path keeps closest to the band's middle, on the map first and never
-//! below the margin. Turning away lengthens the path continuously, so excess height is burnt
-//! where it arises, not by whole orbits (an orbit burns about 230 m here).
+//! below the margin; a turn away is held while it keeps burning. Turning away lengthens the
+//! path continuously, so excess height is burnt where it arises.
 //!
 //! **The final** is flown as the reach model flies it: on the course in the air mass,
 //! drifting across the centreline by the crosswind and meeting it at the threshold. The roll
-//! then starts along the strip. A little excess is taken by landing long on the strip's
+//! then starts along the strip. A little excess is taken by landing long on half the strip's
 //! slack; the rest is burnt with S-turns that stop 300 m short of the threshold.
 //!
 //! What it leaves out: obstacles and water along the way (the catalogue clears only each
 //! strip's approach), which is where most of its failures on `anywhere.ron` come from.
 
-use super::{ScriptedConfig, wrap};
+use super::{ScriptedConfig, steer, wrap};
 use crate::aircraft::dynamics::{GlideParams, GliderState, step};
-use crate::sites::reach::{air_path, turn_sink_factor};
+use crate::sites::reach::{air_path, roll_m, turn_sink_factor};
 use dubins_paths::PathType;
 use dubins_paths::SegmentType;
 use glam::Vec2;
@@ -45,7 +48,6 @@ pub enum PathMode {
     Burn,
     /// Orbiting at full bank to burn a large excess.
     Orbit,
-
     /// On the final, tracking the centreline.
     Final,
 }
@@ -102,12 +104,6 @@ impl PathGuide {
             spare_m: 0.0,
         }
     }
-}
-
-/// The bank that turns the heading from `theta` towards `desired` with time constant
-/// `tau` s, clamped to the limit.
-fn steer(theta: f32, desired: f32, tau: f32, p: &GlideParams) -> f32 {
-    (wrap(desired - theta) / (tau * p.c_phi)).clamp(-p.bank_limit, p.bank_limit)
 }
 
 /// One decision of path guidance: the bank command (and `g`'s next state) for an aircraft
@@ -171,8 +167,7 @@ pub fn path_bank(
         let pos = s.pos.truncate();
         let fits = |side: f32| {
             let c = pos + Vec2::new(-s.dir.y, s.dir.x) * side * r0;
-            let m = r0 + cfg.path_edge_m;
-            c.x > m && c.y > m && c.x < g.extent - m && c.y < g.extent - m
+            inside(c, g.extent, r0 + cfg.path_edge_m)
         };
         if fits(g.side) || fits(-g.side) {
             g.mode = PathMode::Orbit;
@@ -191,23 +186,30 @@ pub fn path_bank(
     // first, never below the margin). Turning away lengthens the path continuously, so the
     // excess is burnt where it arises instead of by whole orbits.
     let target = want + 0.5 * BAND;
-    // A turn away is held while it keeps burning (it nets nothing if undone the next step).
-    if g.mode == PathMode::Burn {
+    let plan_after = |bank: f32| best_plan(&step(s, bank, p, 1.0, dt), g, p, cfg);
+    // A turn away is held while it keeps burning (it nets nothing if undone the next step);
+    // when it is not, its look-ahead is reused below.
+    let mut held = None;
+    if g.mode == PathMode::Burn && plan.spare > target {
         let bank = g.side * p.bank_limit;
-        let next = step(s, bank, p, 1.0, dt);
-        if plan.spare > target
-            && let Some(c) = best_plan(&next, g, p, cfg)
-            && c.on_map
-            && c.spare >= want
-            && c.spare <= plan.spare + 1.0
+        let c = plan_after(bank);
+        if c.as_ref()
+            .is_some_and(|c| c.on_map && c.spare >= want && c.spare <= plan.spare + 1.0)
         {
             return bank;
         }
+        held = Some((bank, c));
     }
     let mut best: Option<(f32, Candidate)> = None;
     for bank in [follow, p.bank_limit, -p.bank_limit] {
-        let next = step(s, bank, p, 1.0, dt);
-        let Some(c) = best_plan(&next, g, p, cfg) else {
+        let next = match held.take() {
+            Some((b, c)) if b == bank => c,
+            other => {
+                held = other;
+                plan_after(bank)
+            }
+        };
+        let Some(c) = next else {
             continue;
         };
         let better = best.as_ref().is_none_or(|(_, b)| {
@@ -368,6 +370,7 @@ struct Candidate {
     f: f32,
     rho: f32,
     spare: f32,
+    /// Stays on the map; set only once checked (candidates are ranked before the check).
     on_map: bool,
     a: crate::sites::reach::AirPath,
 }
@@ -408,16 +411,24 @@ fn on_map(
     edge: f32,
 ) -> bool {
     let len = path.length();
-    let inside = |q: Vec2| q.x > edge && q.y > edge && q.x < extent - edge && q.y < extent - edge;
     let mut t = 0.0;
     while t < len {
         let q = path.sample(t);
-        if !inside(pos + Vec2::new(q.x(), q.y()) + p.wind * (t / p.airspeed)) {
+        if !inside(
+            pos + Vec2::new(q.x(), q.y()) + p.wind * (t / p.airspeed),
+            extent,
+            edge,
+        ) {
             return false;
         }
         t += 50.0;
     }
     true
+}
+
+/// Whether `q` lies more than `edge` m inside a square map of side `extent`.
+fn inside(q: Vec2, extent: f32, edge: f32) -> bool {
+    q.x > edge && q.y > edge && q.x < extent - edge && q.y < extent - edge
 }
 
 /// The final: track the centreline over the ground, land long on the strip's slack, burn the
@@ -434,8 +445,7 @@ fn final_bank(
     dt: f32,
 ) -> f32 {
     let u = g.course;
-    let v_td = vg;
-    let roll = v_td * v_td / (2.0 * (p.roll_decel * g.friction).max(1e-6));
+    let roll = roll_m(vg, p, g.friction);
     let slack = 0.5 * (g.length_m - roll).max(0.0);
     let z = s.pos.z;
     let excess = z - to_go.max(0.0) * p.sink_rate / vg;
@@ -454,8 +464,7 @@ fn final_bank(
     }
     // The roll runs along the heading of the touchdown step: align it just before.
     if z <= 2.0 * p.sink_rate * dt {
-        let err = wrap(u.y.atan2(u.x) - s.heading());
-        return (err / (p.c_phi * dt)).clamp(-p.bank_limit, p.bank_limit);
+        return steer(s.heading(), u.y.atan2(u.x), dt, p);
     }
     let d = Vec2::from_angle(off).rotate(u);
     steer(s.heading(), d.y.atan2(d.x), cfg.steer_tau_s, p)

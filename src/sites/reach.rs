@@ -21,8 +21,8 @@
 //! final of ¼, ½, ¾ or all of the room the map leaves ([`Site::final_room_m`]) needs a height
 //! within that reach either. Above that an aircraft can always orbit its excess away.
 //!
-//! [`air_path`] is public: the scripted controller's
-//! path guidance (`plugins/scripted/path.rs`) flies the very paths this model measures.
+//! [`air_path`] is public: the scripted controller's path guidance
+//! (`plugins/scripted/path.rs`) flies the very paths this model measures.
 //!
 //! What this leaves out, on purpose: obstacles and the map's edge along the way (the
 //! catalogue checks the approach of each strip), and the controller's own flying (the test
@@ -112,6 +112,16 @@ impl AirPath {
     }
 }
 
+/// Ground roll from a touchdown at ground speed `v_td` to rest on a surface of roll-friction
+/// factor `friction`, m (0 for a touchdown at no speed).
+pub fn roll_m(v_td: f32, p: &GlideParams, friction: f32) -> f32 {
+    if v_td > 0.0 {
+        v_td * v_td / (2.0 * (p.roll_decel * friction).max(1e-6))
+    } else {
+        0.0
+    }
+}
+
 /// The sink factor at the bank limit (1 with a constant sink).
 pub fn turn_sink_factor(p: &GlideParams) -> f32 {
     match p.sink_model {
@@ -183,12 +193,7 @@ pub fn reach_site(
     o: &ReachOptions,
 ) -> Option<Reach> {
     let u = site.dir();
-    let v_td = p.airspeed + p.wind.dot(u);
-    let roll = if v_td > 0.0 {
-        v_td * v_td / (2.0 * (p.roll_decel * friction).max(1e-6))
-    } else {
-        0.0
-    };
+    let roll = roll_m(p.airspeed + p.wind.dot(u), p, friction);
     let slack = site.length_m - roll;
     if slack < 0.0 {
         return None;
@@ -222,12 +227,10 @@ pub fn reach_site(
     };
     for &offset in offsets {
         let x = x0 + u * offset;
-        let Some(AirPath { t, t_arc, .. }) = air_path(theta, x - pos, u, p, rho, o.final_m, None)
-        else {
+        let Some(a) = air_path(theta, x - pos, u, p, rho, o.final_m, None) else {
             continue;
         };
-        let need = p.sink_rate * (t + t_arc * (turn_sink - 1.0));
-        let margin = s.pos.z - need;
+        let margin = s.pos.z - a.height(p.sink_rate, turn_sink);
         if best.is_none_or(|b| margin > b.margin_m) {
             best = Some(Reach {
                 margin_m: margin,
@@ -248,13 +251,10 @@ pub fn reach_site(
         let absorb = ((x - pos).length() + slack) * p.sink_rate / p.airspeed;
         let room = site.final_room_m.max(o.final_m);
         let fits = |f: f32| {
-            air_path(theta, x - pos, u, p, rho, f, None).is_some_and(
-                |AirPath { t, t_arc, .. }| {
-                    let spare =
-                        s.pos.z - p.sink_rate * (t + t_arc * (turn_sink - 1.0)) - o.margin_m;
-                    (0.0..=absorb).contains(&spare)
-                },
-            )
+            air_path(theta, x - pos, u, p, rho, f, None).is_some_and(|a| {
+                let spare = s.pos.z - a.height(p.sink_rate, turn_sink) - o.margin_m;
+                (0.0..=absorb).contains(&spare)
+            })
         };
         let finals = [o.final_m, 0.25 * room, 0.5 * room, 0.75 * room, room];
         if r.margin_m - o.margin_m > absorb && !finals.iter().any(|&f| fits(f)) {
