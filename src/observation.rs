@@ -10,6 +10,7 @@
 //! names the two, and every dataset and model file records the version it holds.
 
 pub mod v2;
+pub mod v3;
 
 use crate::aircraft::dynamics::GliderState;
 use glam::Vec2;
@@ -31,17 +32,20 @@ pub enum ObsVersion {
     V1,
     /// Egocentric, goal-relative and terrain-aware ([`v2`]).
     V2,
+    /// v2 and the landing strip to land on ([`v3`]).
+    V3,
 }
 
 impl ObsVersion {
     /// Every version, oldest first.
-    pub const ALL: [ObsVersion; 2] = [ObsVersion::V1, ObsVersion::V2];
+    pub const ALL: [ObsVersion; 3] = [ObsVersion::V1, ObsVersion::V2, ObsVersion::V3];
 
     /// The version numbered `n` in files.
     pub fn from_number(n: u32) -> Option<Self> {
         match n {
             1 => Some(ObsVersion::V1),
             2 => Some(ObsVersion::V2),
+            3 => Some(ObsVersion::V3),
             _ => None,
         }
     }
@@ -51,6 +55,7 @@ impl ObsVersion {
         match self {
             ObsVersion::V1 => 1,
             ObsVersion::V2 => 2,
+            ObsVersion::V3 => 3,
         }
     }
 
@@ -59,6 +64,7 @@ impl ObsVersion {
         match self {
             ObsVersion::V1 => OBS_DIM,
             ObsVersion::V2 => v2::DIM,
+            ObsVersion::V3 => v3::DIM,
         }
     }
 
@@ -68,7 +74,7 @@ impl ObsVersion {
     pub fn delta_dim(self) -> usize {
         match self {
             ObsVersion::V1 => OBS_DIM,
-            ObsVersion::V2 => 4,
+            ObsVersion::V2 | ObsVersion::V3 => 4,
         }
     }
 
@@ -76,7 +82,7 @@ impl ObsVersion {
     pub fn prev_bank_index(self) -> usize {
         match self {
             ObsVersion::V1 => OBS_DIM - 1,
-            ObsVersion::V2 => 7,
+            ObsVersion::V2 | ObsVersion::V3 => 7,
         }
     }
 
@@ -85,7 +91,19 @@ impl ObsVersion {
         match self {
             ObsVersion::V1 => OBS_LAYOUT.iter().map(|s| s.to_string()).collect(),
             ObsVersion::V2 => v2::layout(),
+            ObsVersion::V3 => v3::layout(),
         }
+    }
+
+    /// Whether it is built from the aircraft's state and a [`v2::Context`] (v2 and v3), which
+    /// MBOP rebuilds for imagined states.
+    pub fn egocentric(self) -> bool {
+        self != ObsVersion::V1
+    }
+
+    /// Whether it describes a landing strip (v3).
+    pub fn sees_strip(self) -> bool {
+        self == ObsVersion::V3
     }
 }
 

@@ -461,3 +461,91 @@ fn smoothed_plans_are_the_demonstrations_when_they_still_land() {
     let bad = DS_WORLDS.replace(from, &format!("{from}        smooth_steps: 99,\n"));
     refused_naming(&dir, &bad, "dataset.smooth_steps");
 }
+
+#[test]
+fn a_noisy_scripted_teacher_labels_its_clean_commands_and_v3_shows_the_strip_it_lands_on() {
+    use deadstick::dataset::read_episode;
+    let dir = tmp("teacher");
+    let swap = |text: &str, from: &str, to: &str| {
+        assert_eq!(text.matches(from).count(), 1, "{from}");
+        text.replace(from, to)
+    };
+    let scripted = swap(
+        &swap(DS_WORLDS, "observation: 2,", "observation: 3,"),
+        "controller: Mcts(MctsConfig(steps: 300)),",
+        "controller: Scripted(ScriptedConfig()),",
+    );
+    let text = swap(
+        &scripted,
+        "        perturb_deg: 15.0,\n",
+        "        perturb_deg: 15.0,\n        teacher_noise_deg: 5.0,\n",
+    );
+    let file = scenario(&dir, &text);
+    let (a, b) = (dir.join("a"), dir.join("b"));
+    run_on_1_and_2_threads(&file, &a, &b, 24);
+    same_episodes(&a, &b, 24);
+    let data = a.join("deadstick/ds-worlds-v0/data");
+    let meta: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(data.join("metadata.json")).unwrap())
+            .unwrap();
+    assert_eq!(meta["observation_version"], 3);
+    let layout = meta["observation_layout"].as_array().unwrap();
+    assert_eq!(layout.len(), 88);
+    assert_eq!(layout[80], "strip_forward_m");
+    let (mut relabelled, mut flying, mut successes) = (0, 0, 0);
+    for id in 0..24 {
+        let ep = read_episode(&data, id).expect("episode");
+        assert_eq!(ep.obs_dim, 88);
+        let t_len = ep.actions.len();
+        // The strip is one strip on the ground: its threshold, placed from every row's state
+        // and the row's strip entries, stays put, and so do its length and course.
+        let thr = |t: usize| {
+            let (o, s) = (ep.obs(t), ep.states[t]);
+            let (sn, cs) = s[3].sin_cos();
+            (
+                s[0] + cs * o[80] - sn * o[81],
+                s[1] + sn * o[80] + cs * o[81],
+                o[86],
+            )
+        };
+        let first = thr(0);
+        assert!(first.2 > 0.0, "episode {id}: a strip with a length");
+        for t in 0..=t_len {
+            let p = thr(t);
+            assert!(
+                (p.0 - first.0).abs() < 0.5 && (p.1 - first.1).abs() < 0.5 && p.2 == first.2,
+                "episode {id}, row {t}: {p:?} against {first:?}"
+            );
+        }
+        // The applied bank of step t is the previous bank of row t + 1. A perturbed replay's
+        // actions are what it flew; the teacher's flight is labelled with its clean commands.
+        for t in 0..t_len {
+            let applied = ep.obs(t + 1)[7];
+            if ep.perturbed {
+                assert_eq!(ep.actions[t], applied, "episode {id}, step {t}");
+            } else if ep.states[t + 1][2] > 0.0 {
+                flying += 1;
+                relabelled += ((ep.actions[t] - applied).abs() > 1e-4) as u32;
+            }
+        }
+        successes += (ep.success && !ep.perturbed) as u32;
+    }
+    assert!(
+        relabelled * 2 > flying,
+        "{relabelled} of {flying} flying steps carry a label other than the noisy bank flown"
+    );
+    assert!(successes > 0, "the noisy teacher still lands");
+    // Noise needs a closed-loop teacher; its settings are checked.
+    let noisy_mcts = swap(
+        DS_WORLDS,
+        "        perturb_deg: 15.0,\n",
+        "        perturb_deg: 15.0,\n        teacher_noise_deg: 5.0,\n",
+    );
+    refused_naming(&dir, &noisy_mcts, "dataset.teacher_noise_deg");
+    let bad_rho = swap(
+        &text,
+        "teacher_noise_deg: 5.0,\n",
+        "teacher_noise_deg: 5.0,\n        teacher_noise_rho: 1.0,\n",
+    );
+    refused_naming(&dir, &bad_rho, "dataset.teacher_noise_rho");
+}

@@ -166,11 +166,11 @@ fn corrupt_truncated_and_mismatched_model_files_are_clear_errors() {
     let meta = o.join("policy.json");
     let mut v: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(&meta).expect("read")).expect("json");
-    v["observation_version"] = serde_json::json!(3);
+    v["observation_version"] = serde_json::json!(4);
     std::fs::write(&meta, v.to_string()).expect("write");
     let e = ModelSet::load(&o).expect_err("an unknown observation version");
     assert!(
-        e.to_string().contains("policy.json") && e.to_string().contains("observation version 3"),
+        e.to_string().contains("policy.json") && e.to_string().contains("observation version 4"),
         "{e}"
     );
     // A v1 folder whose policy claims v2 does not match its own weights: refused, named.
@@ -276,20 +276,29 @@ fn mbop_decisions_do_not_depend_on_batching() {
 
 #[test]
 fn mbop_v2_decisions_rebuild_observations_and_do_not_depend_on_batching() {
+    // Observation v3 (v2 and the strip) rebuilds its imagined observations the same way.
+    for v in [
+        deadstick::observation::ObsVersion::V2,
+        deadstick::observation::ObsVersion::V3,
+    ] {
+        mbop_egocentric(v);
+    }
+}
+
+fn mbop_egocentric(v: deadstick::observation::ObsVersion) {
     use deadstick::learn::mbop::trajopt_v2;
     use deadstick::learn::train::random_net_of;
-    use deadstick::observation::{ObsVersion, v2};
+    use deadstick::observation::v2;
     let net = NetConfig {
         hidden: vec![32, 32],
         ensemble: 3,
     };
-    let v = ObsVersion::V2;
     let pi = random_net_of(ModelKind::Policy, &net, 1, v).expect("pi");
     let f = random_net_of(ModelKind::Dynamics, &net, 2, v).expect("f");
     let val = random_net_of(ModelKind::Value, &net, 3, v).expect("v");
     assert_eq!(
         (pi.in_dim(), f.in_dim(), f.out_dim()),
-        (v2::DIM, v2::DIM + 1, 5)
+        (v.dim(), v.dim() + 1, 5)
     );
     let m = deadstick::scenario::MapSpec::default();
     let grid = deadstick::terrain::MapGrid::new(
@@ -299,8 +308,14 @@ fn mbop_v2_decisions_rebuild_observations_and_do_not_depend_on_batching() {
         deadstick::terrain::generate(&m.terrain, m.seed),
     );
     let params = deadstick::aircraft::dynamics::GlideParams::default();
-    let goal = glam::Vec2::new(2000.0, 2100.0);
-    let ctx = v2::Context::new(&grid, goal, grid.field_at(goal.x, goal.y), &params);
+    // The PoI: a goal with a strip through it.
+    let poi = deadstick::scenario::resolve_goal(&grid, &deadstick::scenario::GoalSpec::Poi)
+        .expect("a PoI");
+    let (goal, field) = (poi.pos, poi.field);
+    let strip = v
+        .sees_strip()
+        .then(|| deadstick::sites::goal_site(&grid, goal, field, &params).expect("a strip"));
+    let ctx = v2::Context::new(&grid, goal, field, &params).with_strip(strip);
     let p = MbopParams {
         n: 12,
         horizon: 4,
@@ -490,7 +505,7 @@ fn training_writes_models_and_curves_and_resumes_where_it_stopped() {
     let mut v: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(&md).expect("read")).expect("json");
     assert_eq!(v["observation_version"], 1, "datasets record their version");
-    v["observation_version"] = serde_json::json!(3);
+    v["observation_version"] = serde_json::json!(4);
     std::fs::write(&md, v.to_string()).expect("write");
     let fresh = TrainConfig {
         out: "fresh".into(),
@@ -498,7 +513,7 @@ fn training_writes_models_and_curves_and_resumes_where_it_stopped() {
     };
     let e = deadstick::learn::train(&fresh, &dir, &mut |_| true).expect_err("other version");
     assert!(
-        e.to_string().contains("metadata.json") && e.to_string().contains("observation version 3"),
+        e.to_string().contains("metadata.json") && e.to_string().contains("observation version 4"),
         "{e}"
     );
     // Episodes of 9 values under metadata that says version 2 (80 values): refused, named.

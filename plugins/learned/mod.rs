@@ -28,8 +28,9 @@ use crate::aircraft::{Active, AircraftRng, KinematicsQuery};
 use crate::episode::ControllerFault;
 use crate::learn::mbop::{Kinematics, trajopt_v2};
 use crate::learn::{LearnError, MbopParams, ModelSet, trajopt};
-use crate::observation::{ObsVersion, observe, v2};
+use crate::observation::{ObsVersion, observe, v2, v3};
 use crate::prelude::*;
+use crate::sites::{LandingSite, goal_site};
 use crate::terrain::grids_by_id;
 use rand_distr::{Distribution, StandardNormal};
 use std::collections::HashMap;
@@ -63,6 +64,9 @@ pub struct LearnedPilot {
     pub plan: Vec<f32>,
     /// Step of the last MBOP decision.
     pub decided_at: Option<u64>,
+    /// The landing strip a v3 model is told about, found at its first decision: the chosen
+    /// site, else the goal's strip ([`crate::sites::goal_site`]); `Some(None)` when it has none.
+    pub strip: Option<Option<crate::sites::Site>>,
 }
 
 /// Registers the set-up observer and [`fly_learned`].
@@ -118,6 +122,7 @@ fn setup_pilot(
                 mbop,
                 plan,
                 decided_at: None,
+                strip: None,
             });
         }
         Err(err) => {
@@ -148,6 +153,8 @@ pub struct LearnedQuery {
     pub input: &'static mut ControlInput,
     /// Its random stream.
     pub rng: &'static mut AircraftRng,
+    /// Its chosen landing site (`BestReachable`), if any.
+    pub site: Option<&'static LandingSite>,
 }
 
 /// A batch key: the model folder (by identity) and, for MBOP, its settings.
@@ -209,7 +216,7 @@ pub fn fly_learned(
         let prev = clamp_bank(a.input.bank, params.bank_limit);
         let (o, k, c) = match pilot.models.policy.obs() {
             ObsVersion::V1 => (observe(&s, a.goal.pos, prev).to_vec(), None, None),
-            ObsVersion::V2 => {
+            v @ (ObsVersion::V2 | ObsVersion::V3) => {
                 let Some(grid) = grids.get(a.map.0 as usize).copied().flatten() else {
                     let e = a.entity;
                     fault(
@@ -220,14 +227,30 @@ pub fn fly_learned(
                     );
                     continue;
                 };
-                let ctx = v2::Context::new(grid, a.goal.pos, a.goal.field, params);
+                let mut ctx = v2::Context::new(grid, a.goal.pos, a.goal.field, params);
+                if v.sees_strip() {
+                    let strip = match a.pilot.strip {
+                        Some(st) => st,
+                        None => {
+                            let st = match a.site {
+                                Some(LandingSite(site)) => Some(*site),
+                                None => goal_site(grid, a.goal.pos, a.goal.field, params),
+                            };
+                            a.pilot.strip = Some(st);
+                            st
+                        }
+                    };
+                    ctx = ctx.with_strip(strip);
+                }
                 let th = s.heading();
-                let o = v2::observation(&ctx, s.pos.x, s.pos.y, s.pos.z, th, prev);
-                (
-                    o.to_vec(),
-                    Some([s.pos.x, s.pos.y, s.pos.z, th, prev]),
-                    Some(ctx),
-                )
+                let mut o = Vec::with_capacity(v.dim());
+                v3::observe_into(
+                    v.sees_strip(),
+                    &ctx,
+                    [s.pos.x, s.pos.y, s.pos.z, th, prev],
+                    &mut o,
+                );
+                (o, Some([s.pos.x, s.pos.y, s.pos.z, th, prev]), Some(ctx))
             }
         };
         let i = match batches.iter().position(|b| b.0 == key) {
@@ -305,7 +328,7 @@ pub fn fly_learned(
                         &mut plans,
                         &noise,
                     ),
-                    ObsVersion::V2 => trajopt_v2(
+                    ObsVersion::V2 | ObsVersion::V3 => trajopt_v2(
                         &models.policy,
                         dynamics,
                         value,

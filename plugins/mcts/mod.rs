@@ -18,7 +18,7 @@ mod tree;
 
 pub use config::MctsConfig;
 pub use planner::{Plan, PlanProblem, ScenarioProblem, fast_exp, field_radius, plan, state_cost};
-pub use replay::{ReplayBanks, ReplayPlugin, ReplaySystems, TrajectoryLog};
+pub use replay::{ReplayBanks, ReplayPlugin, ReplaySystems, TeacherNoise, TrajectoryLog};
 
 use crate::aircraft::{Active, AircraftRng, KinematicsQuery};
 use crate::prelude::*;

@@ -3,9 +3,13 @@
 //! state into its [`TrajectoryLog`]. The dataset job ([`crate::jobs::dataset`]) adds it to its
 //! replay worlds; no other world carries these systems.
 //!
-//! Both systems are in [`ReplaySystems`]: the bank is written in `SimSystems::Control`, and the
-//! log is taken after the dynamics and before the termination pass removes `Active` from the
-//! aircraft that end in this step (so their last step is logged too).
+//! A closed-loop teacher (the scripted controller) can fly with [`TeacherNoise`] on its
+//! commands: the noise is added after the controllers and before the dynamics, and the clean
+//! commands are kept as labels.
+//!
+//! The systems are in [`ReplaySystems`]: the bank is written in `SimSystems::Control`, the
+//! noise after it, and the log is taken after the dynamics and before the termination pass
+//! removes `Active` from the aircraft that end in this step (so their last step is logged too).
 
 use crate::aircraft::Active;
 use crate::aircraft::KinematicsQuery;
@@ -16,6 +20,9 @@ use crate::prelude::*;
 pub enum ReplaySystems {
     /// Writes the replayed bank (inside `SimSystems::Control`).
     Fly,
+    /// Adds a closed-loop teacher's noise to its command (after `SimSystems::Control`, before
+    /// `SimSystems::Dynamics`).
+    Noise,
     /// Logs the step's state (after `SimSystems::Dynamics`, before `SimSystems::Termination`).
     Log,
 }
@@ -29,6 +36,9 @@ impl Plugin for ReplayPlugin {
             SimSchedule,
             (
                 ReplaySystems::Fly.in_set(SimSystems::Control),
+                ReplaySystems::Noise
+                    .after(SimSystems::Control)
+                    .before(SimSystems::Dynamics),
                 ReplaySystems::Log
                     .after(SimSystems::Dynamics)
                     .before(SimSystems::Termination),
@@ -43,6 +53,7 @@ impl Plugin for ReplayPlugin {
                     .in_set(ReplaySystems::Fly)
                     .ambiguous_with(SimSystems::Control),
                 log_trajectories.in_set(ReplaySystems::Log),
+                noisy_teacher.in_set(ReplaySystems::Noise),
             ),
         );
     }
@@ -56,6 +67,40 @@ pub struct ReplayBanks(pub Vec<f32>);
 /// Every step's (x, y, z, θ, applied bank) of an aircraft that carries it.
 #[derive(Component, Clone, Debug, Default, PartialEq)]
 pub struct TrajectoryLog(pub Vec<[f32; 5]>);
+
+/// Noise on a closed-loop teacher's commands (DART: the dataset job flies its teacher with it,
+/// so the demonstrations visit the states a policy's own errors lead to, and keeps the
+/// teacher's clean commands as the labels). The noise is a first-order random walk,
+/// n ← ρ n + N(0, σ), added to the command and clamped to the bank limit.
+#[derive(Component, Clone, Debug)]
+pub struct TeacherNoise {
+    /// Standard deviation of each step's innovation, rad.
+    pub sigma: f32,
+    /// Correlation from one step to the next.
+    pub rho: f32,
+    /// The current offset, rad.
+    pub offset: f32,
+    /// Its random stream.
+    pub rng: rand_pcg::Pcg64Mcg,
+    /// The teacher's clean command of every step (the labels).
+    pub labels: Vec<f32>,
+}
+
+/// Records each noisy teacher's clean command, then adds its noise to the command.
+pub fn noisy_teacher(
+    table: Res<AircraftTable>,
+    mut q: Query<(&mut TeacherNoise, &mut ControlInput, &AircraftType), With<Active>>,
+) {
+    use rand_distr::{Distribution, StandardNormal};
+    for (mut n, mut u, ty) in &mut q {
+        let limit = table.0[ty.0 as usize].bank_limit;
+        let n = &mut *n;
+        n.labels.push(u.bank.clamp(-limit, limit));
+        let z: f32 = <StandardNormal as Distribution<f32>>::sample(&StandardNormal, &mut n.rng);
+        n.offset = n.rho * n.offset + n.sigma * z;
+        u.bank = (u.bank + n.offset).clamp(-limit, limit);
+    }
+}
 
 /// Writes the replayed bank of this step.
 pub fn fly_replay(

@@ -219,7 +219,7 @@ impl Core {
     ) -> PyResult<Self> {
         let version = ObsVersion::from_number(observation).ok_or_else(|| {
             value_error(format!(
-                "observation = {observation}: the engine knows observation versions 1 and 2"
+                "observation = {observation}: the engine knows observation versions 1, 2 and 3"
             ))
         })?;
         let s = match scenario {

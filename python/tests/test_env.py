@@ -354,25 +354,34 @@ Scenario(
 """
 
 
-def test_a_v2_dataset_recovers_an_environment_that_observes_v2(tmp_path):
+@pytest.mark.parametrize("version,dim", [(2, 80), (3, 88)])
+def test_an_egocentric_dataset_recovers_an_environment_that_observes_its_version(
+    tmp_path, version, dim
+):
     minari = pytest.importorskip("minari")
     engine = os.environ.get("DEADSTICK_ENGINE")
     if not engine:
         pytest.fail("set DEADSTICK_ENGINE to the engine binary (scripts/test.sh does)")
     scen = tmp_path / "v2.ron"
-    scen.write_text(V2_ONE_WORLD)
+    text = V2_ONE_WORLD
+    if version == 3:
+        # v3, taught by the scripted controller flown closed loop (on the goal's strip, which
+        # the v3 observation describes).
+        text = text.replace("observation: 2,", "observation: 3,").replace(
+            "Mcts(MctsConfig(steps: 300))", "Scripted(ScriptedConfig())")
+    scen.write_text(text)
     subprocess.run([engine, "dataset", str(scen), "--out", str(tmp_path / "d"), "--episodes",
                     "3", "--quiet"], check=True, cwd=ROOT)
     ds = minari.MinariDataset(tmp_path / "d" / "deadstick" / "v2-one-v0" / "data")
-    assert ds.env_spec.kwargs["observation"] == 2
+    assert ds.env_spec.kwargs["observation"] == version
     env = ds.recover_environment()
-    assert env.observation_space.shape == (80,) == ds.observation_space.shape
-    # Gymnasium's checker finds nothing to warn about in the v2 space either.
+    assert env.observation_space.shape == (dim,) == ds.observation_space.shape
+    # Gymnasium's checker finds nothing to warn about in the egocentric spaces either.
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
-        check_env(deadstick.ForcedLandingEnv(scen, observation=2), skip_render_check=True)
+        check_env(deadstick.ForcedLandingEnv(scen, observation=version), skip_render_check=True)
     assert [str(w.message) for w in caught] == []
-    assert len(env.unwrapped.obs_layout) == 80
+    assert len(env.unwrapped.obs_layout) == dim
     for ep in ds.iterate_episodes():
         state = np.asarray(ep.infos["state"])
         obs, _ = env.reset(options={"start": tuple(float(v) for v in state[0])})
@@ -387,8 +396,8 @@ def test_a_v2_dataset_recovers_an_environment_that_observes_v2(tmp_path):
                 break
         assert t == len(ep.actions) - 1
         assert bool(info["success"]) == (float(np.sum(ep.rewards)) == 1.0)
-    with pytest.raises(ValueError, match="observation versions 1 and 2"):
-        deadstick.VectorEnv(observation=3)
+    with pytest.raises(ValueError, match="observation versions 1, 2 and 3"):
+        deadstick.VectorEnv(observation=4)
 
 
 def test_the_registration_carries_the_step_limit():

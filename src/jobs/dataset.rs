@@ -1,6 +1,9 @@
 //! `engine dataset`: IS-MCTS demonstrations as a Minari dataset (PAPER §5).
 //!
-//! The planner is [`crate::plugins::mcts::plan`]; the replays fly in an engine world with the
+//! The planner is [`crate::plugins::mcts::plan`]. When the job's group is a `Scripted` one,
+//! the teacher is that scripted controller instead: it flies every attempt's world closed loop
+//! (re-planning every step), and the banks it flew stand for the plan (replayed, perturbed and
+//! smoothed as a plan is). The replays fly in an engine world with the
 //! MCTS plugin's [`ReplayPlugin`]; the episodes are written in the format of
 //! [`crate::dataset`], with observations from the one builder, [`crate::observation`].
 //!
@@ -35,15 +38,18 @@ use crate::dataset::{
     write_metadata,
 };
 use crate::fsutil::write_atomic;
-use crate::observation::{ObsBounds, ObsVersion, observation, v2};
+use crate::observation::{ObsBounds, ObsVersion, observation, v2, v3};
 use crate::plugins::mcts::{
-    MctsConfig, PlanProblem, ReplayBanks, ReplayPlugin, ScenarioProblem, TrajectoryLog, plan,
+    MctsConfig, PlanProblem, ReplayBanks, ReplayPlugin, ScenarioProblem, TeacherNoise,
+    TrajectoryLog, plan,
 };
+use crate::plugins::scripted::ScriptedConfig;
 use crate::prelude::*;
 use crate::scenario::worlds::{LearnerStates, MapWorld, Worlds};
 use crate::scenario::{ControllerSpec, Scenario, spawn_start};
 use crate::seed::mix;
 use crate::sim::SimStatus;
+use crate::sites::{LandingSite, Site, goal_site};
 use crate::terrain::spawn_map;
 use rand::{RngExt, SeedableRng};
 use rand_distr::{Distribution, StandardNormal};
@@ -55,6 +61,7 @@ use std::sync::Arc;
 const SALT_PLAN: u64 = 0x4d43_5453_0000_0001;
 const SALT_PERTURB: u64 = 0x5045_5254_0000_0001;
 const SALT_LEARNER: u64 = 0x4c45_4152_0000_0001;
+const SALT_NOISE: u64 = 0x4e4f_4953_0000_0001;
 
 /// Generated maps kept between batches at most (about 1.5 MB each on 256²).
 const MAP_CACHE: usize = 192;
@@ -72,8 +79,9 @@ pub struct DatasetJob {
     pub max_attempts: u64,
     /// Attempts per batch.
     pub batch: u64,
-    /// The group whose start distribution, aircraft and planner settings are used (default:
-    /// the first `Mcts` group, else the first group with the paper's planner settings).
+    /// The group whose start distribution, aircraft and teacher are used (default: the first
+    /// `Mcts` group, else the first group with the paper's planner settings). A `Scripted`
+    /// group's controller is the teacher, flown closed loop; any other group's is the planner.
     pub group: Option<String>,
 }
 
@@ -101,6 +109,8 @@ struct Drawn {
     goal: Goal,
     start: GliderState,
     params: GlideParams,
+    /// The goal's landing strip, for observation v3 and the scripted teacher.
+    strip: Option<Site>,
 }
 
 /// What a replayed flight of an attempt is.
@@ -129,6 +139,8 @@ struct Attempt {
     seed: u64,
     in_field_plan: bool,
     flights: Vec<Flight>,
+    /// A noisy teacher's clean commands: the labels of the plan's flight.
+    labels: Option<Vec<f32>>,
 }
 
 /// Where the job's worlds come from.
@@ -166,6 +178,20 @@ pub fn generate_dataset(
         ControllerSpec::Mcts(c) => c.clone(),
         _ => MctsConfig::default(),
     };
+    // A scripted group teaches closed loop: it flies every world, and its banks are the plan.
+    let scripted = match &group.controller {
+        ControllerSpec::Scripted(c) => Some(c.clone()),
+        _ => None,
+    };
+    let noise = s.dataset.as_ref().map_or((0.0, 0.0), |w| {
+        (w.teacher_noise_deg.to_radians(), w.teacher_noise_rho)
+    });
+    if noise.0 > 0.0 && scripted.is_none() {
+        return Err(DatasetJobError::Other(format!(
+            "dataset.teacher_noise_deg: teacher noise needs a closed-loop teacher, and group `{}` is not a `Scripted` one",
+            group.name
+        )));
+    }
     let mi = s.map_index(group).unwrap_or(0);
     let m = &s.maps[mi];
     let worlds = s.dataset.as_ref();
@@ -217,9 +243,13 @@ pub fn generate_dataset(
     let bank_limit = group.aircraft.params().bank_limit;
     let space: ObsSpace = match version {
         ObsVersion::V1 => ObsBounds::new(extent, s.limits.z_max_m, bank_limit).into(),
-        ObsVersion::V2 => {
+        ObsVersion::V2 | ObsVersion::V3 => {
             let wind = worlds.map_or(0.0, |w| w.wind_mps.1);
-            let (low, high) = v2::bounds(extent, s.limits.z_max_m, bank_limit, wind);
+            let bounds = match version {
+                ObsVersion::V3 => v3::bounds,
+                _ => v2::bounds,
+            };
+            let (low, high) = bounds(extent, s.limits.z_max_m, bank_limit, wind);
             ObsSpace {
                 version,
                 low,
@@ -245,6 +275,7 @@ pub fn generate_dataset(
                         goal: *goal,
                         start: spawn_start(s, gi, i as u32, m.terrain.tile_m),
                         params: *params,
+                        strip: None,
                     }));
                 }
             }
@@ -283,6 +314,7 @@ pub fn generate_dataset(
                                 },
                                 start: wd.start,
                                 params: wd.params,
+                                strip: None,
                             })
                             .map_err(|why| (i, why)),
                     );
@@ -297,6 +329,16 @@ pub fn generate_dataset(
         let mut no_world = Vec::new();
         for d in drawn {
             match d {
+                // Observation v3 describes the goal's strip: a goal without one has no world.
+                Ok(mut d) if version.sees_strip() => {
+                    d.strip = goal_site(&d.map.grid, d.goal.pos, d.goal.field, &d.params);
+                    match d.strip {
+                        Some(_) => ok.push(d),
+                        None => {
+                            no_world.push((d.index, "no strip through the goal holds the roll"))
+                        }
+                    }
+                }
                 Ok(d) => ok.push(d),
                 Err(e) => no_world.push(e),
             }
@@ -306,36 +348,48 @@ pub fn generate_dataset(
             ok.extend(more);
         }
         let smooth = worlds.map_or(0, |w| w.smooth_steps as usize);
+        // A closed-loop teacher flies every world first; the banks it flew are its plan.
+        let flown: Vec<Option<Taught>> = match &scripted {
+            Some(c) => fly_teacher(s, &ok, c, noise, threads)
+                .into_iter()
+                .map(Some)
+                .collect(),
+            None => ok.iter().map(|_| None).collect(),
+        };
         let planned: Vec<Planned> = pool.install(|| {
             ok.into_par_iter()
-                .map(|d| {
-                    let seed = match d.sub {
-                        0 => mix(s.seed ^ SALT_PLAN, d.index),
-                        k => mix(mix(s.seed ^ SALT_PLAN, d.index), k as u64),
+                .zip(flown)
+                .map(|(d, flown)| {
+                    let seed = plan_seed(s.seed, &d);
+                    let (plan_banks, in_field, labels) = match flown {
+                        Some(t) => (t.banks, t.in_field, t.labels),
+                        None => {
+                            let problem = PlanProblem {
+                                start: d.start,
+                                params: &d.params,
+                                grid: &d.map.grid,
+                                goal: d.goal.pos,
+                                field: d.goal.field,
+                                z_max: s.limits.z_max_m,
+                                dt: s.limits.dt_s,
+                            };
+                            let p = plan(
+                                &problem,
+                                &mcfg,
+                                &mut rand_pcg::Pcg64Mcg::seed_from_u64(seed),
+                            );
+                            (p.banks, p.predicted_in_field, None)
+                        }
                     };
-                    let problem = PlanProblem {
-                        start: d.start,
-                        params: &d.params,
-                        grid: &d.map.grid,
-                        goal: d.goal.pos,
-                        field: d.goal.field,
-                        z_max: s.limits.z_max_m,
-                        dt: s.limits.dt_s,
-                    };
-                    let p = plan(
-                        &problem,
-                        &mcfg,
-                        &mut rand_pcg::Pcg64Mcg::seed_from_u64(seed),
-                    );
                     let mut banks = Vec::new();
                     let main = if smooth > 1 {
-                        let sm = smooth_banks(&p.banks, smooth, d.params.bank_limit);
+                        let sm = smooth_banks(&plan_banks, smooth, d.params.bank_limit);
                         banks.push((sm.clone(), Role::Plan));
-                        banks.push((p.banks.clone(), Role::Raw));
+                        banks.push((plan_banks, Role::Raw));
                         sm
                     } else {
-                        banks.push((p.banks.clone(), Role::Plan));
-                        p.banks.clone()
+                        banks.push((plan_banks.clone(), Role::Plan));
+                        plan_banks
                     };
                     let mut r = rand_pcg::Pcg64Mcg::seed_from_u64(mix(seed ^ SALT_PERTURB, 0));
                     // Perturbed replays of the attempt's own plan only.
@@ -345,7 +399,7 @@ pub fn generate_dataset(
                             Role::Perturbed,
                         ));
                     }
-                    (d, seed, banks, p.predicted_in_field)
+                    (d, seed, banks, in_field, labels)
                 })
                 .collect()
         });
@@ -449,9 +503,88 @@ pub fn generate_dataset(
     Ok(stats)
 }
 
-/// An attempt's world, its planner seed, the flights to replay and whether the plan predicted
-/// a stop in the field.
-type Planned = (Drawn, u64, Vec<(Vec<f32>, Role)>, bool);
+/// The planner seed of an attempt (its start, or the k-th state its learner flew to).
+fn plan_seed(scenario_seed: u64, d: &Drawn) -> u64 {
+    match d.sub {
+        0 => mix(scenario_seed ^ SALT_PLAN, d.index),
+        k => mix(mix(scenario_seed ^ SALT_PLAN, d.index), k as u64),
+    }
+}
+
+/// Flies the scripted teacher closed loop in every attempt's world (one engine world for the
+/// batch), with `noise` (σ rad, ρ) on its commands when σ > 0, and returns what it flew per
+/// attempt. Each aircraft's random stream is its attempt's planner seed, as the plan's
+/// replay's; the noise has its own stream, keyed by the same seed.
+fn fly_teacher(
+    s: &Scenario,
+    ok: &[Drawn],
+    cfg: &ScriptedConfig,
+    noise: (f32, f32),
+    threads: usize,
+) -> Vec<Taught> {
+    let mut app = batch_world(s, threads);
+    let w = app.world_mut();
+    let mut map_ids: HashMap<usize, MapId> = HashMap::new();
+    let mut flown = Vec::with_capacity(ok.len());
+    for (k, d) in ok.iter().enumerate() {
+        let e = spawn_attempt(
+            w,
+            &mut map_ids,
+            d,
+            (k * 64) as u32,
+            plan_seed(s.seed, d),
+            (cfg.clone(), TrajectoryLog::default()),
+        );
+        // With a strip (observation v3) the teacher lands on the strip the observation
+        // describes.
+        if let Some(st) = d.strip {
+            w.entity_mut(e).insert(LandingSite(st));
+        }
+        if noise.0 > 0.0 {
+            w.entity_mut(e).insert(TeacherNoise {
+                sigma: noise.0,
+                rho: noise.1,
+                offset: 0.0,
+                rng: rand_pcg::Pcg64Mcg::seed_from_u64(mix(plan_seed(s.seed, d) ^ SALT_NOISE, 0)),
+                labels: Vec::new(),
+            });
+        }
+        flown.push(e);
+    }
+    while app.world().resource::<SimStatus>().active > 0 {
+        app.update();
+    }
+    let w = app.world();
+    flown
+        .into_iter()
+        .map(|e| {
+            let banks = w
+                .get::<TrajectoryLog>(e)
+                .map(|t| t.0.iter().map(|r| r[4]).collect())
+                .unwrap_or_default();
+            Taught {
+                banks,
+                in_field: w.get::<OutcomeRecord>(e).is_some_and(|r| r.success()),
+                labels: w.get::<TeacherNoise>(e).map(|n| n.labels.clone()),
+            }
+        })
+        .collect()
+}
+
+/// An attempt's world, its planner seed, the flights to replay, whether the plan predicted
+/// a stop in the field, and a noisy teacher's clean commands.
+type Planned = (Drawn, u64, Vec<(Vec<f32>, Role)>, bool, Option<Vec<f32>>);
+
+/// What the closed-loop teacher flew in one attempt's world.
+#[derive(Clone)]
+struct Taught {
+    /// The banks it applied (noise included), the plan to replay.
+    banks: Vec<f32>,
+    /// Whether it stopped in the target field.
+    in_field: bool,
+    /// Its clean commands when it flew with noise: the labels.
+    labels: Option<Vec<f32>>,
+}
 
 /// A plan's banks smoothed by a centred moving average of `window` steps (fewer at the ends),
 /// clamped to the bank limit: the planner's banks are a random walk, and a policy learns a
@@ -502,10 +635,12 @@ fn episode_of(id: u64, a: &Attempt, f: &Flight, version: ObsVersion) -> Episode 
     let s0 = d.start;
     let th0 = s0.heading();
     let goal = d.goal.pos.to_array();
-    let ctx = v2::Context::new(&d.map.grid, d.goal.pos, d.goal.field, &d.params);
+    let ctx =
+        v2::Context::new(&d.map.grid, d.goal.pos, d.goal.field, &d.params).with_strip(d.strip);
     let obs = |x: f32, y: f32, z: f32, th: f32, prev: f32, out: &mut Vec<f32>| match version {
         ObsVersion::V1 => out.extend_from_slice(&observation(x, y, z, th, goal, prev)),
         ObsVersion::V2 => out.extend_from_slice(&v2::observation(&ctx, x, y, z, th, prev)),
+        ObsVersion::V3 => out.extend_from_slice(&v3::observation(&ctx, x, y, z, th, prev)),
     };
     let mut observations = Vec::with_capacity((f.log.len() + 1) * version.dim());
     // The bank flown just before the start: 0 at an attempt's start, the learner's last
@@ -520,8 +655,13 @@ fn episode_of(id: u64, a: &Attempt, f: &Flight, version: ObsVersion) -> Episode 
     );
     let mut states = vec![[s0.pos.x, s0.pos.y, s0.pos.z, th0]];
     let mut actions = Vec::with_capacity(f.log.len());
-    for r in &f.log {
-        actions.push(r[4]);
+    // The plan's flight of a noisy teacher is labelled with the teacher's clean commands.
+    let labels = match (&a.labels, f.role) {
+        (Some(l), Role::Plan) => &l[..],
+        _ => &[],
+    };
+    for (t, r) in f.log.iter().enumerate() {
+        actions.push(labels.get(t).copied().unwrap_or(r[4]));
         obs(r[0], r[1], r[2], r[3], r[4], &mut observations);
         states.push([r[0], r[1], r[2], r[3]]);
     }
@@ -605,6 +745,32 @@ fn place(
     (id, ty, surface)
 }
 
+/// Spawns an aircraft at `d`'s start in its world (see [`place`]) with `bundle` as its
+/// controller: aircraft `index` of group 0, with the random stream `rng_seed`.
+fn spawn_attempt(
+    w: &mut World,
+    map_ids: &mut HashMap<usize, MapId>,
+    d: &Drawn,
+    index: u32,
+    rng_seed: u64,
+    bundle: impl Bundle,
+) -> Entity {
+    let (map, ty, surface) = place(w, map_ids, d);
+    spawn_aircraft(
+        w,
+        AircraftSpawn {
+            state: d.start,
+            ty,
+            map,
+            goal: d.goal,
+            id: AircraftId { group: 0, index },
+            rng_seed,
+            surface,
+        },
+        bundle,
+    )
+}
+
 /// Flies the learner from every attempt's start in one engine world and draws, per attempt,
 /// up to `l.states` of its airborne steps at least `l.min_height_m` high: the further starts
 /// of the planner ([`LearnerStates`]). Each state is keyed by (attempt, k), its draw by the
@@ -615,21 +781,12 @@ fn learner_states(s: &Scenario, ok: &[Drawn], l: &LearnerStates, threads: usize)
     let mut map_ids: HashMap<usize, MapId> = HashMap::new();
     let mut flown = Vec::with_capacity(ok.len());
     for (k, d) in ok.iter().enumerate() {
-        let (map, ty, surface) = place(w, &mut map_ids, d);
-        let e = spawn_aircraft(
+        let e = spawn_attempt(
             w,
-            AircraftSpawn {
-                state: d.start,
-                ty,
-                map,
-                goal: d.goal,
-                id: AircraftId {
-                    group: 0,
-                    index: k as u32,
-                },
-                rng_seed: mix(s.seed ^ SALT_LEARNER, d.index),
-                surface,
-            },
+            &mut map_ids,
+            d,
+            k as u32,
+            mix(s.seed ^ SALT_LEARNER, d.index),
             (
                 crate::plugins::learned::BcConfig {
                     model: l.model.clone(),
@@ -673,6 +830,7 @@ fn learner_states(s: &Scenario, ok: &[Drawn], l: &LearnerStates, threads: usize)
                 goal: d.goal,
                 start,
                 params: d.params,
+                strip: d.strip,
             });
         }
     }
@@ -686,7 +844,7 @@ fn replay(s: &Scenario, planned: Vec<Planned>, threads: usize) -> Vec<Attempt> {
     let mut map_ids: HashMap<usize, MapId> = HashMap::new();
     let mut out = Vec::new();
     let mut meta: Vec<Vec<(Entity, Role)>> = Vec::new();
-    for (k, (d, seed, banks, in_field_plan)) in planned.into_iter().enumerate() {
+    for (k, (d, seed, banks, in_field_plan, labels)) in planned.into_iter().enumerate() {
         let (id, ty, surface) = place(w, &mut map_ids, &d);
         let mut flights = Vec::new();
         for (j, (b, role)) in banks.into_iter().enumerate() {
@@ -709,7 +867,7 @@ fn replay(s: &Scenario, planned: Vec<Planned>, threads: usize) -> Vec<Attempt> {
             flights.push((e, role));
         }
         meta.push(flights);
-        out.push((d, seed, in_field_plan));
+        out.push((d, seed, in_field_plan, labels));
     }
     while app.world().resource::<SimStatus>().active > 0 {
         app.update();
@@ -717,10 +875,11 @@ fn replay(s: &Scenario, planned: Vec<Planned>, threads: usize) -> Vec<Attempt> {
     let w = app.world_mut();
     out.into_iter()
         .zip(meta)
-        .map(|((drawn, seed, in_field_plan), fl)| Attempt {
+        .map(|((drawn, seed, in_field_plan, labels), fl)| Attempt {
             drawn,
             seed,
             in_field_plan,
+            labels,
             flights: fl
                 .into_iter()
                 .map(|(e, role)| Flight {

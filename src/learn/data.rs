@@ -99,7 +99,7 @@ pub fn load_split(data: &Path, cfg: &TrainConfig) -> Result<Split, LearnError> {
             super::model_err(
                 &meta_path,
                 format!(
-                    "holds observation version {number}, which this engine does not know (1 or 2)"
+                    "holds observation version {number}, which this engine does not know (1, 2 or 3)"
                 ),
             )
         })?;
@@ -148,10 +148,11 @@ pub fn load_split(data: &Path, cfg: &TrainConfig) -> Result<Split, LearnError> {
                     obs.dim()
                 )));
             }
-            if obs == ObsVersion::V2 && ep.states.len() != ep.actions.len() + 1 {
+            if obs.egocentric() && ep.states.len() != ep.actions.len() + 1 {
                 return Err(LearnError::Input(format!(
-                    "{}: episode {id} has no `infos.state` column (observation v2 needs the states)",
-                    data.display()
+                    "{}: episode {id} has no `infos.state` column (observation v{} needs the states)",
+                    data.display(),
+                    obs.number()
                 )));
             }
             append_episode(&ep, action_scale, obs, target, out);
@@ -238,7 +239,7 @@ pub(crate) fn append_episode(
                     d.y.push(dv);
                 }
             }
-            ObsVersion::V2 => {
+            ObsVersion::V2 | ObsVersion::V3 => {
                 d.y.extend_from_slice(&body_delta(ep.states[t], ep.states[t + 1]))
             }
         }

@@ -330,10 +330,12 @@ pub fn trajopt_v2(
     assert_eq!(ctx.len(), b, "a context per aircraft");
     assert_eq!(plans.len(), b * h, "plans: B x H");
     assert_eq!(noise.len(), b * n * h, "noise: B x N x H");
-    let dim = v2::DIM;
-    if policy.in_dim() != dim || dynamics.in_dim() != dim + 1 || dynamics.out_dim() != 5 {
+    // Version 2 or 3, by the policy's input size (v3 is v2 and the strip entries).
+    let dim = policy.in_dim();
+    let v3 = dim == crate::observation::v3::DIM;
+    if !(dim == v2::DIM || v3) || dynamics.in_dim() != dim + 1 || dynamics.out_dim() != 5 {
         return Err(LearnError::Input(
-            "trajopt_v2 needs models of observation version 2".into(),
+            "trajopt_v2 needs models of observation version 2 or 3".into(),
         ));
     }
     let (d_pi, d_f) = (dim + 1, dim + 2);
@@ -347,8 +349,15 @@ pub fn trajopt_v2(
         let observe = |st: &[Kinematics], x: &mut [f32]| {
             for (k, r) in (c0..c1).enumerate() {
                 let q = st[k];
-                let o = v2::observation(&ctx[r / n], q[0], q[1], q[2].max(0.0), q[3], q[4]);
-                x[k * d_pi..k * d_pi + dim].copy_from_slice(&o);
+                let (c, z) = (&ctx[r / n], q[2].max(0.0));
+                let row = &mut x[k * d_pi..k * d_pi + dim];
+                if v3 {
+                    row.copy_from_slice(&crate::observation::v3::observation(
+                        c, q[0], q[1], z, q[3], q[4],
+                    ));
+                } else {
+                    row.copy_from_slice(&v2::observation(c, q[0], q[1], z, q[3], q[4]));
+                }
             }
         };
         for t in 0..h {

@@ -244,7 +244,7 @@ impl ModelMeta {
     pub fn obs(&self) -> Result<ObsVersion, String> {
         ObsVersion::from_number(self.observation_version).ok_or_else(|| {
             format!(
-                "reads observation version {}, which this engine does not know (it knows 1 and 2)",
+                "reads observation version {}, which this engine does not know (it knows 1, 2 and 3)",
                 self.observation_version
             )
         })

@@ -87,6 +87,11 @@ pub struct Context<'a> {
     pub wind: Vec2,
     /// Still-air glide slope: sink rate / airspeed.
     pub slope: f32,
+    /// The aircraft's parameters (observation v3's reach margin).
+    pub params: crate::aircraft::dynamics::GlideParams,
+    /// The landing strip observation v3 describes ([`crate::sites::goal_site`], or the chosen
+    /// site); `None` in v2, or when the goal has no strip.
+    pub strip: Option<crate::sites::Site>,
 }
 
 impl<'a> Context<'a> {
@@ -103,7 +108,15 @@ impl<'a> Context<'a> {
             field,
             wind: params.wind,
             slope: params.sink_rate / params.airspeed.max(1e-3),
+            params: *params,
+            strip: None,
         }
+    }
+
+    /// The same context describing `strip` (observation v3).
+    pub fn with_strip(mut self, strip: Option<crate::sites::Site>) -> Self {
+        self.strip = strip;
+        self
     }
 
     /// How far obstacle-free grass of the target field runs from the goal along `dir`, m.

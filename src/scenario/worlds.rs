@@ -22,7 +22,8 @@ use serde::{Deserialize, Serialize};
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Worlds {
-    /// Observation version of the episodes (default 2; 1 is the paper's).
+    /// Observation version of the episodes (default 2; 1 is the paper's; 3 adds the goal's
+    /// landing strip).
     #[serde(default = "d_obs")]
     pub observation: u32,
     /// First terrain seed.
@@ -56,6 +57,14 @@ pub struct Worlds {
     /// in the target field in the full simulation, else the raw plan is (both are flown).
     #[serde(default, skip_serializing_if = "is_zero_u32")]
     pub smooth_steps: u32,
+    /// A closed-loop (scripted) teacher flies with noise on its commands, and its clean
+    /// commands are the labels (DART): the innovation σ of a first-order random walk,
+    /// degrees (0: no noise). Needs a `Scripted` group as the teacher.
+    #[serde(default, skip_serializing_if = "is_zero_f32")]
+    pub teacher_noise_deg: f32,
+    /// The walk's correlation from one step to the next, in [0, 1) (default 0.8).
+    #[serde(default = "d_rho", skip_serializing_if = "is_d_rho")]
+    pub teacher_noise_rho: f32,
     /// Plans from states a learned policy visits (DAgger with the planner as the expert; the
     /// dataset is then not offline: a policy flew in the loop). None: the paper's way.
     #[serde(default, skip_serializing_if = "Option::is_none")]
@@ -115,6 +124,15 @@ pub enum StartChoice {
 
 fn d_obs() -> u32 {
     2
+}
+fn d_rho() -> f32 {
+    0.8
+}
+fn is_d_rho(v: &f32) -> bool {
+    *v == d_rho()
+}
+fn is_zero_f32(v: &f32) -> bool {
+    *v == 0.0
 }
 fn d_first() -> u64 {
     100_000
@@ -177,11 +195,11 @@ impl Worlds {
     /// field (relative to `dataset`) and says why.
     pub fn validate(&self, z_max: f32, group: &GroupSpec) -> Result<(), (String, String)> {
         let bad = |f: &str, m: String| Err((format!("dataset.{f}"), m));
-        if !(1..=2).contains(&self.observation) {
+        if !(1..=3).contains(&self.observation) {
             return bad(
                 "observation",
                 format!(
-                    "{} is not an observation version (1 or 2)",
+                    "{} is not an observation version (1, 2 or 3)",
                     self.observation
                 ),
             );
@@ -265,6 +283,32 @@ impl Worlds {
                     ),
                 );
             }
+        }
+        if !(self.teacher_noise_deg.is_finite() && (0.0..=30.0).contains(&self.teacher_noise_deg)) {
+            return bad(
+                "teacher_noise_deg",
+                format!(
+                    "{} must be a finite number from 0 to 30",
+                    self.teacher_noise_deg
+                ),
+            );
+        }
+        if !(self.teacher_noise_rho.is_finite() && (0.0..1.0).contains(&self.teacher_noise_rho)) {
+            return bad(
+                "teacher_noise_rho",
+                format!("{} must lie in [0, 1)", self.teacher_noise_rho),
+            );
+        }
+        if self.teacher_noise_deg > 0.0
+            && !matches!(group.controller, super::ControllerSpec::Scripted(_))
+        {
+            return bad(
+                "teacher_noise_deg",
+                format!(
+                    "teacher noise needs a closed-loop teacher: the dataset's group `{}` is not a `Scripted` one",
+                    group.name
+                ),
+            );
         }
         if self.smooth_steps > 61 {
             return bad(

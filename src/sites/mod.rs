@@ -423,6 +423,25 @@ pub fn goal_strips(
     strips_through(grid, pos, field, grid.clearance_at(pos).0, p, so)
 }
 
+/// The strip an aircraft flying to a fixed goal (`pos` in `field`) lands on when it needs one
+/// (observation v3 and its scripted teacher): of the goal's own strips ([`goal_strips`] with
+/// the default options), the one with the most length to spare beyond the ground roll in this
+/// wind, the first of the fan on a tie. A function of the map, the goal and the aircraft
+/// (wind included) only, so a dataset and the controllers that fly its models agree on it.
+/// `None` when no strip through the goal holds the roll.
+pub fn goal_site(grid: &MapGrid, pos: Vec2, field: u32, p: &GlideParams) -> Option<Site> {
+    let mut best: Option<(f32, Site)> = None;
+    for st in goal_strips(grid, pos, field, p, &SiteOptions::default()) {
+        let u = st.dir();
+        let slack =
+            st.length_m - reach::roll_m(p.airspeed + p.wind.dot(u), p, st.kind.roll_friction());
+        if best.is_none_or(|(b, _)| slack > b) {
+            best = Some((slack, st));
+        }
+    }
+    best.map(|b| b.1)
+}
+
 /// The [`Feasibility`] of a fixed goal in `field` whose own strips are `own`
 /// ([`goal_strips`]): it is reachable when one of those or a catalogue site in its field is.
 pub fn goal_feasibility(

@@ -13,8 +13,9 @@
 //!   [`crate::observation::OBS_LAYOUT`]): x, y, z, θ, the goal-relative dx, dy, sin θ, cos θ
 //!   and the previous applied bank (PAPER §3); v2 (80 floats, [`crate::observation::v2`]):
 //!   egocentric, goal-relative, with the target field's geometry, the map edges and a terrain
-//!   patch. Both come from the one builder the dataset and the learned controllers use, so
-//!   they are the dataset's values bit for bit.
+//!   patch; v3 (88 floats, [`crate::observation::v3`]): v2 and the goal's landing strip.
+//!   All come from the one builder the dataset and the learned controllers use, so they are
+//!   the dataset's values bit for bit.
 //!   With `camera`, [`VecEnv::step`] also
 //!   renders each environment's downward frame (the group's `camera` settings) into an
 //!   `n × height × width × 3` byte buffer.
@@ -88,6 +89,8 @@ pub struct VecEnv {
     start: StartSpec,
     grid: MapGrid,
     goal: Goal,
+    /// The goal's landing strip (observation v3; [`crate::sites::goal_site`]).
+    strip: Option<crate::sites::Site>,
     ty: AircraftType,
     health: i32,
     params: GlideParams,
@@ -247,6 +250,11 @@ impl VecEnv {
             )
         })?;
         let params = g.aircraft.params();
+        let strip = opts
+            .observation
+            .sees_strip()
+            .then(|| crate::sites::goal_site(&grid, goal.pos, goal.field, &params))
+            .flatten();
         let q_obs = world.query::<ObsQuery>();
         let q_act = world.query_filtered::<(&AircraftId, &mut ControlInput), With<Active>>();
         let image_len = camera
@@ -261,6 +269,7 @@ impl VecEnv {
                 pos: goal.pos,
                 field: goal.field,
             },
+            strip,
             ty: AircraftType(0),
             health: g.health,
             bank_limit: params.bank_limit,
@@ -338,8 +347,12 @@ impl VecEnv {
                 }
                 (lo.to_vec(), hi.to_vec())
             }
-            ObsVersion::V2 => {
-                let (mut lo, mut hi) = v2::bounds(
+            ObsVersion::V2 | ObsVersion::V3 => {
+                let bounds = match self.opts.observation {
+                    ObsVersion::V3 => crate::observation::v3::bounds,
+                    _ => v2::bounds,
+                };
+                let (mut lo, mut hi) = bounds(
                     self.grid.extent,
                     self.z_max,
                     self.bank_limit,
@@ -718,7 +731,8 @@ impl VecEnv {
         let e = self.entities[i];
         let w = &self.world;
         let v = |c: Option<f32>| c.unwrap_or(0.0);
-        let ctx = v2::Context::new(&self.grid, self.goal.pos, self.goal.field, &self.params);
+        let ctx = v2::Context::new(&self.grid, self.goal.pos, self.goal.field, &self.params)
+            .with_strip(self.strip);
         write_obs(
             &mut obs[i * self.dim..(i + 1) * self.dim],
             [
@@ -737,7 +751,8 @@ impl VecEnv {
     /// Writes every environment's observation; after a step (`actions`), the running
     /// environments' previous bank becomes the bank applied in it.
     fn observe(&mut self, obs: &mut [f32], actions: Option<&[f32]>) {
-        let ctx = v2::Context::new(&self.grid, self.goal.pos, self.goal.field, &self.params);
+        let ctx = v2::Context::new(&self.grid, self.goal.pos, self.goal.field, &self.params)
+            .with_strip(self.strip);
         let (dim, version) = (self.dim, self.opts.observation);
         for (id, x, y, z, dx, dy, phase) in self.q_obs.iter(&self.world) {
             let i = id.index as usize;
@@ -815,5 +830,8 @@ fn write_obs(row: &mut [f32], s: [f32; 5], ctx: &v2::Context, v: ObsVersion, pre
             row.copy_from_slice(&observation(x, y, z, th, ctx.goal.into(), prev));
         }
         ObsVersion::V2 => row.copy_from_slice(&v2::observation(ctx, x, y, z, th, prev)),
+        ObsVersion::V3 => {
+            row.copy_from_slice(&crate::observation::v3::observation(ctx, x, y, z, th, prev))
+        }
     }
 }
