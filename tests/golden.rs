@@ -103,13 +103,13 @@ fn gym_gives_its_golden_results() {
 }
 
 #[test]
-fn forest_oob_shard_1_of_14_gives_its_golden_results() {
-    // 12 of the 162 cells: mcts, bc (v1) and mbop_v2, every seed, 9 conditions between them
-    // (default.ron flies MBOP v1, and paper_fig9's shard BC v2).
+fn forest_oob_shard_1_of_16_gives_its_golden_results() {
+    // 12 of the 189 cells: every controller (mbop and mbop_v2 twice), 9 conditions between
+    // them.
     check(
-        "forest_oob_shard_1_of_14",
+        "forest_oob_shard_1_of_16",
         "scenarios/forest_oob.ron",
-        &["--shard", "1/14"],
+        &["--shard", "1/16"],
     );
 }
 

@@ -114,6 +114,28 @@ fn the_general_v2_policy_lands_on_a_map_it_never_saw() {
 }
 
 #[test]
+fn the_dart_policy_flies_a_map_it_never_saw() {
+    // models/dart learnt from a noisy scripted teacher on terrain seeds 100000–100999; the
+    // paper's map (seed 7) and its start cube are new to it. It has no MBOP models.
+    let dart = concat!(env!("CARGO_MANIFEST_DIR"), "/models/dart");
+    let set = ModelSet::load(Path::new(dart)).expect("shipped dart policy loads");
+    assert_eq!(set.policy.obs(), deadstick::observation::ObsVersion::V2);
+    assert!(set.mbop().is_err(), "a policy alone");
+    let s = scenario_with(&format!(
+        r#"GroupSpec(name: "bc", count: 100, start_seed: Some(424242), controller: Bc(BcConfig(model: "{dart}")))"#
+    ));
+    let r = run_scenario(&s, &RunOptions::default()).expect("run");
+    let bc = &r.summary[0];
+    assert_eq!((bc.n, bc.controller_failure), (100, 0));
+    // Measured 76 of 100 (the general policy: 95).
+    assert!(
+        bc.success_rate >= 0.7,
+        "the DART policy lands safely in the target field on {:.1}% of starts over an unseen map",
+        100.0 * bc.success_rate
+    );
+}
+
+#[test]
 fn corrupt_truncated_and_mismatched_model_files_are_clear_errors() {
     let dir = tmp("corrupt");
     // Missing folder.
