@@ -5,13 +5,15 @@
 //! [`fly_learned`] to `SimSystems::Control`. Every step it gathers the observations of all
 //! airborne learned aircraft (the dataset's features, of the version the model reads:
 //! [`crate::observation::observe`] for v1, [`crate::observation::v2::observation`] from the
-//! aircraft's map, goal and wind for v2) and evaluates them in one batch per model:
+//! aircraft's map, goal and wind for v2, and [`crate::observation::v3::observation`] for v3,
+//! with the strip found at the aircraft's first decision: its chosen site, else
+//! [`crate::sites::goal_site`]) and evaluates them in one batch per model:
 //!
 //! * **BC**: one policy forward pass for every aircraft of the model; the bank is the
 //!   normalised action times the bank limit, clipped to it.
 //! * **MBOP**: the aircraft due for a decision go into one [`trajopt`] call per (model,
 //!   settings), i.e. one policy and one dynamics pass over all N × aircraft trajectories per
-//!   horizon step ([`trajopt_v2`] for v2 models, from each aircraft's kinematic state). Each
+//!   horizon step ([`trajopt_v2`] for v2 and v3 models, from each aircraft's kinematic state). Each
 //!   aircraft draws its trajectory noise from its own random stream, so the
 //!   result does not depend on batching or threads. Between decisions (`replan_every` > 1) the
 //!   aircraft flies its plan.

@@ -107,7 +107,8 @@ pub fn bounds(extent: f32, z_max: f32, bank_limit: f32, wind_max: f32) -> (Vec<f
     (low, high)
 }
 
-/// The observation of `version` (2 or 3) into `out`.
+/// Appends the v3 observation (`v3`) or the v2 one of `state` (x, y, z, θ, previous bank)
+/// to `out`.
 pub fn observe_into(v3: bool, ctx: &v2::Context, state: [f32; 5], out: &mut Vec<f32>) {
     let [x, y, z, th, prev] = state;
     if v3 {
