@@ -522,14 +522,10 @@ fn fly_teacher(
     noise: (f32, f32),
     threads: usize,
 ) -> Vec<Taught> {
-    let mut app = batch_world(s, threads);
-    let w = app.world_mut();
-    let mut map_ids: HashMap<usize, MapId> = HashMap::new();
-    let mut flown = Vec::with_capacity(ok.len());
-    for (k, d) in ok.iter().enumerate() {
+    let (app, flown) = fly_attempts(s, ok, threads, |w, map_ids, k, d| {
         let e = spawn_attempt(
             w,
-            &mut map_ids,
+            map_ids,
             d,
             (k * 64) as u32,
             plan_seed(s.seed, d),
@@ -549,11 +545,8 @@ fn fly_teacher(
                 labels: Vec::new(),
             });
         }
-        flown.push(e);
-    }
-    while app.world().resource::<SimStatus>().active > 0 {
-        app.update();
-    }
+        e
+    });
     let w = app.world();
     flown
         .into_iter()
@@ -576,7 +569,6 @@ fn fly_teacher(
 type Planned = (Drawn, u64, Vec<(Vec<f32>, Role)>, bool, Option<Vec<f32>>);
 
 /// What the closed-loop teacher flew in one attempt's world.
-#[derive(Clone)]
 struct Taught {
     /// The banks it applied (noise included), the plan to replay.
     banks: Vec<f32>,
@@ -745,6 +737,29 @@ fn place(
     (id, ty, surface)
 }
 
+/// Flies one aircraft per attempt of `ok` in one engine world of the batch until every one has
+/// ended; `spawn(world, maps, k, attempt)` spawns attempt k's aircraft (with
+/// [`spawn_attempt`]) and gives its entity. Returns the world and the entities, in order.
+fn fly_attempts(
+    s: &Scenario,
+    ok: &[Drawn],
+    threads: usize,
+    mut spawn: impl FnMut(&mut World, &mut HashMap<usize, MapId>, usize, &Drawn) -> Entity,
+) -> (App, Vec<Entity>) {
+    let mut app = batch_world(s, threads);
+    let w = app.world_mut();
+    let mut map_ids: HashMap<usize, MapId> = HashMap::new();
+    let flown = ok
+        .iter()
+        .enumerate()
+        .map(|(k, d)| spawn(w, &mut map_ids, k, d))
+        .collect();
+    while app.world().resource::<SimStatus>().active > 0 {
+        app.update();
+    }
+    (app, flown)
+}
+
 /// Spawns an aircraft at `d`'s start in its world (see [`place`]) with `bundle` as its
 /// controller: aircraft `index` of group 0, with the random stream `rng_seed`.
 fn spawn_attempt(
@@ -776,14 +791,10 @@ fn spawn_attempt(
 /// of the planner ([`LearnerStates`]). Each state is keyed by (attempt, k), its draw by the
 /// attempt's seed, so the result does not depend on the batch or the thread count.
 fn learner_states(s: &Scenario, ok: &[Drawn], l: &LearnerStates, threads: usize) -> Vec<Drawn> {
-    let mut app = batch_world(s, threads);
-    let w = app.world_mut();
-    let mut map_ids: HashMap<usize, MapId> = HashMap::new();
-    let mut flown = Vec::with_capacity(ok.len());
-    for (k, d) in ok.iter().enumerate() {
-        let e = spawn_attempt(
+    let (app, flown) = fly_attempts(s, ok, threads, |w, map_ids, k, d| {
+        spawn_attempt(
             w,
-            &mut map_ids,
+            map_ids,
             d,
             k as u32,
             mix(s.seed ^ SALT_LEARNER, d.index),
@@ -793,12 +804,8 @@ fn learner_states(s: &Scenario, ok: &[Drawn], l: &LearnerStates, threads: usize)
                 },
                 TrajectoryLog::default(),
             ),
-        );
-        flown.push(e);
-    }
-    while app.world().resource::<SimStatus>().active > 0 {
-        app.update();
-    }
+        )
+    });
     let w = app.world();
     let mut out = Vec::new();
     for (d, e) in ok.iter().zip(flown) {
