@@ -1,6 +1,9 @@
 //! Criterion bench: the landing-site catalogue of a 256² and a 1024² map (computed once per
-//! map), and the reachability of every site of the 256² catalogue from one aircraft (the
-//! target is under 50 µs per aircraft for 100 sites), in still air and in a 8 m/s wind.
+//! map), and the reachability of every site of the 256² catalogue (the target is under 50 µs
+//! per aircraft for 100 sites), in still air and in a 8 m/s wind: from one aircraft 420 m up
+//! in the middle of the sites (a hard case: most sites are near, reachable and need the
+//! too-high test), and from 64 aircraft drawn anywhere over the map at 64–480 m (the
+//! `anywhere` scenario's start box; divide by 64).
 use criterion::{Criterion, criterion_group, criterion_main};
 use deadstick::aircraft::dynamics::{GlideParams, GliderState};
 use deadstick::sites::{ReachOptions, SiteOptions, catalogue, reach_all};
@@ -43,6 +46,34 @@ fn sites(c: &mut Criterion) {
     };
     g.bench_function("wind_8", |b| {
         b.iter(|| black_box(reach_all(&cat, &s, &windy, &r)))
+    });
+    let mut x = 0x9e37_79b9_7f4a_7c15u64;
+    let mut uniform = move || {
+        x ^= x << 13;
+        x ^= x >> 7;
+        x ^= x << 17;
+        (x >> 40) as f32 / (1u64 << 24) as f32
+    };
+    let size = grid.extent;
+    let starts: Vec<GliderState> = (0..64)
+        .map(|_| {
+            let pos = Vec3::new(uniform() * size, uniform() * size, 64.0 + 416.0 * uniform());
+            GliderState::new(pos, uniform() * std::f32::consts::TAU)
+        })
+        .collect();
+    g.bench_function("calm_64_starts", |b| {
+        b.iter(|| {
+            for s in &starts {
+                black_box(reach_all(&cat, s, &p, &r));
+            }
+        })
+    });
+    g.bench_function("wind_8_64_starts", |b| {
+        b.iter(|| {
+            for s in &starts {
+                black_box(reach_all(&cat, s, &windy, &r));
+            }
+        })
     });
     g.finish();
 }

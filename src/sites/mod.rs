@@ -23,6 +23,7 @@
 //! limit in the air mass, the sink, the wind and a height margin), and [`Feasibility`] is what
 //! a trial's record says about it.
 
+pub mod dubins;
 pub mod reach;
 
 pub use reach::{Reach, ReachOptions, reach_site};
@@ -363,9 +364,10 @@ pub fn reach_all(
     p: &GlideParams,
     o: &ReachOptions,
 ) -> Vec<Option<Reach>> {
+    let a = reach::Aircraft::new(s, p, o);
     cat.sites
         .iter()
-        .map(|site| reach_site(s, site, p, site.kind.roll_friction(), o))
+        .map(|site| reach::reach_from(&a, site, p, site.kind.roll_friction(), o))
         .collect()
 }
 

@@ -1,20 +1,31 @@
 //! Reachability: can an aircraft in a given state still glide to a landing site?
 //!
 //! The glide is worked out in the air mass, where a steady wind vanishes and the ground (with
-//! the site) drifts at −wind. The aircraft flies the shortest Dubins path (from the
-//! `dubins_paths` crate) at [`ReachOptions::radius_factor`] × its full-bank turn radius to a
-//! gate [`ReachOptions::final_m`] before a touchdown point, on the landing course, then the
+//! the site) drifts at −wind. The aircraft flies the shortest Dubins path (a
+//! `dubins_paths::f32::DubinsPath`, found by [`super::dubins::shortest`]) at
+//! [`ReachOptions::radius_factor`] × its full-bank turn radius to a gate
+//! [`ReachOptions::final_m`] before a touchdown point, on the landing course, then the
 //! straight final. The touchdown must happen at time `t` = air path / airspeed, and by then
 //! the site has drifted by −wind × t; a fixed-point iteration on `t` finds the meeting (it
-//! contracts by |wind| / airspeed per round). The height this costs is the sink × `t` (with a
-//! bank-dependent sink, the turns at the bank limit sink faster). The touchdown point may lie
-//! anywhere from the strip's threshold to the last point from which the ground roll in this
-//! wind (`(V + wind · course)² / 2a`) still stops on the strip; the threshold is tried, and
-//! for an aircraft already past it that last point too, and the better kept. Two shortcuts
-//! keep it cheap: a site short of height even along the straight line at the fastest ground
-//! speed is out of reach without a path (its margin is then that bound); and beyond four
-//! radii only the CSC words are tried (a CCC word is never shortest there). The wind's
-//! fixed-point iteration stops when the time moves by less than 0.25 s. A site is reachable when the height to spare is
+//! contracts by |wind| / airspeed per round). It starts from the straight line to the
+//! drifting gate (a quadratic in `t`), jumps every second round to Aitken's extrapolation of
+//! the last three times (Steffensen), and stops when the time moves by less than 0.25 s.
+//! The height this costs is the sink × `t` (with a bank-dependent sink, the turns at the bank
+//! limit sink faster). The touchdown point may lie anywhere from the strip's threshold to the
+//! last point from which the ground roll in this wind (`(V + wind · course)² / 2a`) still
+//! stops on the strip; the threshold is tried, and for an aircraft already past it that last
+//! point too, and the better kept.
+//!
+//! Bounds keep it cheap, and none changes a verdict: the margin on the straight line at the
+//! fastest ground speed is an upper bound of the true one, so a site short of the margin on it
+//! is out of reach without a path (its margin is then that bound), the far touchdown point is
+//! worked out only when its bound beats the threshold's margin, and a final of the too-high
+//! test (below) only when its bound leaves the margin. Beyond four radii only the CSC words
+//! are tried (a CCC word is never shortest there), and the CCC words only when the best CSC
+//! word is longer than half a circle of the radius (a CCC word's middle arc alone is that
+//! long).
+//! What one aircraft's verdicts share (heading, radius, sink factor) is worked out once
+//! ([`Aircraft`], [`reach_from`]). A site is reachable when the height to spare is
 //! at least [`ReachOptions::margin_m`], unless it is too high to lose: its excess is less than
 //! one orbit at the path radius (which would burn it), more than S-turns on the way (about the
 //! straight-line distance again) and a long landing (the strip's slack) can take, and no
@@ -29,9 +40,10 @@
 //! against the full simulation in `tests/sites.rs` measures how far that matters).
 
 use super::Site;
+use super::dubins;
 use crate::aircraft::dynamics::{GlideParams, GliderState, SinkModel};
 use dubins_paths::PathType;
-use dubins_paths::f32::{DubinsPath, PosRot};
+use dubins_paths::f32::DubinsPath;
 use glam::Vec2;
 use serde::{Deserialize, Serialize};
 
@@ -144,25 +156,53 @@ pub fn air_path(
     f: f32,
     word: Option<PathType>,
 ) -> Option<AirPath> {
+    air_path_from(theta, Vec2::from_angle(theta), x_rel, u, p, rho, f, word)
+}
+
+/// [`air_path`] with the heading's unit vector `h` worked out by the caller.
+#[allow(clippy::too_many_arguments)]
+fn air_path_from(
+    theta: f32,
+    h: Vec2,
+    x_rel: Vec2,
+    u: Vec2,
+    p: &GlideParams,
+    rho: f32,
+    f: f32,
+    word: Option<PathType>,
+) -> Option<AirPath> {
     let v = p.airspeed;
-    let course = u.y.atan2(u.x);
-    let q0 = PosRot::from_floats(0.0, 0.0, theta);
     let calm = p.wind == Vec2::ZERO;
-    // First guess: the straight line in still air.
+    // First guess: the straight line to the drifting gate, |x − u·f − w·t| + f = v·t (the
+    // still-air straight line when that has no root).
     let mut t = (x_rel.length() + f) / v;
+    if !calm {
+        let a = x_rel - u * f;
+        let qa = v * v - p.wind.length_squared();
+        let qb = 2.0 * (a.dot(p.wind) - v * f);
+        let qc = f * f - a.length_squared();
+        let disc = qb * qb - 4.0 * qa * qc;
+        if qa > 0.0 && disc >= 0.0 {
+            let root = (-qb + disc.sqrt()) / (2.0 * qa);
+            if root * v >= f {
+                t = root;
+            }
+        }
+    }
     let mut out = None;
+    // Steffensen: every second step jumps to the fixed point of the line through the last
+    // three iterates (Aitken's extrapolation), which the contraction makes nearly linear.
+    let mut prev: Option<f32> = None;
     for _ in 0..8 {
         // Gate in the air mass at the moment the final starts.
         let g = x_rel - p.wind * t - u * f;
-        let q1 = PosRot::from_floats(g.x, g.y, course);
-        let path = match word {
-            Some(w) => DubinsPath::new(q0, q1, rho, w).ok()?,
+        let words: &[PathType] = match &word {
+            Some(w) => std::slice::from_ref(w),
             // Beyond four radii a CCC word is never the shortest.
-            None if g.length() > 4.0 * rho => {
-                DubinsPath::shortest_in(q0, q1, rho, &PathType::CSC).ok()?
-            }
-            None => DubinsPath::shortest_in(q0, q1, rho, &PathType::ALL).ok()?,
+            None if g.length() > 4.0 * rho => &PathType::CSC,
+            None => &PathType::ALL,
         };
+        let path = dubins::shortest(theta, h, g, u, rho, words)?;
         let len = path.length();
         let arcs = match path.path_type {
             PathType::LRL | PathType::RLR => len,
@@ -174,13 +214,61 @@ pub fn air_path(
             t: t_new,
             t_arc: arcs / v,
         });
-        let done = calm || (t_new - t).abs() < 0.25;
-        t = t_new;
-        if done {
+        if calm || (t_new - t).abs() < 0.25 {
             break;
         }
+        t = match prev.take() {
+            // t0, t and t_new are three iterates in a row.
+            Some(t0) => {
+                let (d1, d2) = (t - t0, t_new - t);
+                let jump = t_new - d2 * d2 / (d2 - d1);
+                if (d2 - d1).abs() > 1e-6 && jump.is_finite() && jump * v >= f {
+                    jump
+                } else {
+                    t_new
+                }
+            }
+            None => {
+                prev = Some(t);
+                t_new
+            }
+        };
     }
     out
+}
+
+/// What the verdicts for one aircraft share, worked out once for all its sites.
+#[derive(Clone, Copy, Debug)]
+pub struct Aircraft {
+    /// Ground position, m.
+    pos: Vec2,
+    /// Height, m.
+    z: f32,
+    /// Heading, rad, and its unit vector.
+    theta: f32,
+    h: Vec2,
+    /// Path radius, m.
+    rho: f32,
+    /// The sink factor at the bank limit.
+    turn_sink: f32,
+    /// The fastest ground speed, m/s.
+    fastest: f32,
+}
+
+impl Aircraft {
+    /// The shared part for state `s` with glide `p` and options `o`.
+    pub fn new(s: &GliderState, p: &GlideParams, o: &ReachOptions) -> Self {
+        let h = s.dir.try_normalize().unwrap_or(Vec2::X);
+        Aircraft {
+            pos: s.pos.truncate(),
+            z: s.pos.z,
+            theta: s.heading(),
+            h,
+            rho: o.radius_factor * p.min_turn_radius(),
+            turn_sink: turn_sink_factor(p),
+            fastest: p.airspeed + p.wind.length(),
+        }
+    }
 }
 
 /// Whether the aircraft in state `s` can reach `site` (see the module docs). `None` when the
@@ -192,16 +280,32 @@ pub fn reach_site(
     friction: f32,
     o: &ReachOptions,
 ) -> Option<Reach> {
+    reach_from(&Aircraft::new(s, p, o), site, p, friction, o)
+}
+
+/// [`reach_site`] for an aircraft already prepared (many sites, one aircraft).
+pub fn reach_from(
+    a: &Aircraft,
+    site: &Site,
+    p: &GlideParams,
+    friction: f32,
+    o: &ReachOptions,
+) -> Option<Reach> {
     let u = site.dir();
     let roll = roll_m(p.airspeed + p.wind.dot(u), p, friction);
     let slack = site.length_m - roll;
     if slack < 0.0 {
         return None;
     }
-    let rho = o.radius_factor * p.min_turn_radius();
-    let pos = s.pos.truncate();
-    let theta = s.heading();
-    let turn_sink = turn_sink_factor(p);
+    let Aircraft {
+        pos,
+        z,
+        theta,
+        h,
+        rho,
+        turn_sink,
+        fastest,
+    } = *a;
     // A lower bound first: the ground distance at the fastest ground speed. A site short
     // by more than the margin on it is out of reach without a Dubins path (its margin is then
     // that bound: an upper bound of the true one).
@@ -209,7 +313,7 @@ pub fn reach_site(
     let ahead = (pos - x0).dot(u);
     let reach_x = x0 + u * ahead.clamp(0.0, slack);
     let d = (reach_x - pos).length();
-    let bound = s.pos.z - p.sink_rate * d / (p.airspeed + p.wind.length());
+    let bound = z - p.sink_rate * d / fastest;
     if bound < o.margin_m {
         return Some(Reach {
             margin_m: bound,
@@ -218,43 +322,54 @@ pub fn reach_site(
             touchdown: reach_x,
         });
     }
-    let mut best: Option<Reach> = None;
-    // The far touchdown point can only help an aircraft already past the threshold.
-    let offsets: &[f32] = if ahead > 0.0 && slack > 0.0 {
-        &[0.0, slack]
-    } else {
-        &[0.0]
+    // An upper bound of the margin of a touchdown at `x_rel` (relative to the aircraft)
+    // after a final of `f`: the air path is at least the straight line to the gate, which
+    // drifts by at most |wind| × t, and the turns only sink faster. A metre more covers the
+    // wind iteration's tolerance (0.25 s).
+    let margin_bound =
+        |x_rel: Vec2, f: f32| z + 1.0 - p.sink_rate * ((x_rel - u * f).length() + f) / fastest;
+    let path_margin = |x_rel: Vec2, f: f32| {
+        air_path_from(theta, h, x_rel, u, p, rho, f, None)
+            .map(|a| z - a.height(p.sink_rate, turn_sink))
     };
-    for &offset in offsets {
-        let x = x0 + u * offset;
-        let Some(a) = air_path(theta, x - pos, u, p, rho, o.final_m, None) else {
-            continue;
-        };
-        let margin = s.pos.z - a.height(p.sink_rate, turn_sink);
-        if best.is_none_or(|b| margin > b.margin_m) {
-            best = Some(Reach {
-                margin_m: margin,
-                reachable: margin >= o.margin_m,
-                too_high: false,
-                touchdown: x,
-            });
+    // The threshold first; the far touchdown point can only help an aircraft already past
+    // it, and only when its bound beats the threshold's margin.
+    let at_threshold = path_margin(x0 - pos, o.final_m);
+    let mut best = at_threshold.map(|m| (m, x0));
+    if ahead > 0.0 && slack > 0.0 {
+        let x = x0 + u * slack;
+        if best.is_none_or(|(b, _)| margin_bound(x - pos, o.final_m) > b)
+            && let Some(m) = path_margin(x - pos, o.final_m)
+            && best.is_none_or(|(b, _)| m > b)
+        {
+            best = Some((m, x));
         }
     }
+    let (margin, touchdown) = best?;
+    let mut r = Reach {
+        margin_m: margin,
+        reachable: margin >= o.margin_m,
+        too_high: false,
+        touchdown,
+    };
     // Too high: below one orbit's excess, some final of a few lengths up to the room the map
     // leaves must need between the height less the margin and that less what S-turns on the
     // way (about the straight-line distance again) and a long landing (the strip's slack)
-    // can take.
-    let mut r = best?;
+    // can take. The shortest final at the threshold is the path already worked out above,
+    // and a final whose bound leaves less than the margin needs no path.
     let orbit = std::f32::consts::TAU * rho / p.airspeed * p.sink_rate * turn_sink;
     if r.reachable && r.margin_m < orbit {
-        let x = site.threshold();
-        let absorb = ((x - pos).length() + slack) * p.sink_rate / p.airspeed;
+        let x_rel = x0 - pos;
+        let absorb = (x_rel.length() + slack) * p.sink_rate / p.airspeed;
         let room = site.final_room_m.max(o.final_m);
+        let spare_fits = |m: f32| (0.0..=absorb).contains(&(m - o.margin_m));
         let fits = |f: f32| {
-            air_path(theta, x - pos, u, p, rho, f, None).is_some_and(|a| {
-                let spare = s.pos.z - a.height(p.sink_rate, turn_sink) - o.margin_m;
-                (0.0..=absorb).contains(&spare)
-            })
+            if f == o.final_m {
+                at_threshold.is_some_and(spare_fits)
+            } else {
+                margin_bound(x_rel, f) >= o.margin_m
+                    && path_margin(x_rel, f).is_some_and(spare_fits)
+            }
         };
         let finals = [o.final_m, 0.25 * room, 0.5 * room, 0.75 * room, room];
         if r.margin_m - o.margin_m > absorb && !finals.iter().any(|&f| fits(f)) {
