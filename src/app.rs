@@ -47,6 +47,7 @@ impl PluginGroup for DeadstickPlugins {
             .add(CollisionPlugin)
             .add(HealthPlugin)
             .add(EpisodePlugin)
+            .add(crate::sites::SitesPlugin)
             .add(crate::vision::VisionPlugin)
             .add_group(ControllerPlugins)
     }

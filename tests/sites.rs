@@ -303,6 +303,105 @@ fn best_reachable_goals_record_their_site_and_feasibility_and_agree_with_the_sim
     assert!(feas[0] < feas[1] && feas[1] <= feas[2], "{feas:?}");
 }
 
+/// Aircraft holding their heading (a constant zero bank) over the paper's map, 420 m up, with
+/// `BestReachable` goals re-chosen every `recheck` seconds.
+fn straight_on(recheck: f32) -> serde_json::Value {
+    let text = format!(
+        r#"Scenario(
+    name: "rechoose",
+    seed: 11,
+    goal: BestReachable(recheck_s: {recheck:.1}),
+    groups: [
+        GroupSpec(
+            name: "straight",
+            count: 40,
+            controller: Constant(0.0),
+            start: StartSpec(
+                centre_tiles: (128.0, 128.0, 26.25),
+                half_xy_tiles: (90.0, 90.0),
+                depth_tiles: 0.0,
+                heading_deg: Uniform(0.0, 360.0),
+            ),
+        ),
+        GroupSpec(
+            name: "scripted",
+            count: 40,
+            controller: Scripted(ScriptedConfig()),
+            start: StartSpec(
+                centre_tiles: (128.0, 128.0, 26.25),
+                half_xy_tiles: (90.0, 90.0),
+                depth_tiles: 0.0,
+                heading_deg: Uniform(0.0, 360.0),
+            ),
+        ),
+    ],
+)"#
+    );
+    run_ok(&format!("rechoose_{recheck}"), &text).0
+}
+
+#[test]
+fn sites_are_chosen_again_in_flight_when_they_fall_out_of_reach() {
+    let off = straight_on(0.0);
+    let on = straight_on(10.0);
+    let (off, on) = (
+        off["aircraft"].as_array().expect("aircraft"),
+        on["aircraft"].as_array().expect("aircraft"),
+    );
+    assert_eq!(off.len(), 80);
+    assert_eq!(on.len(), 80);
+    // Without re-choosing nothing changes site.
+    assert!(
+        off.iter().all(|a| a.get("site_changes").is_none()),
+        "{off:?}"
+    );
+    let changes = |a: &serde_json::Value| a.get("site_changes").map_or(0, |c| c.as_u64().unwrap());
+    let mut changed = 0;
+    for (a, b) in off.iter().zip(on) {
+        assert_eq!(a["start"], b["start"]);
+        // The choice at spawn is the same; the record keeps it.
+        assert_eq!(a["feasibility"], b["feasibility"]);
+        if changes(b) == 0 {
+            assert_eq!(a["site"], b["site"], "no change but another site: {b}");
+            continue;
+        }
+        changed += 1;
+        assert_ne!(a["site"], b["site"], "a change back to the first site: {b}");
+        // The goal is the last site's middle, and success is judged in its field.
+        let site = &b["site"];
+        let l = site["length_m"].as_f64().unwrap();
+        for k in 0..2 {
+            let mid = site["touchdown"][k].as_f64().unwrap()
+                + site["course"][k].as_f64().unwrap() * l / 2.0;
+            assert!((b["goal"][k].as_f64().unwrap() - mid).abs() < 0.1, "{b}");
+        }
+    }
+    // Flying straight on takes most aircraft out of reach of the site they chose at spawn.
+    let straight_changed = on[..40].iter().filter(|a| changes(a) > 0).count();
+    assert!(
+        straight_changed >= 20,
+        "{straight_changed} of 40 changed site"
+    );
+    assert!(changed >= straight_changed);
+    // The scripted controller plans again to each new site and lands there (success is
+    // judged in the new site's field), so re-choosing costs it nothing here.
+    let scripted_changed: Vec<_> = on[40..].iter().filter(|a| changes(a) > 0).collect();
+    let landed = |v: &[&serde_json::Value]| v.iter().filter(|a| a["success"] == true).count();
+    assert!(
+        !scripted_changed.is_empty() && 3 * landed(&scripted_changed) >= 2 * scripted_changed.len(),
+        "{} of {} scripted aircraft that changed site landed there",
+        landed(&scripted_changed),
+        scripted_changed.len()
+    );
+    let (on_s, off_s): (Vec<_>, Vec<_>) = (on[40..].iter().collect(), off[40..].iter().collect());
+    assert!(
+        landed(&on_s) >= landed(&off_s),
+        "scripted: {} landed re-choosing, {} keeping the site",
+        landed(&on_s),
+        landed(&off_s)
+    );
+}
+
 #[test]
 fn fixed_goals_record_their_feasibility() {
     let text = r#"Scenario(
@@ -515,6 +614,19 @@ fn bad_landing_input_is_refused_naming_the_field() {
             "rank",
             best("goal: BestReachable(rank: Weighted(-1.0)),", scripted),
             ["goal.rank", "weight"],
+        ),
+        (
+            "recheck",
+            best("goal: BestReachable(recheck_s: -5.0),", scripted),
+            ["goal.recheck_s", "seconds"],
+        ),
+        (
+            "commit",
+            best(
+                "goal: BestReachable(recheck_s: 10.0, commit_m: inf),",
+                scripted,
+            ),
+            ["goal.commit_m", "finite"],
         ),
         (
             "path_radius",

@@ -79,7 +79,16 @@ impl Plugin for LearnedPlugin {
         app.init_resource::<ModelCache>();
         app.add_observer(setup_bc);
         app.add_observer(setup_mbop);
+        app.add_observer(forget_strip);
         app.add_systems(SimSchedule, crate::sim::in_control(fly_learned));
+    }
+}
+
+/// Observer: a landing site replaced in flight (`BestReachable(recheck_s: …)`) makes a
+/// learned aircraft look its strip up again (observation v3).
+fn forget_strip(ins: On<Insert<LandingSite>>, mut q: Query<&mut LearnedPilot>) {
+    if let Ok(mut pilot) = q.get_mut(ins.entity) {
+        pilot.strip = None;
     }
 }
 

@@ -40,12 +40,21 @@ pub struct MctsPlugin;
 impl Plugin for MctsPlugin {
     fn build(&self, app: &mut App) {
         app.add_observer(setup_mcts);
+        app.add_observer(replan_mcts);
         app.add_systems(SimSchedule, crate::sim::in_control(fly_mcts));
     }
 }
 
 fn setup_mcts(add: On<Add<MctsConfig>>, mut commands: Commands) {
     commands.entity(add.entity).insert(MctsPilot::default());
+}
+
+/// Observer: a landing site (and goal) replaced in flight (`BestReachable(recheck_s: …)`)
+/// makes the planner plan again at once, to the new goal.
+fn replan_mcts(ins: On<Insert<crate::sites::LandingSite>>, mut q: Query<&mut MctsPilot>) {
+    if let Ok(mut pilot) = q.get_mut(ins.entity) {
+        pilot.planned = false;
+    }
 }
 
 /// The columns the MCTS controller reads and writes.

@@ -99,6 +99,7 @@ pub struct ScriptedPlugin;
 impl Plugin for ScriptedPlugin {
     fn build(&self, app: &mut App) {
         app.add_observer(setup_scripted);
+        app.add_observer(replan_scripted);
         app.add_systems(SimSchedule, crate::sim::in_control(fly_scripted));
     }
 }
@@ -120,7 +121,6 @@ type SetupQuery<'a> = (
 );
 
 /// Observer: plans the approach of a new `Scripted` aircraft.
-#[allow(clippy::too_many_arguments)]
 fn setup_scripted(
     add: On<Add<ScriptedConfig>>,
     q: Query<SetupQuery>,
@@ -129,7 +129,33 @@ fn setup_scripted(
     mut cache: Local<PlanCache>,
     mut commands: Commands,
 ) {
-    let Ok((cfg, goal, map, ty, id, site)) = q.get(add.entity) else {
+    plan_scripted(add.entity, &q, &maps, &table, &mut cache, &mut commands);
+}
+
+/// Observer: plans again when a scripted aircraft's landing site is replaced in flight
+/// (`BestReachable(recheck_s: …)`, [`crate::sites::rechoose_sites`]). At spawn the site
+/// comes before the controller, and this finds no scripted aircraft yet.
+fn replan_scripted(
+    ins: On<Insert<LandingSite>>,
+    q: Query<SetupQuery>,
+    maps: Query<(&MapId, &MapGrid)>,
+    table: Res<AircraftTable>,
+    mut cache: Local<PlanCache>,
+    mut commands: Commands,
+) {
+    plan_scripted(ins.entity, &q, &maps, &table, &mut cache, &mut commands);
+}
+
+/// Plans the approach of scripted aircraft `entity` to its goal (and its site, if any).
+fn plan_scripted(
+    entity: Entity,
+    q: &Query<SetupQuery>,
+    maps: &Query<(&MapId, &MapGrid)>,
+    table: &AircraftTable,
+    cache: &mut PlanCache,
+    commands: &mut Commands,
+) {
+    let Ok((cfg, goal, map, ty, id, site)) = q.get(entity) else {
         return;
     };
     let Some((_, grid)) = maps.iter().find(|(m, _)| **m == *map) else {
@@ -174,7 +200,7 @@ fn setup_scripted(
             )
         }
     });
-    commands.entity(add.entity).insert(ScriptedGlide {
+    commands.entity(entity).insert(ScriptedGlide {
         cfg: cfg.clone(),
         plan,
         mode: Mode::Enter,

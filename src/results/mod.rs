@@ -18,7 +18,7 @@ use crate::aircraft::{AircraftId, Goal, KinematicsQuery, glider_state};
 use crate::episode::{Outcome, OutcomeRecord, trial_record};
 use crate::health::CrashCause;
 use crate::scenario::Scenario;
-use crate::sites::{Feasibility, LandingSite, Site};
+use crate::sites::{Feasibility, LandingSite, Rechoose, Site};
 use bevy_ecs::prelude::*;
 use serde::{Deserialize, Serialize};
 
@@ -61,6 +61,10 @@ pub struct AircraftResult {
     /// The strip chosen for a `BestReachable` goal.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub site: Option<Site>,
+    /// How many times the site was chosen again in flight (`BestReachable(recheck_s: …)`;
+    /// absent when it never changed). `site` and `goal` are the last choice.
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub site_changes: u32,
 }
 
 impl AircraftResult {
@@ -130,6 +134,10 @@ pub struct RunReport {
     pub curves: Vec<evaluation::SweepCurve>,
 }
 
+fn is_zero(n: &u32) -> bool {
+    *n == 0
+}
+
 /// Gathers the outcome of every aircraft in the world.
 pub fn collect_report(world: &mut World, s: &Scenario) -> RunReport {
     let mut q = world.query::<(
@@ -138,11 +146,12 @@ pub fn collect_report(world: &mut World, s: &Scenario) -> RunReport {
         Option<&OutcomeRecord>,
         Option<&Feasibility>,
         Option<&LandingSite>,
+        Option<&Rechoose>,
         KinematicsQuery,
     )>();
     let mut rows: Vec<(AircraftId, AircraftResult)> = q
         .iter(world)
-        .map(|(id, goal, rec, feas, site, k)| {
+        .map(|(id, goal, rec, feas, site, rechoose, k)| {
             let st = glider_state(k);
             let g = &s.groups[id.group as usize];
             let mi = s.map_index(g).unwrap_or(0);
@@ -174,6 +183,7 @@ pub fn collect_report(world: &mut World, s: &Scenario) -> RunReport {
                     reward: rec.reward,
                     feasibility: feas.copied(),
                     site: site.map(|s| s.0),
+                    site_changes: rechoose.map_or(0, |r| r.changes),
                 },
             )
         })

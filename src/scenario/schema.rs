@@ -54,7 +54,23 @@ pub enum GoalSpec {
         /// 200 m per unit of quality).
         #[serde(default)]
         rank: crate::sites::Rank,
+        /// Re-choose in flight every this many seconds (0, the default: never). At each
+        /// check an aircraft whose site is no longer reachable from where it is switches to
+        /// the best reachable one by `rank` (or, when none is, to the one with most height
+        /// to spare if that has more than its own); a site still reachable is kept. Its
+        /// controller then flies to the new site, and the trial's success is judged there.
+        #[serde(default)]
+        recheck_s: f32,
+        /// Below this height (m above the ground) the site is kept: low, the aircraft is on
+        /// its approach, where the reach model's path (a turn to a gate 60 m out) no longer
+        /// describes what it flies. Default 200 m.
+        #[serde(default = "default_commit_m")]
+        commit_m: f32,
     },
+}
+
+fn default_commit_m() -> f32 {
+    200.0
 }
 
 impl GoalSpec {

@@ -12,7 +12,8 @@ use crate::health::{Health, SharedDestruction};
 use crate::seed::mix;
 use crate::sim::GroupNames;
 use crate::sites::{
-    Feasibility, LandingSite, Site, SiteCatalogue, catalogue, choose, goal_feasibility, goal_strips,
+    Feasibility, LandingSite, Rechoose, Site, SiteCatalogue, catalogue, choose, goal_feasibility,
+    goal_strips,
 };
 use crate::terrain::{MapGrid, MapId, TerrainKind, generate, poi, spawn_map};
 use bevy_ecs::prelude::*;
@@ -20,6 +21,7 @@ use glam::{Vec2, Vec3};
 use rand::{RngExt, SeedableRng};
 use rand_pcg::Pcg64Mcg;
 use rayon::prelude::*;
+use std::sync::Arc;
 
 /// Resolves a goal on a map; the error says why it cannot be used.
 pub fn resolve_goal(grid: &MapGrid, spec: &GoalSpec) -> Result<Goal, String> {
@@ -115,7 +117,13 @@ struct Trial {
 
 /// The site catalogues of a scenario, one per (map, aircraft parameters), built on first use.
 #[derive(Default)]
-struct Catalogues(Vec<(usize, crate::aircraft::dynamics::GlideParams, SiteCatalogue)>);
+struct Catalogues(
+    Vec<(
+        usize,
+        crate::aircraft::dynamics::GlideParams,
+        Arc<SiteCatalogue>,
+    )>,
+);
 
 impl Catalogues {
     fn get(
@@ -124,11 +132,11 @@ impl Catalogues {
         grid: &MapGrid,
         p: &crate::aircraft::dynamics::GlideParams,
         o: &crate::sites::SiteOptions,
-    ) -> &SiteCatalogue {
+    ) -> &Arc<SiteCatalogue> {
         let i = match self.0.iter().position(|(m, q, _)| *m == mi && q == p) {
             Some(i) => i,
             None => {
-                self.0.push((mi, *p, catalogue(grid, p, o)));
+                self.0.push((mi, *p, Arc::new(catalogue(grid, p, o))));
                 self.0.len() - 1
             }
         };
@@ -149,7 +157,7 @@ fn group_trials(
     let p = g.aircraft.params();
     let (so, ro) = (&s.landing.sites, &s.landing.reach);
     let rank = match g.goal.as_ref().unwrap_or(&s.goal) {
-        GoalSpec::BestReachable { rank } => Some(*rank),
+        GoalSpec::BestReachable { rank, .. } => Some(*rank),
         _ => None,
     };
     if rank.is_some() && cat.sites.is_empty() {
@@ -230,6 +238,7 @@ pub fn spawn_scenario(world: &mut World, s: &Scenario) -> Result<Spawned, Scenar
     let mut goals = Vec::with_capacity(s.groups.len());
     let mut trials = Vec::with_capacity(s.groups.len());
     let mut cats = Catalogues::default();
+    let mut rechoose: Vec<Option<Rechoose>> = Vec::with_capacity(s.groups.len());
     for (gi, g) in s.groups.iter().enumerate() {
         let mi = s
             .map_index(g)
@@ -244,6 +253,22 @@ pub fn spawn_scenario(world: &mut World, s: &Scenario) -> Result<Spawned, Scenar
             Some(resolve_goal(&grids[mi], spec).map_err(|m| s.invalid(&field, m))?)
         };
         let cat = cats.get(mi, &grids[mi], &g.aircraft.params(), &s.landing.sites);
+        rechoose.push(match spec {
+            GoalSpec::BestReachable {
+                rank,
+                recheck_s,
+                commit_m,
+            } if *recheck_s > 0.0 => Some(Rechoose {
+                every_steps: ((*recheck_s / s.limits.dt_s).round() as u64).max(1),
+                commit_m: *commit_m,
+                rank: *rank,
+                reach: s.landing.reach,
+                params: g.aircraft.params(),
+                catalogue: Arc::clone(cat),
+                changes: 0,
+            }),
+            _ => None,
+        });
         trials.push(group_trials(s, gi, &grids[mi], cat, fixed, &field)?);
         goals.push(fixed);
     }
@@ -302,6 +327,9 @@ pub fn spawn_scenario(world: &mut World, s: &Scenario) -> Result<Spawned, Scenar
         for (&e, t) in spawned.iter().zip(group_trials) {
             if let Some(site) = t.site {
                 world.entity_mut(e).insert(LandingSite(site));
+                if let Some(r) = &rechoose[gi] {
+                    world.entity_mut(e).insert(r.clone());
+                }
             }
         }
         // Each controller plugin and the camera attach their own components.

@@ -335,9 +335,27 @@ impl Scenario {
             let ext = t.extent_m();
             let p = match goal {
                 GoalSpec::Poi | GoalSpec::PoiAnyGrass => continue,
-                GoalSpec::BestReachable { rank } => {
+                GoalSpec::BestReachable {
+                    rank,
+                    recheck_s,
+                    commit_m,
+                } => {
                     if let Err(m) = rank.validate() {
                         return Err((format!("{field}.rank"), m));
+                    }
+                    if !(recheck_s.is_finite() && *recheck_s >= 0.0) {
+                        return Err((
+                            format!("{field}.recheck_s"),
+                            format!(
+                                "must be a finite number of seconds ≥ 0 (0: never), not {recheck_s}"
+                            ),
+                        ));
+                    }
+                    if !(commit_m.is_finite() && *commit_m >= 0.0) {
+                        return Err((
+                            format!("{field}.commit_m"),
+                            format!("must be a finite number of metres ≥ 0, not {commit_m}"),
+                        ));
                     }
                     continue;
                 }

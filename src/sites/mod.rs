@@ -20,8 +20,11 @@
 //! (`min(1, half width / 40 m)`, the half side of the field's pole square).
 //!
 //! [`reach`] decides which sites an aircraft can reach from its state (Dubins paths at the bank
-//! limit in the air mass, the sink, the wind and a height margin), and [`Feasibility`] is what
-//! a trial's record says about it.
+//! limit in the air mass, the sink, the wind and a height margin; [`dubins`] finds the paths),
+//! and [`Feasibility`] is what a trial's record says about it. [`choose`] picks an aircraft's
+//! site at spawn; [`SitesPlugin`] owns re-choosing in flight ([`Rechoose`],
+//! [`rechoose_sites`]): controllers that keep per-site state refresh it when a
+//! [`LandingSite`] is inserted.
 
 pub mod dubins;
 pub mod reach;
@@ -492,5 +495,95 @@ pub fn goal_feasibility(
             _ => b,
         }),
         sites: cat.sites.len() as u32,
+    }
+}
+
+/// Re-choosing in flight (`BestReachable(recheck_s: …)`): what an aircraft needs to choose
+/// again from where it is. Inserted at spawn with the aircraft's catalogue; [`SitesPlugin`]'s
+/// [`rechoose_sites`] reads it.
+#[derive(Component, Clone, Debug)]
+pub struct Rechoose {
+    /// Steps between checks (≥ 1).
+    pub every_steps: u64,
+    /// Height below which the aircraft keeps its site, m.
+    pub commit_m: f32,
+    /// The ranking of the reachable sites.
+    pub rank: Rank,
+    /// The reachability test.
+    pub reach: ReachOptions,
+    /// The aircraft's glide (with the condition's wind).
+    pub params: GlideParams,
+    /// Its map's catalogue, shared by the aircraft of a (map, aircraft type).
+    pub catalogue: std::sync::Arc<SiteCatalogue>,
+    /// How many times the site changed (recorded as `site_changes`).
+    pub changes: u32,
+}
+
+/// The landing-site systems: re-choosing in flight.
+pub struct SitesPlugin;
+
+impl bevy_app::Plugin for SitesPlugin {
+    fn build(&self, app: &mut bevy_app::App) {
+        app.add_systems(
+            crate::sim::SimSchedule,
+            rechoose_sites.in_set(crate::sim::SimSystems::Observe),
+        );
+    }
+}
+
+/// Every [`Rechoose::every_steps`] steps of flight above [`Rechoose::commit_m`]: an aircraft
+/// whose [`LandingSite`] is no
+/// longer reachable from where it is takes the best reachable one by its rank, or when none
+/// is, the one with most height to spare if that has more than its own. It gets the new
+/// `LandingSite` and `Goal` (the strip's middle, its field); controllers that keep per-site
+/// state refresh it when a `LandingSite` is inserted. A site still reachable is kept, so an
+/// aircraft does not dither between sites of about the same score.
+pub fn rechoose_sites(
+    clock: Res<crate::sim::SimClock>,
+    mut q: Query<
+        (
+            Entity,
+            &mut Rechoose,
+            &LandingSite,
+            crate::aircraft::KinematicsQuery,
+        ),
+        With<crate::aircraft::Active>,
+    >,
+    mut commands: Commands,
+) {
+    let step = clock.step;
+    for (e, mut r, site, k) in &mut q {
+        if step == 0 || !step.is_multiple_of(r.every_steps.max(1)) {
+            continue;
+        }
+        let s = k.state();
+        if s.phase != crate::aircraft::dynamics::Phase::Flying || s.pos.z < r.commit_m {
+            continue;
+        }
+        let own = reach_site(
+            &s,
+            &site.0,
+            &r.params,
+            site.0.kind.roll_friction(),
+            &r.reach,
+        );
+        if own.is_some_and(|v| v.reachable) {
+            continue;
+        }
+        let Some((new, v, _)) = choose(&r.catalogue, &s, &r.params, &r.reach, r.rank) else {
+            continue;
+        };
+        let own_margin = own.map_or(f32::NEG_INFINITY, |v| v.margin_m);
+        if new == site.0 || (!v.reachable && v.margin_m <= own_margin) {
+            continue;
+        }
+        r.changes += 1;
+        commands.entity(e).insert((
+            LandingSite(new),
+            crate::aircraft::Goal {
+                pos: new.aim(),
+                field: new.field,
+            },
+        ));
     }
 }
