@@ -263,7 +263,6 @@ pub fn spawn_scenario(world: &mut World, s: &Scenario) -> Result<Spawned, Scenar
                 commit_m: *commit_m,
                 rank: *rank,
                 reach: s.landing.reach,
-                params: g.aircraft.params(),
                 catalogue: Arc::clone(cat),
                 changes: 0,
             }),

@@ -243,7 +243,7 @@ impl Query {
                 })
             }
             PathType::RLR => {
-                let c = (2.0 * d * (sa - sb) + 2.0 * c_ab + 6.0 - d_sq) / 8.0;
+                let c = self.ccc_cos(w);
                 (c.abs() <= 1.0).then(|| {
                     let p = wrap(TAU - c.acos());
                     let phi = atan2(ca - cb, d - sa + sb);
@@ -252,7 +252,7 @@ impl Query {
                 })
             }
             PathType::LRL => {
-                let c = (2.0 * d * (sb - sa) + 2.0 * c_ab + 6.0 - d_sq) / 8.0;
+                let c = self.ccc_cos(w);
                 (c.abs() <= 1.0).then(|| {
                     let p = wrap(TAU - c.acos());
                     let phi = atan2(ca - cb, d + sa - sb);
@@ -291,26 +291,17 @@ pub fn shortest(
                     continue;
                 }
                 let bound = 1.5 * PI + if c >= 0.0 { c } else { FRAC_PI_2 * c };
-                if best.is_some_and(|(b, _)| bound >= sum(&b)) {
-                    continue;
-                }
-                if let Some(param) = q.word(w)
-                    && best.is_none_or(|(b, _)| sum(&param) < sum(&b))
-                {
-                    best = Some((param, w));
+                if best.is_none_or(|(b, _)| bound < sum(&b)) {
+                    keep_shorter(&mut best, q.word(w), w);
                 }
             }
         }
         best
     } else {
         let q = Query::new(h, g, u, rho);
-        let mut best: Option<([f32; 3], PathType)> = None;
+        let mut best = None;
         for &w in words {
-            if let Some(param) = q.word(w)
-                && best.is_none_or(|(b, _)| sum(&param) < sum(&b))
-            {
-                best = Some((param, w));
-            }
+            keep_shorter(&mut best, q.word(w), w);
         }
         best
     };
@@ -325,6 +316,17 @@ pub fn shortest(
 #[inline]
 fn sum(p: &[f32; 3]) -> f32 {
     p[0] + p[1] + p[2]
+}
+
+/// Makes `best` word `w`'s path when it has one and it is strictly shorter (so the first of
+/// equals stays, as in the crate).
+#[inline]
+fn keep_shorter(best: &mut Option<([f32; 3], PathType)>, param: Option<[f32; 3]>, w: PathType) {
+    if let Some(param) = param
+        && best.is_none_or(|(b, _)| sum(&param) < sum(&b))
+    {
+        *best = Some((param, w));
+    }
 }
 
 #[cfg(test)]

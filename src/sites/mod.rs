@@ -511,8 +511,6 @@ pub struct Rechoose {
     pub rank: Rank,
     /// The reachability test.
     pub reach: ReachOptions,
-    /// The aircraft's glide (with the condition's wind).
-    pub params: GlideParams,
     /// Its map's catalogue, shared by the aircraft of a (map, aircraft type).
     pub catalogue: std::sync::Arc<SiteCatalogue>,
     /// How many times the site changed (recorded as `site_changes`).
@@ -545,14 +543,16 @@ pub fn rechoose_sites(
             Entity,
             &mut Rechoose,
             &LandingSite,
+            &crate::aircraft::AircraftType,
             crate::aircraft::KinematicsQuery,
         ),
         With<crate::aircraft::Active>,
     >,
+    table: Res<crate::aircraft::AircraftTable>,
     mut commands: Commands,
 ) {
     let step = clock.step;
-    for (e, mut r, site, k) in &mut q {
+    for (e, mut r, site, ty, k) in &mut q {
         if step == 0 || !step.is_multiple_of(r.every_steps.max(1)) {
             continue;
         }
@@ -560,17 +560,12 @@ pub fn rechoose_sites(
         if s.phase != crate::aircraft::dynamics::Phase::Flying || s.pos.z < r.commit_m {
             continue;
         }
-        let own = reach_site(
-            &s,
-            &site.0,
-            &r.params,
-            site.0.kind.roll_friction(),
-            &r.reach,
-        );
+        let p = &table.0[ty.0 as usize];
+        let own = reach_site(&s, &site.0, p, site.0.kind.roll_friction(), &r.reach);
         if own.is_some_and(|v| v.reachable) {
             continue;
         }
-        let Some((new, v, _)) = choose(&r.catalogue, &s, &r.params, &r.reach, r.rank) else {
+        let Some((new, v, _)) = choose(&r.catalogue, &s, p, &r.reach, r.rank) else {
             continue;
         };
         let own_margin = own.map_or(f32::NEG_INFINITY, |v| v.margin_m);
