@@ -503,7 +503,10 @@ fn fly_open_air(wind: Vec2) -> (usize, usize) {
             continue;
         }
         reachable += 1;
-        let mut g = PathGuide::new(site.threshold(), site.dir(), 500.0, 1500.0, 1.0, 1.0, 1e6);
+        let mut g = PathGuide {
+            aim_beyond: true,
+            ..PathGuide::new(site.threshold(), site.dir(), 500.0, 1500.0, 1.0, 1.0, 1e6)
+        };
         for _ in 0..1000 {
             if s.phase != Phase::Flying {
                 break;
@@ -528,7 +531,7 @@ fn fly_open_air(wind: Vec2) -> (usize, usize) {
 
 #[test]
 fn path_guidance_lands_open_air_starts_called_reachable_on_the_strip() {
-    // Measured: 119 of 143 (83%) in still air, 100 of 143 (70%) in an 8 m/s crosswind.
+    // Measured: 123 of 143 (86%) in still air, 110 of 143 (77%) in an 8 m/s crosswind.
     for (wind, floor) in [(Vec2::ZERO, 0.75), (Vec2::new(0.0, 8.0), 0.6)] {
         let (reachable, landed) = fly_open_air(wind);
         assert!(reachable > 100, "wind {wind}: {reachable} reachable starts");

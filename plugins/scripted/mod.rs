@@ -177,15 +177,18 @@ fn plan_scripted(
         .or_insert_with(|| plan_approach(grid, goal, &params, cfg, course));
     let side = if id.index % 2 == 0 { 1.0 } else { -1.0 };
     let path = (cfg.guidance == Guidance::Path).then(|| match site {
-        Some(LandingSite(st)) => PathGuide::new(
-            st.threshold(),
-            st.dir(),
-            st.length_m,
-            st.final_room_m,
-            st.kind.roll_friction(),
-            side,
-            grid.extent,
-        ),
+        Some(LandingSite(st)) => PathGuide {
+            aim_beyond: true,
+            ..PathGuide::new(
+                st.threshold(),
+                st.dir(),
+                st.length_m,
+                st.final_room_m,
+                st.kind.roll_friction(),
+                side,
+                grid.extent,
+            )
+        },
         None => {
             // The plan's strip: its roll and the clear run beyond its stop.
             let ahead = clear_run(grid, goal, plan.stop, plan.course, 1000.0);

@@ -16,12 +16,25 @@
 //! spare height is flown. The final being flown is kept while its spare height stays in a
 //! 10 m band above the margin, so the gate does not jump about.
 //!
-//! **Too high.** With more than an orbit's excess (about 230 m here) it orbits at full bank,
-//! on the side whose circle stays on the map. With less, a one-step look-ahead compares
-//! following the path with turning away at full bank to either side, and takes the command
-//! after which the best path keeps closest to the band's middle, on the map first and never
-//! below the margin; a turn away is held while it keeps burning. Turning away lengthens the
-//! path continuously, so excess height is burnt where it arises.
+//! **Aim points.** On a landing site's strip ([`PathGuide::aim_beyond`]), an aircraft
+//! already past the threshold may touch down further on, at
+//! half or all of what the final's long landing takes (half the strip's slack), which saves
+//! part of the turn back, as the reach model's far touchdown point does.
+//!
+//! **Far too high.** More than an orbit's excess (about 230 m here) is orbited away at full
+//! bank first, on the side whose circle stays on the map, down to half an orbit's excess.
+//!
+//! **Too high, or no path with room to correct.** A search over the manoeuvres flown before
+//! a path: a constant bank (level, half or full, either way) held for 1 to 64 steps, flown
+//! with the kernel itself and kept on the map. After each (at 18 lengths) the best path is
+//! planned, and the manoeuvre whose path is on the map, robust (the guidance radius, no
+//! height short), not short of the margin and closest to the band's middle wins; following
+//! the path at once is its first option, and the manoeuvre being flown stays on offer (so a
+//! plan made a step ago is not lost between two lengths). Turning away or holding a course
+//! lengthens the path continuously, so excess height is burnt where it arises, and a path
+//! at full bank, which a 1 s kernel step cannot hold (each step moves along its old
+//! heading), is left for one with room to correct. On `anywhere.ron` most of the scripted
+//! controller's failures were such paths lost a step later to a whole extra orbit.
 //!
 //! **The final** is flown as the reach model flies it: on the course in the air mass,
 //! drifting across the centreline by the crosswind and meeting it at the threshold. The roll
@@ -32,7 +45,7 @@
 //! strip's approach), which is where most of its failures on `anywhere.ron` come from.
 
 use super::{ScriptedConfig, steer, wrap};
-use crate::aircraft::dynamics::{GlideParams, GliderState, step};
+use crate::aircraft::dynamics::{GlideParams, GliderState, Phase, step};
 use crate::sites::reach::{air_path, roll_m, turn_sink_factor};
 use dubins_paths::PathType;
 use dubins_paths::SegmentType;
@@ -44,7 +57,8 @@ pub enum PathMode {
     /// Flying the Dubins path to the final's gate.
     #[default]
     Approach,
-    /// Turning off the path at full bank to burn excess height.
+    /// Flying a manoeuvre before the path, to burn excess height or find a path with room
+    /// to correct.
     Burn,
     /// Orbiting at full bank to burn a large excess.
     Orbit,
@@ -77,6 +91,13 @@ pub struct PathGuide {
     pub rho_m: f32,
     /// Spare height of the path last planned, m.
     pub spare_m: f32,
+    /// How far beyond the threshold that path touches down, m.
+    pub aim_m: f32,
+    /// Whether aim points beyond the threshold may be taken (a landing site's strip; not
+    /// the approach plan's, whose touchdown is placed to stop at the goal).
+    pub aim_beyond: bool,
+    /// The manoeuvre being flown before the path, if any.
+    pub commit: Option<Prefix>,
 }
 
 impl PathGuide {
@@ -102,6 +123,9 @@ impl PathGuide {
             extent,
             rho_m: 0.0,
             spare_m: 0.0,
+            aim_m: 0.0,
+            aim_beyond: false,
+            commit: None,
         }
     }
 }
@@ -121,19 +145,26 @@ pub fn path_bank(
     let theta = s.heading();
     let rel = pos - g.threshold;
     let to_go = -rel.dot(u);
+    // Distance still to go to the aim point of the path being flown.
+    let to_aim = to_go + g.aim_m;
     let vg = (p.airspeed + p.wind.dot(u)).max(1.0);
     // The final is flown as the reach model flies it, on the course in the air mass: it
     // drifts across the centreline by the crosswind and meets it at the threshold. `xt` is
     // the offset from that drifting line.
-    let xt = rel.dot(n) + p.wind.dot(n) * (to_go.max(0.0) / vg);
+    let xt = rel.dot(n) + p.wind.dot(n) * (to_aim.max(0.0) / vg);
     let track_err = wrap(theta - u.y.atan2(u.x));
 
+    // The final starts from the path itself, not from a manoeuvre before it (whose planned
+    // spare height is that left after the manoeuvre).
     if g.mode != PathMode::Final
-        && to_go > 0.0
-        && to_go <= g.final_m + 150.0
+        && g.commit.is_none()
+        && to_aim > 0.0
+        && to_aim <= g.final_m + 150.0
         && xt.abs() < 40.0
         && track_err.abs() < 15f32.to_radians()
         && g.spare_m <= cfg.path_margin_m + BAND
+        // The path being flown is the straight-in itself, not a loop back to it.
+        && s.pos.z - to_aim * p.sink_rate / vg <= g.spare_m + 30.0
     {
         g.mode = PathMode::Final;
     } else if g.mode == PathMode::Final && (xt.abs() > 250.0 || track_err.abs() > 2.0) {
@@ -149,13 +180,9 @@ pub fn path_bank(
         // No path (a degenerate radius): keep the wings level.
         return 0.0;
     };
-    g.final_m = plan.f;
-    g.rho_m = plan.rho;
-    g.spare_m = plan.spare;
-    let follow = first_bank(&plan, p, dt);
-    if plan.spare <= want + BAND {
-        g.mode = PathMode::Approach;
-        return follow;
+    // In the band with a path that leaves bank for corrections: follow it.
+    if plan.spare <= want + BAND && plan.robust() && plan.on_map {
+        return take(g, &plan, PathMode::Approach, None, first_bank(&plan, p, dt));
     }
     // Far too high: orbit at full bank, on the side whose circle stays on the map, until
     // half an orbit's excess is left.
@@ -179,64 +206,91 @@ pub fn path_bank(
         g.mode = PathMode::Burn;
     }
     if g.mode == PathMode::Orbit {
-        return g.side * p.bank_limit;
+        let side = g.side;
+        return take(g, &plan, PathMode::Orbit, None, side * p.bank_limit);
     }
-    // Too high for this path: of following it and turning away at full bank either way,
-    // take the command after which the best path keeps closest to the margin (on the map
-    // first, never below the margin). Turning away lengthens the path continuously, so the
-    // excess is burnt where it arises instead of by whole orbits.
-    let target = want + 0.5 * BAND;
-    let plan_after = |bank: f32| best_plan(&step(s, bank, p, 1.0, dt), g, p, cfg);
-    // A turn away is held while it keeps burning (it nets nothing if undone the next step);
-    // when it is not, its look-ahead is reused below.
-    let mut held = None;
-    if g.mode == PathMode::Burn && plan.spare > target {
-        let bank = g.side * p.bank_limit;
-        let c = plan_after(bank);
-        if c.as_ref()
-            .is_some_and(|c| c.on_map && c.spare >= want && c.spare <= plan.spare + 1.0)
-        {
-            return bank;
-        }
-        held = Some((bank, c));
-    }
-    let mut best: Option<(f32, Candidate)> = None;
-    for bank in [follow, p.bank_limit, -p.bank_limit] {
-        let next = match held.take() {
-            Some((b, c)) if b == bank => c,
-            other => {
-                held = other;
-                plan_after(bank)
+    // Too high, or no path with room to correct: search the manoeuvres that come before a
+    // path (a constant bank held for a number of steps, flown with the kernel itself), and
+    // take the one after which the best path is on the map, robust and closest to the
+    // band's middle. Following the path now is the search's first option.
+    let commit = g.commit.take();
+    let mut best = (Prefix::FOLLOW, plan);
+    for frac in PREFIX_BANKS {
+        let bank = frac * p.bank_limit;
+        let mut st = *s;
+        for k in 1..=PREFIX_STEPS {
+            st = step(&st, bank, p, 1.0, dt);
+            if st.phase != Phase::Flying
+                || !inside(st.pos.truncate(), g.extent, cfg.path_edge_m)
+                || st.pos.z < want
+            {
+                break;
             }
-        };
-        let Some(c) = next else {
-            continue;
-        };
-        let better = best.as_ref().is_none_or(|(_, b)| {
-            if c.on_map != b.on_map {
-                return c.on_map;
+            let committed = commit.is_some_and(|c: Prefix| c.bank == bank && c.steps == k + 1);
+            if !committed && !PREFIX_CHECKS.contains(&k) {
+                continue;
             }
-            let (ok, okb) = (c.spare >= want, b.spare >= want);
-            if ok != okb {
-                return ok;
+            let Some(c) = best_plan(&st, g, p, cfg) else {
+                continue;
+            };
+            if c.ranks_above(&best.1, want) {
+                best = (Prefix { bank, steps: k }, c);
             }
-            (c.spare - target).abs() < (b.spare - target).abs()
-        });
-        if better {
-            best = Some((bank, c));
         }
     }
-    let Some((bank, _)) = best else {
-        return follow;
-    };
-    if bank == follow {
-        g.mode = PathMode::Approach;
-    } else {
-        g.mode = PathMode::Burn;
-        g.side = bank.signum();
+    let (prefix, c) = best;
+    if prefix == Prefix::FOLLOW {
+        return take(g, &c, PathMode::Approach, None, first_bank(&c, p, dt));
     }
+    take(g, &c, PathMode::Burn, Some(prefix), prefix.bank)
+}
+
+/// Records the path `c` (planned after the manoeuvre `commit`, if any) in `g` and returns
+/// `bank`.
+fn take(
+    g: &mut PathGuide,
+    c: &Candidate,
+    mode: PathMode,
+    commit: Option<Prefix>,
+    bank: f32,
+) -> f32 {
+    g.final_m = c.f;
+    g.rho_m = c.rho;
+    g.spare_m = c.spare;
+    g.aim_m = c.d;
+    g.mode = mode;
+    g.commit = commit;
     bank
 }
+
+/// A manoeuvre flown before the path: `bank` held for `steps` steps (none: follow the path).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Prefix {
+    /// Bank held, rad.
+    pub bank: f32,
+    /// Steps it is held for, this one included.
+    pub steps: u32,
+}
+
+impl Prefix {
+    /// Following the path at once.
+    const FOLLOW: Prefix = Prefix {
+        bank: 0.0,
+        steps: 0,
+    };
+}
+
+/// The banks of the manoeuvres searched, as fractions of the bank limit.
+const PREFIX_BANKS: [f32; 5] = [0.0, 1.0, -1.0, 0.5, -0.5];
+
+/// The longest manoeuvre searched, steps (at full bank about one orbit).
+const PREFIX_STEPS: u32 = 64;
+
+/// The manoeuvre lengths whose paths are evaluated (and the one a manoeuvre being flown
+/// has left, so a plan made a step ago stays on offer).
+const PREFIX_CHECKS: [u32; 18] = [
+    1, 2, 3, 4, 5, 6, 8, 10, 12, 15, 18, 22, 27, 33, 40, 48, 56, 64,
+];
 
 /// Spare height above the margin that path guidance leaves to the final, m.
 const BAND: f32 = 10.0;
@@ -260,11 +314,12 @@ fn best_plan(
     let room = g.room_m.max(f_min);
     let want = cfg.path_margin_m;
     // Staying on the map is checked only for the candidates that could be flown, best first.
-    let eval = |f: f32, rho: f32, word: Option<PathType>| {
-        air_path(theta, g.threshold - pos, u, p, rho, f, word).map(|a| Candidate {
+    let eval = |f: f32, rho: f32, word: Option<PathType>, d: f32| {
+        air_path(theta, g.threshold + u * d - pos, u, p, rho, f, word).map(|a| Candidate {
             fallback: rho < cfg.path_radius_factor * p.min_turn_radius(),
             f,
             rho,
+            d,
             spare: z - a.height(p.sink_rate, ts),
             on_map: true,
             a,
@@ -292,7 +347,7 @@ fn best_plan(
     if g.final_m >= f_min.min(60.0)
         && g.final_m <= room
         && g.rho_m >= p.min_turn_radius()
-        && let Some(c) = eval(g.final_m, g.rho_m, None)
+        && let Some(c) = eval(g.final_m, g.rho_m, None, g.aim_m)
         && (0.5 * want..=want + BAND).contains(&c.spare)
         && on_map(&c.a.path, pos, p, g.extent, cfg.path_edge_m)
     {
@@ -308,9 +363,26 @@ fn best_plan(
         f = (f * 1.5).min(room);
     }
     ladder.push((f_min.min(60.0), p.min_turn_radius()));
-    let shortest: Vec<Candidate> = ladder
+    // The aim points: the threshold, and for an aircraft past it (which saves the turn back
+    // by touching down further on) the middle and the end of what the final's long landing
+    // takes (half the strip's slack), as the reach model's far touchdown point does.
+    let vg = (p.airspeed + p.wind.dot(u)).max(1.0);
+    // The aim stays short of the long landing's end by what the spare height the path
+    // leaves (the margin and the band) would carry it on.
+    let slack = 0.5 * (g.length_m - roll_m(vg, p, g.friction)).max(0.0);
+    let past = (pos - g.threshold).dot(u) > -g.final_m.max(f_min);
+    let aims: &[f32] = if g.aim_beyond && past && slack > 0.0 {
+        &[0.0, 0.5, 1.0]
+    } else {
+        &[0.0]
+    };
+    let shortest: Vec<Candidate> = aims
         .iter()
-        .filter_map(|&(f, r)| eval(f, r, None))
+        .flat_map(|&a| {
+            ladder
+                .iter()
+                .filter_map(move |&(f, r)| eval(f, r, None, a * slack))
+        })
         .collect();
     let off = match first_on_map(shortest) {
         Ok(c) => return Some(c),
@@ -320,7 +392,7 @@ fn best_plan(
     // way round, at the cost of height).
     let words: Vec<Candidate> = ladder
         .iter()
-        .flat_map(|&(f, r)| PathType::ALL.map(|w| eval(f, r, Some(w))))
+        .flat_map(|&(f, r)| PathType::ALL.map(|w| eval(f, r, Some(w), 0.0)))
         .flatten()
         .collect();
     match first_on_map(words) {
@@ -369,6 +441,8 @@ struct Candidate {
     fallback: bool,
     f: f32,
     rho: f32,
+    /// Aim point beyond the threshold, m.
+    d: f32,
     spare: f32,
     /// Stays on the map; set only once checked (candidates are ranked before the check).
     on_map: bool,
@@ -379,6 +453,22 @@ impl Candidate {
     /// Flown at the guidance radius (not the full-bank fallback) with no height short.
     fn robust(&self) -> bool {
         !self.fallback && self.spare >= 0.0
+    }
+
+    /// Whether the path planned after one manoeuvre is better than `b`, planned after
+    /// another: on the map, then robust, then not short of `want`, then the spare closest
+    /// to the band's middle (ties keep `b`, the shorter manoeuvre).
+    fn ranks_above(&self, b: &Candidate, want: f32) -> bool {
+        let key = |c: &Candidate| (c.on_map, c.robust(), c.spare >= want);
+        let (k, kb) = (key(self), key(b));
+        if k != kb {
+            return k > kb;
+        }
+        let target = want + 0.5 * BAND;
+        if !k.2 {
+            return self.spare > b.spare;
+        }
+        (self.spare - target).abs() + 0.5 < (b.spare - target).abs()
     }
 
     /// On the map first; then a path with room to correct (the guidance radius and no
