@@ -85,13 +85,28 @@ fn engine_run_writes_a_recording_that_rerun_verifies_and_lists() {
     }
 }
 
+/// Writes `text` as `NAME.ron` in a fresh folder, records it (`record`), and returns the
+/// folder, the recording and what `rerun rrd print -vv` says of it.
+fn record_text(name: &str, text: &str) -> (std::path::PathBuf, std::path::PathBuf, String) {
+    let dir = std::env::temp_dir().join(format!("deadstick-rrd-{name}-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).expect("dir");
+    let file = dir.join(format!("{name}.ron"));
+    std::fs::write(&file, text).expect("write");
+    let rrd = record(&dir, &file);
+    let print = Command::new(rerun_cli())
+        .args(["rrd", "print", "-vv"])
+        .arg(&rrd)
+        .output()
+        .expect("rrd print");
+    let printed = String::from_utf8_lossy(&print.stdout).to_string()
+        + &String::from_utf8_lossy(&print.stderr);
+    (dir, rrd, printed)
+}
+
 #[test]
 fn a_recording_shows_the_landing_strips_chosen_for_best_reachable_goals() {
-    let dir = std::env::temp_dir().join(format!("deadstick-rrd-sites-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).expect("dir");
-    let file = dir.join("sites.ron");
-    std::fs::write(
-        &file,
+    let (_, rrd, text) = record_text(
+        "sites",
         r#"Scenario(
     name: "sites",
     goal: BestReachable(),
@@ -100,24 +115,47 @@ fn a_recording_shows_the_landing_strips_chosen_for_best_reachable_goals() {
         start: StartSpec(centre_tiles: (128.0, 128.0, 20.0), half_xy_tiles: (100.0, 100.0), depth_tiles: 5.0),
     )],
 )"#,
-    )
-    .expect("write");
-    let rrd = record(&dir, &file);
+    );
     let verify = Command::new(rerun_cli())
         .args(["rrd", "verify"])
         .arg(&rrd)
         .status()
         .expect("rrd verify runs");
     assert!(verify.success());
-    let print = Command::new(rerun_cli())
-        .args(["rrd", "print", "-vv"])
-        .arg(&rrd)
-        .output()
-        .expect("rrd print");
-    let text = String::from_utf8_lossy(&print.stdout).to_string()
-        + &String::from_utf8_lossy(&print.stderr);
     assert!(
         text.contains("/world/main/sites") && text.contains("LineStrips3D"),
         "`rerun rrd print` does not list the chosen strips"
+    );
+}
+
+#[test]
+fn a_recording_shows_the_sites_chosen_again_in_flight() {
+    // Aircraft holding their heading from 420 m lose their first site and choose again.
+    let (dir, _, text) = record_text(
+        "rechosen",
+        r#"Scenario(
+    name: "rechosen",
+    seed: 11,
+    goal: BestReachable(recheck_s: 10.0),
+    groups: [GroupSpec(
+        name: "straight", count: 12, controller: Constant(0.0),
+        start: StartSpec(centre_tiles: (128.0, 128.0, 26.25), half_xy_tiles: (90.0, 90.0), depth_tiles: 0.0),
+    )],
+)"#,
+    );
+    let results: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(dir.join("out/results.json")).expect("results"),
+    )
+    .expect("json");
+    let changes: u64 = results["aircraft"]
+        .as_array()
+        .expect("aircraft")
+        .iter()
+        .map(|a| a["site_changes"].as_u64().unwrap_or(0))
+        .sum();
+    assert!(changes > 0, "no aircraft chose again");
+    assert!(
+        text.contains("/world/main/sites_rechosen"),
+        "`rerun rrd print` does not list the strips chosen again"
     );
 }

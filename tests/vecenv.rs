@@ -258,16 +258,21 @@ fn group_choice_and_bad_input_are_clear() {
         },
     ));
     assert!(e.contains("no `camera`"), "{e}");
-    // A goal chosen per aircraft has no one point for the environment's observation.
+    // BestReachable on a map where no strip holds the roll is refused naming the map.
     assert_eq!(SCEN.matches("goal: Poi,").count(), 1);
-    let per_aircraft = Scenario::from_str_named(
-        &SCEN.replace("goal: Poi,", "goal: BestReachable(),"),
+    let water = Scenario::from_str_named(
+        &SCEN
+            .replace("goal: Poi,", "goal: BestReachable(),")
+            .replace(
+                "limits:",
+                "landing: LandingSpec(sites: SiteOptions(roll_margin_m: 20000.0)),\n    limits:",
+            ),
         Path::new("env.ron"),
     )
     .expect("scenario");
-    let e = err(VecEnv::new(&per_aircraft, 1, 0, EnvOptions::default()));
+    let e = err(VecEnv::new(&water, 1, 0, EnvOptions::default()));
     assert!(
-        e.contains("one fixed goal") && e.contains("BestReachable"),
+        e.contains("no admissible landing site") && e.contains("main"),
         "{e}"
     );
     let mut env = VecEnv::new(&s, 2, 0, EnvOptions::default()).expect("env");
@@ -310,4 +315,89 @@ fn environments_that_cannot_fit_in_memory_are_refused_before_allocating() {
         m.contains("num_envs = 4000000000") && m.contains("GB of memory"),
         "{m}"
     );
+}
+
+#[test]
+fn best_reachable_goals_are_chosen_per_environment_at_every_start() {
+    use deadstick::aircraft::dynamics::GliderState;
+    use deadstick::observation::{ObsVersion, v2, v3};
+    use deadstick::sites::{Rank, catalogue, choose_or_longest};
+    use glam::Vec3;
+    // Starts anywhere over the map, so the environments choose different sites.
+    let text = SCEN
+        .replace("goal: Poi,", "goal: BestReachable(rank: Weighted(200.0)),")
+        .replace(
+            "GroupSpec(name: \"circle\", count: 12, controller: Constant(10.0)),",
+            "GroupSpec(name: \"circle\", count: 12, controller: Constant(10.0), \
+             start: StartSpec(centre_tiles: (128.0, 128.0, 20.0), half_xy_tiles: (110.0, 110.0), \
+             depth_tiles: 10.0, heading_deg: Uniform(0.0, 360.0))),",
+        );
+    let s = Scenario::from_str_named(&text, Path::new("env.ron")).expect("scenario");
+    let n = 6;
+    // The same environments twice: v3 sees the strip, v1 shows the absolute start state.
+    let build = |observation| {
+        let o = EnvOptions {
+            observation,
+            ..opts(AutoReset::NextStep, Some(5))
+        };
+        let env = VecEnv::new(&s, n, 11, o).expect("env");
+        let mut out = Out::new(n);
+        out.obs = vec![0.0; n * env.obs_dim()];
+        (env, out)
+    };
+    let (mut e3, mut o3) = build(ObsVersion::V3);
+    let (mut e1, mut o1) = build(ObsVersion::V1);
+    e3.reset(None, None, None, o3.bufs()).expect("reset");
+    e1.reset(None, None, None, o1.bufs()).expect("reset");
+    let grid = deadstick::terrain::MapGrid::new(
+        "main",
+        7,
+        &s.maps[0].terrain,
+        deadstick::terrain::generate(&s.maps[0].terrain, 7),
+    );
+    let p = s.groups[0].aircraft.params();
+    let cat = catalogue(&grid, &p, &s.landing.sites);
+    let dim = e3.obs_dim();
+    // Each environment's site is the engine's own choice from its start, and its v3
+    // observation describes that very strip.
+    let check = |e3: &VecEnv, e1: &VecEnv, o3: &Out, o1: &Out| -> Vec<[f32; 2]> {
+        (0..n)
+            .map(|i| {
+                let r = &o1.obs[i * OBS_DIM..];
+                let st = GliderState::new(Vec3::new(r[0], r[1], r[2]), r[3]);
+                let (site, f) =
+                    choose_or_longest(&cat, &st, &p, &s.landing.reach, Rank::Weighted(200.0))
+                        .expect("a site");
+                assert_eq!(e3.site(i), Some(site), "env {i}");
+                assert_eq!(e1.site(i), Some(site), "env {i}");
+                assert_eq!(e3.goal(i), site.aim().to_array(), "env {i}");
+                let got = e3.feasibility(i).expect("feasibility");
+                assert_eq!(got.goal_reachable, f.goal_reachable, "env {i}");
+                let (a, b) = (got.margin_m.expect("margin"), f.margin_m.expect("margin"));
+                assert!((a - b).abs() < 0.01, "env {i}: margin {a} against {b}");
+                let ctx =
+                    v2::Context::new(&grid, site.aim(), site.field, &p).with_strip(Some(site));
+                let want = v3::observation(&ctx, r[0], r[1], r[2], r[3], 0.0);
+                for (k, (x, y)) in o3.obs[i * dim..(i + 1) * dim].iter().zip(&want).enumerate() {
+                    assert!((x - y).abs() < 1e-3, "env {i} entry {k}: {x} against {y}");
+                }
+                site.aim().to_array()
+            })
+            .collect()
+    };
+    let first = check(&e3, &e1, &o3, &o1);
+    let distinct: std::collections::HashSet<[u32; 2]> =
+        first.iter().map(|g| g.map(f32::to_bits)).collect();
+    assert!(
+        distinct.len() > 2,
+        "{} distinct goals of {n}",
+        distinct.len()
+    );
+    // Truncated after 5 steps, each environment starts again (next step) and chooses again.
+    for _ in 0..6 {
+        e3.step(&vec![0.0; n], o3.bufs()).expect("step");
+        e1.step(&vec![0.0; n], o1.bufs()).expect("step");
+    }
+    let second = check(&e3, &e1, &o3, &o1);
+    assert_ne!(first, second);
 }

@@ -13,8 +13,10 @@
 //! * `maps/<map>/image`: each map as a static image; `world/<map>/ground`: the same image as a
 //!   textured ground plane in 3D; `world/<map>/obstacles` (points at their tops, coloured by
 //!   kind); `world/<map>/goal` and `world/<map>/target_field` (the field's outline);
-//!   `world/<map>/sites`: the landing strips chosen for `BestReachable` goals, as lines from
-//!   threshold to end;
+//!   `world/<map>/sites`: the landing strips chosen for `BestReachable` goals at spawn, as
+//!   lines from threshold to end; `world/<map>/sites_rechosen`: those chosen again in flight
+//!   (`recheck_s`), on the timelines from the step they were chosen (each row holds every
+//!   strip chosen again so far), each with an `events` line;
 //! * `world/aircraft/<group>`: one batched points entity per group, coloured by controller
 //!   (positions buffered and sent as columns every [`RerunConfig::position_flush`] steps:
 //!   one chunk per group instead of one message per step);
@@ -157,6 +159,8 @@ pub(crate) struct StepMsg {
     pub(crate) samples: Vec<(u16, u32, [f32; 3], f32, i32)>,
     pub(crate) events: Vec<String>,
     pub(crate) cameras: Vec<(u16, u32, u32, u32, Vec<u8>)>,
+    /// Strips chosen again in flight this step: (map, threshold to end).
+    pub(crate) sites: Vec<(u16, [[f32; 3]; 2])>,
 }
 
 /// The live recorder: the sender to its thread.
@@ -442,6 +446,7 @@ pub fn record_step(world: &mut World, active: &mut QueryState<RecordQuery, With<
         samples: Vec::with_capacity(world.resource::<crate::sim::SimStatus>().active),
         events: Vec::new(),
         cameras: Vec::new(),
+        sites: Vec::new(),
     };
     if log_now || cam_now {
         for (id, x, y, z, u, h, cam) in active.iter(world) {
@@ -458,6 +463,30 @@ pub fn record_step(world: &mut World, active: &mut QueryState<RecordQuery, With<
                         .push((id.group, id.index, c.width, c.height, c.pixels.clone()));
                 }
             }
+        }
+    }
+    // Sites chosen again in flight this step.
+    let changes: Vec<(Entity, crate::sites::Site)> = world
+        .get_resource::<crate::sites::SiteChanges>()
+        .map(|c| c.0.clone())
+        .unwrap_or_default();
+    if !changes.is_empty() {
+        let names = world
+            .get_resource::<GroupNames>()
+            .map(|g| g.0.clone())
+            .unwrap_or_default();
+        for (e, site) in changes {
+            let (Some(id), Some(map)) = (world.get::<AircraftId>(e), world.get::<MapId>(e)) else {
+                continue;
+            };
+            let a = site.threshold();
+            let b = a + site.dir() * site.length_m;
+            msg.sites.push((map.0, [[a.x, a.y, 1.0], [b.x, b.y, 1.0]]));
+            let g = names.get(id.group as usize).cloned().unwrap_or_default();
+            msg.events.push(format!(
+                "{g}#{}: landing site chosen again: field {} at ({:.0}, {:.0}) m",
+                id.index, site.field, a.x, a.y
+            ));
         }
     }
     // Outcomes decided this step.

@@ -25,6 +25,10 @@ pub(super) struct Writer {
     pending: Vec<PendingStep>,
     last_step: u64,
     warned: bool,
+    /// Map names by map id (from the static message).
+    map_names: Vec<String>,
+    /// Per map, the strips chosen again in flight so far.
+    rechosen: HashMap<u16, Vec<[[f32; 3]; 2]>>,
 }
 
 impl Writer {
@@ -38,6 +42,8 @@ impl Writer {
             pending: Vec::new(),
             last_step: 0,
             warned: false,
+            map_names: Vec::new(),
+            rechosen: HashMap::new(),
         }
     }
 
@@ -102,6 +108,7 @@ impl Writer {
                     self.check(r);
                 }
                 self.groups = groups;
+                self.map_names = maps.iter().map(|m| m.0.name.clone()).collect();
                 for (grid, goal, field, strips) in maps {
                     self.log_map(map_static(&grid, goal, field, strips));
                 }
@@ -190,6 +197,25 @@ impl Writer {
                     hp,
                 ));
             }
+        }
+        let mut maps_changed: Vec<u16> = Vec::new();
+        for &(m, strip) in &s.sites {
+            self.rechosen.entry(m).or_default().push(strip);
+            if !maps_changed.contains(&m) {
+                maps_changed.push(m);
+            }
+        }
+        for m in maps_changed {
+            let Some(name) = self.map_names.get(m as usize) else {
+                continue;
+            };
+            let strips = ::rerun::LineStrips3D::new(self.rechosen[&m].iter().copied())
+                .with_colors([::rerun::Color::from_rgb(255, 120, 0)])
+                .with_radii([4.0f32]);
+            let r = self
+                .rec
+                .log(format!("world/{name}/sites_rechosen"), &strips);
+            self.check(r);
         }
         if let Some(first) = s.events.first() {
             // One row per step holding all of this step's outcome events.

@@ -142,8 +142,25 @@ class VectorEnv(gymnasium.vector.VectorEnv):
         self.observation_space = batch_space(self.single_observation_space, num_envs)
         self.action_space = batch_space(self.single_action_space, num_envs)
         self.max_episode_steps = self._core.max_episode_steps
-        self.goal = self._core.goal
         self.copy = copy
+
+    @property
+    def goal(self) -> tuple[float, float]:
+        """The first environment's goal (x, y), m (every environment's with a fixed goal)."""
+        return self._core.goal
+
+    @property
+    def goals(self) -> np.ndarray:
+        """Every environment's current goal (x, y), m, shape ``(num_envs, 2)``: with a
+        ``BestReachable`` goal, the aim point of the site each episode chose at its start."""
+        return self._core.goals
+
+    @property
+    def sites(self) -> list[dict[str, Any] | None]:
+        """Every environment's landing site (``touchdown``, ``course``, ``length_m``,
+        ``field``, ``kind``, ``quality``; with ``BestReachable`` also ``reachable`` and
+        ``margin_m`` from its start), or None where the goal has no strip."""
+        return self._core.sites
 
     def reset(self, *, seed: int | list[int] | None = None, options: dict[str, Any] | None = None):
         """Resets the environments (those of ``options["reset_mask"]``); returns (obs, info)."""
@@ -201,9 +218,19 @@ class ForcedLandingEnv(gymnasium.Env):
         self.observation_space, self.action_space = _spaces(self._core)
         self.render_mode = render_mode
         self.max_episode_steps = self._core.max_episode_steps
-        self.goal = self._core.goal
         self._last_obs: Any = None
         self._seeded = False
+
+    @property
+    def goal(self) -> tuple[float, float]:
+        """The goal (x, y), m: with a ``BestReachable`` goal, the aim point of the site the
+        episode chose at its start."""
+        return self._core.goal
+
+    @property
+    def site(self) -> dict[str, Any] | None:
+        """The episode's landing site (see :attr:`VectorEnv.sites`), or None."""
+        return self._core.sites[0]
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
         """Starts a new episode; returns (obs, info). The first reset without a seed seeds

@@ -282,11 +282,49 @@ impl Core {
         self.env.max_steps()
     }
 
-    /// The goal (x, y), m.
+    /// The first environment's goal (x, y), m (every environment's with a fixed goal).
     #[getter]
     fn goal(&self) -> (f32, f32) {
-        let g = self.env.goal();
+        let g = self.env.goal(0);
         (g[0], g[1])
+    }
+
+    /// Every environment's current goal (x, y), m, as an `(n, 2)` array: with a
+    /// `BestReachable` goal, the aim point of the site each episode chose at its start.
+    #[getter]
+    fn goals<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<f32>> {
+        let n = self.env.num_envs();
+        let flat: Vec<f32> = (0..n).flat_map(|i| self.env.goal(i)).collect();
+        PyArray1::from_vec(py, flat)
+            .reshape([n, 2])
+            .expect("n × 2 goals")
+    }
+
+    /// Every environment's landing site (a dict of `touchdown` (x, y), `course` (unit x, y),
+    /// `length_m`, `field`, `kind`, `quality`, and with `BestReachable` `reachable` and
+    /// `margin_m`: whether the chosen site could be reached from the start, and the height to
+    /// spare), or None where the goal has no strip.
+    #[getter]
+    fn sites<'py>(&self, py: Python<'py>) -> PyResult<Vec<Option<Bound<'py, PyDict>>>> {
+        (0..self.env.num_envs())
+            .map(|i| {
+                let Some(site) = self.env.site(i) else {
+                    return Ok(None);
+                };
+                let d = PyDict::new(py);
+                d.set_item("touchdown", (site.touchdown[0], site.touchdown[1]))?;
+                d.set_item("course", (site.course[0], site.course[1]))?;
+                d.set_item("length_m", site.length_m)?;
+                d.set_item("field", site.field)?;
+                d.set_item("kind", format!("{:?}", site.kind))?;
+                d.set_item("quality", site.quality)?;
+                if let Some(f) = self.env.feasibility(i) {
+                    d.set_item("reachable", f.goal_reachable)?;
+                    d.set_item("margin_m", f.margin_m)?;
+                }
+                Ok(Some(d))
+            })
+            .collect()
     }
 
     /// Side of the map, m.

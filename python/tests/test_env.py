@@ -235,6 +235,53 @@ def test_vector_seeded_reset_is_deterministic_and_per_env():
         env.reset(options={"reset_mask": np.zeros(5, bool)})
 
 
+ANYWHERE = """Scenario(
+    name: "anywhere_env",
+    seed: 1,
+    maps: [MapSpec(name: "main", seed: 7)],
+    goal: BestReachable(rank: Weighted(200.0)),
+    groups: [
+        GroupSpec(
+            name: "agent",
+            count: 1,
+            controller: Constant(0.0),
+            start: StartSpec(
+                centre_tiles: (128.0, 128.0, 20.0),
+                half_xy_tiles: (110.0, 110.0),
+                depth_tiles: 10.0,
+                heading_deg: Uniform(0.0, 360.0),
+            ),
+        ),
+    ],
+    limits: Limits(dt_s: 1.0, max_steps: 400, z_max_m: 1024.0),
+)
+"""
+
+
+def test_best_reachable_goals_are_chosen_per_environment(tmp_path):
+    path = tmp_path / "anywhere.ron"
+    path.write_text(ANYWHERE)
+    env = deadstick.VectorEnv(path, num_envs=6, max_episode_steps=5, observation=3)
+    env.reset(seed=11)
+    goals, sites = env.goals.copy(), env.sites
+    assert goals.shape == (6, 2) and len(sites) == 6
+    for goal, site in zip(goals, sites):
+        # The goal is the middle of the chosen strip, on the map.
+        mid = np.add(site["touchdown"], np.multiply(site["course"], 0.5 * site["length_m"]))
+        assert np.allclose(goal, mid, atol=1e-2)
+        assert 0 < goal[0] < 4096 and 0 < goal[1] < 4096
+        assert site["kind"] == "Grass" and isinstance(site["reachable"], bool)
+    assert len({tuple(g) for g in goals}) > 2, "starts anywhere choose different sites"
+    # Every episode chooses again at its start: after the 5-step limit all are new.
+    for _ in range(6):
+        env.step(np.zeros((6, 1), np.float32))
+    assert not np.array_equal(env.goals, goals)
+    # One environment reports its own site.
+    single = deadstick.ForcedLandingEnv(path, observation=3)
+    single.reset(seed=11)
+    assert single.site == sites[0] and np.allclose(single.goal, goals[0])
+
+
 def test_disabled_autoreset_waits_for_a_masked_reset():
     env = deadstick.VectorEnv(num_envs=3, autoreset_mode="disabled", max_episode_steps=4)
     env.reset(seed=0)

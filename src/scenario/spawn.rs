@@ -12,8 +12,8 @@ use crate::health::{Health, SharedDestruction};
 use crate::seed::mix;
 use crate::sim::GroupNames;
 use crate::sites::{
-    Feasibility, LandingSite, Rechoose, Site, SiteCatalogue, catalogue, choose, goal_feasibility,
-    goal_strips,
+    Feasibility, LandingSite, Rechoose, Site, SiteCatalogue, catalogue, choose_or_longest,
+    goal_feasibility, goal_strips,
 };
 use crate::terrain::{MapGrid, MapId, TerrainKind, generate, poi, spawn_map};
 use bevy_ecs::prelude::*;
@@ -185,25 +185,8 @@ fn group_trials(
                 (Some(rank), _) => {
                     // Some site holds the roll in still air; in a wind none may: then the
                     // best effort is the longest strip, recorded as infeasible.
-                    let (site, feasibility) = match choose(cat, &start, &p, ro, rank) {
-                        Some((site, _, f)) => (site, f),
-                        None => {
-                            let site = *cat
-                                .sites
-                                .iter()
-                                .max_by(|a, b| a.length_m.total_cmp(&b.length_m))
-                                .expect("the catalogue is not empty");
-                            let f = Feasibility {
-                                goal_reachable: false,
-                                any_reachable: false,
-                                margin_m: None,
-                                best_margin_m: None,
-                                regret: None,
-                                sites: cat.sites.len() as u32,
-                            };
-                            (site, f)
-                        }
-                    };
+                    let (site, feasibility) = choose_or_longest(cat, &start, &p, ro, rank)
+                        .expect("the catalogue is not empty");
                     Trial {
                         start,
                         goal: Goal {

@@ -416,6 +416,34 @@ pub fn choose(
     Some((site, r, f))
 }
 
+/// [`choose`], or when no site of the catalogue holds the roll in this wind the longest strip
+/// as a best effort, recorded as infeasible: the site a `BestReachable` aircraft flies to,
+/// for `engine run` and the vector environment alike. `None` only for an empty catalogue.
+pub fn choose_or_longest(
+    cat: &SiteCatalogue,
+    s: &crate::aircraft::dynamics::GliderState,
+    p: &GlideParams,
+    o: &ReachOptions,
+    rank: Rank,
+) -> Option<(Site, Feasibility)> {
+    if let Some((site, _, f)) = choose(cat, s, p, o, rank) {
+        return Some((site, f));
+    }
+    let site = *cat
+        .sites
+        .iter()
+        .max_by(|a, b| a.length_m.total_cmp(&b.length_m))?;
+    let f = Feasibility {
+        goal_reachable: false,
+        any_reachable: false,
+        margin_m: None,
+        best_margin_m: None,
+        regret: None,
+        sites: cat.sites.len() as u32,
+    };
+    Some((site, f))
+}
+
 /// The strips through a fixed goal (`pos` in `field`), with the lateral room there: computed
 /// once per goal, for [`goal_feasibility`].
 pub fn goal_strips(
@@ -522,12 +550,18 @@ pub struct SitesPlugin;
 
 impl bevy_app::Plugin for SitesPlugin {
     fn build(&self, app: &mut bevy_app::App) {
+        app.init_resource::<SiteChanges>();
         app.add_systems(
             crate::sim::SimSchedule,
             rechoose_sites.in_set(crate::sim::SimSystems::Observe),
         );
     }
 }
+
+/// The sites chosen again in flight this step: (aircraft, its new site), in the order they
+/// were chosen; [`rechoose_sites`] fills it anew every step (the Rerun recording draws them).
+#[derive(Resource, Default, Debug)]
+pub struct SiteChanges(pub Vec<(Entity, Site)>);
 
 /// Every [`Rechoose::every_steps`] steps of flight above [`Rechoose::commit_m`]: an aircraft
 /// whose [`LandingSite`] is no
@@ -549,9 +583,11 @@ pub fn rechoose_sites(
         With<crate::aircraft::Active>,
     >,
     table: Res<crate::aircraft::AircraftTable>,
+    mut changed: ResMut<SiteChanges>,
     mut commands: Commands,
 ) {
     let step = clock.step;
+    changed.0.clear();
     for (e, mut r, site, ty, k) in &mut q {
         if step == 0 || !step.is_multiple_of(r.every_steps.max(1)) {
             continue;
@@ -573,6 +609,7 @@ pub fn rechoose_sites(
             continue;
         }
         r.changes += 1;
+        changed.0.push((e, new));
         commands.entity(e).insert((
             LandingSite(new),
             crate::aircraft::Goal {

@@ -41,6 +41,14 @@
 //!   the other environments do. [`VecEnv::reset`] also takes explicit starts (to replay a
 //!   dataset's episodes).
 //!
+//! * **Goals**: the group's fixed goal (`Poi`, `Tile`, `Metres`) for every environment, or
+//!   with `BestReachable` each episode's own, chosen at its start as `engine run` chooses it
+//!   (the best reachable landing site of the map's catalogue by the goal's rank, or the
+//!   longest strip as a best effort, [`crate::sites::choose_or_longest`]): the goal is the
+//!   site's aim point in its field, the v3 observation describes that very strip, and
+//!   [`VecEnv::goal`], [`VecEnv::site`] and [`VecEnv::feasibility`] report it. Re-choosing in
+//!   flight (`recheck_s`) is left to `engine run`.
+//!
 //! [`VecEnv::ends`] lists the episodes that ended in the last step with their outcome,
 //! success, distance to the goal and length.
 
@@ -58,9 +66,12 @@ use crate::app::{DeadstickPlugins, RunOptions, sim_config};
 use crate::episode::{EndedThisStep, Outcome, OutcomeRecord, end_trial, trial_record};
 use crate::health::{DestroyedCrops, Health};
 use crate::observation::{ObsVersion, observation, v2};
-use crate::scenario::{ControllerSpec, Scenario, StartSpec, sample_start_in, spawn_scenario};
+use crate::scenario::{
+    ControllerSpec, GoalSpec, Scenario, StartSpec, sample_start_in, spawn_scenario,
+};
 use crate::seed::mix;
 use crate::sim::SimSchedule;
+use crate::sites::{Feasibility, LandingSite, Rank, ReachOptions, Site, SiteCatalogue, catalogue};
 use crate::terrain::{MapGrid, MapId};
 use crate::vision::{BaseImage, BaseImages, CameraSpec, render_frame};
 use bevy_app::App;
@@ -82,15 +93,27 @@ type ObsQuery = (
     &'static Phase,
 );
 
+/// How the environments of a `BestReachable` group choose their sites.
+struct Chooser {
+    catalogue: SiteCatalogue,
+    rank: Rank,
+    reach: ReachOptions,
+}
+
 /// `n` environments in one engine world (see the module docs).
 pub struct VecEnv {
     world: World,
     n: usize,
     start: StartSpec,
     grid: MapGrid,
-    goal: Goal,
-    /// The goal's landing strip (observation v3; [`crate::sites::goal_site`]).
-    strip: Option<crate::sites::Site>,
+    /// Each environment's goal (the group's fixed goal, or its episode's chosen site).
+    goals: Vec<Goal>,
+    /// Each environment's landing strip (observation v3): the fixed goal's
+    /// ([`crate::sites::goal_site`]) or the chosen site.
+    strips: Vec<Option<Site>>,
+    /// With `BestReachable`: how each episode's site is chosen, and each one's feasibility.
+    chooser: Option<Chooser>,
+    feasibility: Vec<Option<Feasibility>>,
     ty: AircraftType,
     health: i32,
     params: GlideParams,
@@ -242,19 +265,45 @@ impl VecEnv {
             }
             _ => None,
         };
-        let goal = spawned.goals[0].ok_or_else(|| {
-            EnvError::Invalid(
-                "the environment needs one fixed goal (Poi, Tile or Metres): `BestReachable` is \
-                 chosen per aircraft by `engine run`"
-                    .into(),
-            )
-        })?;
         let params = g.aircraft.params();
-        let strip = opts
-            .observation
-            .sees_strip()
-            .then(|| crate::sites::goal_site(&grid, goal.pos, goal.field, &params))
-            .flatten();
+        // A fixed goal and its strip, or (BestReachable) the map's catalogue to choose from
+        // at every start; the first episodes' goals are set by their resets below.
+        let (goal, strip, chooser) = match spawned.goals[0] {
+            Some(goal) => {
+                let strip = opts
+                    .observation
+                    .sees_strip()
+                    .then(|| crate::sites::goal_site(&grid, goal.pos, goal.field, &params))
+                    .flatten();
+                (goal, strip, None)
+            }
+            None => {
+                let GoalSpec::BestReachable { rank, .. } = *g.goal.as_ref().unwrap_or(&s.goal)
+                else {
+                    return Err(EnvError::Invalid(
+                        "the group's goal was neither fixed nor BestReachable".into(),
+                    ));
+                };
+                let catalogue = catalogue(&grid, &params, &s.landing.sites);
+                if catalogue.sites.is_empty() {
+                    return Err(EnvError::Invalid(format!(
+                        "map `{}` has no admissible landing site for `BestReachable`",
+                        grid.name
+                    )));
+                }
+                let first = catalogue.sites[0];
+                let goal = Goal {
+                    pos: first.aim(),
+                    field: first.field,
+                };
+                let chooser = Chooser {
+                    catalogue,
+                    rank,
+                    reach: s.landing.reach,
+                };
+                (goal, None, Some(chooser))
+            }
+        };
         let q_obs = world.query::<ObsQuery>();
         let q_act = world.query_filtered::<(&AircraftId, &mut ControlInput), With<Active>>();
         let image_len = camera
@@ -265,11 +314,16 @@ impl VecEnv {
             n: num_envs,
             start: g.start.clone(),
             grid,
-            goal: Goal {
-                pos: goal.pos,
-                field: goal.field,
-            },
-            strip,
+            goals: vec![
+                Goal {
+                    pos: goal.pos,
+                    field: goal.field,
+                };
+                num_envs
+            ],
+            strips: vec![strip; num_envs],
+            chooser,
+            feasibility: vec![None; num_envs],
             ty: AircraftType(0),
             health: g.health,
             bank_limit: params.bank_limit,
@@ -375,9 +429,31 @@ impl VecEnv {
         self.opts.observation.layout()
     }
 
-    /// The goal (x, y), m.
-    pub fn goal(&self) -> [f32; 2] {
-        self.goal.pos.to_array()
+    /// Environment `i`'s goal (x, y), m: the group's fixed goal, or with `BestReachable` the
+    /// aim point of the site its episode chose.
+    ///
+    /// # Panics
+    /// When `i` is not an environment.
+    pub fn goal(&self, i: usize) -> [f32; 2] {
+        self.goals[i].pos.to_array()
+    }
+
+    /// Environment `i`'s landing strip: the chosen site with `BestReachable`, the fixed goal's
+    /// own strip with observation v3, else `None`.
+    ///
+    /// # Panics
+    /// When `i` is not an environment.
+    pub fn site(&self, i: usize) -> Option<Site> {
+        self.strips[i]
+    }
+
+    /// Whether environment `i`'s episode could reach its chosen site from its start
+    /// (`BestReachable` only; `None` for a fixed goal).
+    ///
+    /// # Panics
+    /// When `i` is not an environment.
+    pub fn feasibility(&self, i: usize) -> Option<Feasibility> {
+        self.feasibility[i]
     }
 
     /// The camera frame size (width, height), when the environment renders one.
@@ -432,13 +508,24 @@ impl VecEnv {
         }
         let surface = self.grid.data.kinds[self.grid.cell_clamped(st.pos.x, st.pos.y)];
         let ep = self.episode[i];
+        let site = self.chooser.as_ref().and_then(|c| {
+            crate::sites::choose_or_longest(&c.catalogue, &st, &self.params, &c.reach, c.rank)
+        });
+        if let Some((site, f)) = site {
+            self.goals[i] = Goal {
+                pos: site.aim(),
+                field: site.field,
+            };
+            self.strips[i] = Some(site);
+            self.feasibility[i] = Some(f);
+        }
         self.entities[i] = spawn_aircraft(
             &mut self.world,
             AircraftSpawn {
                 state: st,
                 ty: self.ty,
                 map: MapId(0),
-                goal: self.goal,
+                goal: self.goals[i],
                 id: AircraftId {
                     group: 0,
                     index: i as u32,
@@ -448,9 +535,14 @@ impl VecEnv {
             },
             Health::new(self.health),
         );
+        if let Some((site, f)) = site {
+            self.world
+                .entity_mut(self.entities[i])
+                .insert((LandingSite(site), f));
+        }
         self.elapsed[i] = 0;
         self.prev_bank[i] = 0.0;
-        self.dist[i] = st.pos.truncate().distance(self.goal.pos);
+        self.dist[i] = st.pos.truncate().distance(self.goals[i].pos);
         self.done[i] = false;
     }
 
@@ -649,7 +741,7 @@ impl VecEnv {
                     self.world.get::<PosY>(e).map_or(0.0, |v| v.0),
                     self.world.get::<PosZ>(e).map_or(0.0, |v| v.0),
                 );
-                let rec = trial_record(Outcome::TimedOut, self.elapsed[i], p, &self.goal, None);
+                let rec = trial_record(Outcome::TimedOut, self.elapsed[i], p, &self.goals[i], None);
                 let d = rec.distance_to_goal;
                 end_trial(&mut self.world.commands(), e, rec);
                 self.world.flush();
@@ -673,7 +765,7 @@ impl VecEnv {
                     self.world.get::<PosX>(e).map_or(0.0, |c| c.0),
                     self.world.get::<PosY>(e).map_or(0.0, |c| c.0),
                 );
-                let d = Vec2::new(x, y).distance(self.goal.pos);
+                let d = Vec2::new(x, y).distance(self.goals[i].pos);
                 reward[i] += ((self.dist[i] - d) / scale_m) as f64;
                 self.dist[i] = d;
             }
@@ -726,13 +818,18 @@ impl VecEnv {
         Ok(())
     }
 
+    /// Environment `i`'s observation context: its goal, field and strip.
+    fn context(&self, i: usize) -> v2::Context<'_> {
+        let goal = self.goals[i];
+        v2::Context::new(&self.grid, goal.pos, goal.field, &self.params).with_strip(self.strips[i])
+    }
+
     /// Writes environment `i`'s observation from its aircraft.
     fn write_one(&self, i: usize, obs: &mut [f32]) {
         let e = self.entities[i];
         let w = &self.world;
         let v = |c: Option<f32>| c.unwrap_or(0.0);
-        let ctx = v2::Context::new(&self.grid, self.goal.pos, self.goal.field, &self.params)
-            .with_strip(self.strip);
+        let ctx = self.context(i);
         write_obs(
             &mut obs[i * self.dim..(i + 1) * self.dim],
             [
@@ -751,11 +848,12 @@ impl VecEnv {
     /// Writes every environment's observation; after a step (`actions`), the running
     /// environments' previous bank becomes the bank applied in it.
     fn observe(&mut self, obs: &mut [f32], actions: Option<&[f32]>) {
-        let ctx = v2::Context::new(&self.grid, self.goal.pos, self.goal.field, &self.params)
-            .with_strip(self.strip);
         let (dim, version) = (self.dim, self.opts.observation);
         for (id, x, y, z, dx, dy, phase) in self.q_obs.iter(&self.world) {
             let i = id.index as usize;
+            let goal = self.goals[i];
+            let ctx = v2::Context::new(&self.grid, goal.pos, goal.field, &self.params)
+                .with_strip(self.strips[i]);
             if let Some(a) = actions
                 && self.running[i]
             {
