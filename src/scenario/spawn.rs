@@ -103,6 +103,9 @@ pub struct Spawned {
     pub maps: Vec<Entity>,
     /// Resolved goal per group (`None` for a goal chosen per aircraft: `BestReachable`).
     pub goals: Vec<Option<Goal>>,
+    /// The landing-site catalogue of each group's map and aircraft (what its `BestReachable`
+    /// choices and feasibility came from).
+    pub catalogues: Vec<Arc<SiteCatalogue>>,
     /// Aircraft spawned.
     pub aircraft: usize,
 }
@@ -219,6 +222,7 @@ pub fn spawn_scenario(world: &mut World, s: &Scenario) -> Result<Spawned, Scenar
         .map(|m| MapGrid::new(&m.name, m.seed, &m.terrain, generate(&m.terrain, m.seed)))
         .collect();
     let mut goals = Vec::with_capacity(s.groups.len());
+    let mut catalogues = Vec::with_capacity(s.groups.len());
     let mut trials = Vec::with_capacity(s.groups.len());
     let mut cats = Catalogues::default();
     let mut rechoose: Vec<Option<Rechoose>> = Vec::with_capacity(s.groups.len());
@@ -253,6 +257,7 @@ pub fn spawn_scenario(world: &mut World, s: &Scenario) -> Result<Spawned, Scenar
         });
         trials.push(group_trials(s, gi, &grids[mi], cat, fixed, &field)?);
         goals.push(fixed);
+        catalogues.push(Arc::clone(cat));
     }
     if s.shared_crop_destruction {
         world.init_resource::<SharedDestruction>();
@@ -343,6 +348,7 @@ pub fn spawn_scenario(world: &mut World, s: &Scenario) -> Result<Spawned, Scenar
     Ok(Spawned {
         maps,
         goals,
+        catalogues,
         aircraft: total,
     })
 }

@@ -71,7 +71,7 @@ use crate::scenario::{
 };
 use crate::seed::mix;
 use crate::sim::SimSchedule;
-use crate::sites::{Feasibility, LandingSite, Rank, ReachOptions, Site, SiteCatalogue, catalogue};
+use crate::sites::{Feasibility, LandingSite, Rank, ReachOptions, Site, SiteCatalogue};
 use crate::terrain::{MapGrid, MapId};
 use crate::vision::{BaseImage, BaseImages, CameraSpec, render_frame};
 use bevy_app::App;
@@ -95,7 +95,7 @@ type ObsQuery = (
 
 /// How the environments of a `BestReachable` group choose their sites.
 struct Chooser {
-    catalogue: SiteCatalogue,
+    catalogue: Arc<SiteCatalogue>,
     rank: Rank,
     reach: ReachOptions,
 }
@@ -284,14 +284,11 @@ impl VecEnv {
                         "the group's goal was neither fixed nor BestReachable".into(),
                     ));
                 };
-                let catalogue = catalogue(&grid, &params, &s.landing.sites);
-                if catalogue.sites.is_empty() {
-                    return Err(EnvError::Invalid(format!(
-                        "map `{}` has no admissible landing site for `BestReachable`",
-                        grid.name
-                    )));
-                }
-                let first = catalogue.sites[0];
+                // The spawn refused a map without an admissible site.
+                let catalogue = Arc::clone(&spawned.catalogues[0]);
+                let first = *catalogue.sites.first().ok_or_else(|| {
+                    EnvError::Invalid(format!("map `{}` has no landing site", grid.name))
+                })?;
                 let goal = Goal {
                     pos: first.aim(),
                     field: first.field,
