@@ -3,9 +3,14 @@
 //! per aircraft for 100 sites), in still air and in a 8 m/s wind: from one aircraft 420 m up
 //! in the middle of the sites (a hard case: most sites are near, reachable and need the
 //! too-high test), and from 64 aircraft drawn anywhere over the map at 64–480 m (the
-//! `anywhere` scenario's start box; divide by 64).
+//! `anywhere` scenario's start box; divide by 64). Then path guidance (the scripted
+//! controller's decisions, `plugins/scripted/path.rs`): 16 of those aircraft each flown to
+//! touchdown on its site of most height to spare, decision by decision with the kernel, in
+//! still air and in the wind (divide by the decisions printed).
 use criterion::{Criterion, criterion_group, criterion_main};
-use deadstick::aircraft::dynamics::{GlideParams, GliderState};
+use deadstick::aircraft::dynamics::{GlideParams, GliderState, Phase, step};
+use deadstick::plugins::scripted::ScriptedConfig;
+use deadstick::plugins::scripted::path::{PathGuide, path_bank};
 use deadstick::sites::{ReachOptions, SiteOptions, catalogue, reach_all};
 use deadstick::terrain::{MapGrid, TerrainParams, generate};
 use glam::{Vec2, Vec3};
@@ -75,6 +80,58 @@ fn sites(c: &mut Criterion) {
             }
         })
     });
+    g.finish();
+
+    // Path guidance: each of 16 starts flown to touchdown on its site of most spare height.
+    let cfg = ScriptedConfig::default();
+    let mut g = c.benchmark_group("path_guidance_16_flights");
+    g.sample_size(10);
+    for (name, p) in [("calm", p), ("wind_8", windy)] {
+        let flights: Vec<(GliderState, PathGuide)> = starts
+            .iter()
+            .take(16)
+            .map(|s| {
+                let best = reach_all(&cat, s, &p, &r)
+                    .iter()
+                    .zip(&cat.sites)
+                    .filter_map(|(v, site)| v.map(|v| (v.margin_m, site)))
+                    .max_by(|a, b| a.0.total_cmp(&b.0))
+                    .expect("a site whose roll fits")
+                    .1;
+                let guide = PathGuide {
+                    aim_beyond: true,
+                    ..PathGuide::new(
+                        best.threshold(),
+                        best.dir(),
+                        best.length_m,
+                        best.final_room_m,
+                        best.kind.roll_friction(),
+                        1.0,
+                        grid.extent,
+                    )
+                };
+                (*s, guide)
+            })
+            .collect();
+        let fly = |(mut s, mut guide): (GliderState, PathGuide)| {
+            let mut decisions = 0u32;
+            while s.phase == Phase::Flying && decisions < 1200 {
+                let bank = path_bank(&s, &mut guide, &p, &cfg, 1.0);
+                s = step(&s, bank, &p, 1.0, 1.0);
+                decisions += 1;
+            }
+            decisions
+        };
+        let decisions: u32 = flights.iter().map(|f| fly(*f)).sum();
+        println!("path_guidance_16_flights/{name}: {decisions} decisions");
+        g.bench_function(name, |b| {
+            b.iter(|| {
+                for f in &flights {
+                    black_box(fly(*f));
+                }
+            })
+        });
+    }
     g.finish();
 }
 

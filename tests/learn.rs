@@ -127,9 +127,11 @@ fn the_dart_policy_flies_a_map_it_never_saw() {
     let r = run_scenario(&s, &RunOptions::default()).expect("run");
     let bc = &r.summary[0];
     assert_eq!((bc.n, bc.controller_failure), (100, 0));
-    // Measured 76 of 100 (the general policy: 95).
+    eprintln!("DART policy: {:.1}% of 100 starts", 100.0 * bc.success_rate);
+    // Measured 91 of 100 (the general policy: 95; the DART policy trained for 20 000 steps
+    // on the previous teacher's data: 76).
     assert!(
-        bc.success_rate >= 0.7,
+        bc.success_rate >= 0.85,
         "the DART policy lands safely in the target field on {:.1}% of starts over an unseen map",
         100.0 * bc.success_rate
     );

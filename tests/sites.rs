@@ -531,11 +531,12 @@ fn fly_open_air(wind: Vec2) -> (usize, usize) {
 
 #[test]
 fn path_guidance_lands_open_air_starts_called_reachable_on_the_strip() {
-    // Measured: 123 of 143 (86%) in still air, 110 of 143 (77%) in an 8 m/s crosswind.
+    // Measured: 120 of 143 (84%) in still air, 106 of 143 (74%) in an 8 m/s crosswind.
     for (wind, floor) in [(Vec2::ZERO, 0.75), (Vec2::new(0.0, 8.0), 0.6)] {
         let (reachable, landed) = fly_open_air(wind);
         assert!(reachable > 100, "wind {wind}: {reachable} reachable starts");
         let rate = landed as f64 / reachable as f64;
+        eprintln!("wind {wind}: {landed} of {reachable} on the strip");
         assert!(
             rate > floor,
             "wind {wind}: {landed} of {reachable} on the strip"

@@ -30,7 +30,9 @@
 //! planned, and the manoeuvre whose path is on the map, robust (the guidance radius, no
 //! height short), not short of the margin and closest to the band's middle wins; following
 //! the path at once is its first option, and the manoeuvre being flown stays on offer (so a
-//! plan made a step ago is not lost between two lengths). Turning away or holding a course
+//! plan made a step ago is not lost between two lengths). A manoeuvre that still leads to
+//! its planned path is flown on without a new search, and a search that found nothing but an
+//! unrobust path waits a few steps before the next. Turning away or holding a course
 //! lengthens the path continuously, so excess height is burnt where it arises, and a path
 //! at full bank, which a 1 s kernel step cannot hold (each step moves along its old
 //! heading), is left for one with room to correct. On `anywhere.ron` most of the scripted
@@ -98,6 +100,9 @@ pub struct PathGuide {
     pub aim_beyond: bool,
     /// The manoeuvre being flown before the path, if any.
     pub commit: Option<Prefix>,
+    /// Steps left before the manoeuvre search runs again, after one that found nothing
+    /// better than an unrobust path.
+    pub idle: u32,
 }
 
 impl PathGuide {
@@ -126,6 +131,7 @@ impl PathGuide {
             aim_m: 0.0,
             aim_beyond: false,
             commit: None,
+            idle: 0,
         }
     }
 }
@@ -212,18 +218,37 @@ pub fn path_bank(
     // Too high, or no path with room to correct: search the manoeuvres that come before a
     // path (a constant bank held for a number of steps, flown with the kernel itself), and
     // take the one after which the best path is on the map, robust and closest to the
-    // band's middle. Following the path now is the search's first option.
+    // band's middle. Following the path now is the search's first option. The search costs
+    // about 50 path plans, so it is skipped where it would find what it found a step ago:
+    // for SEARCH_IDLE steps after one that found nothing better than an unrobust path to
+    // follow (such states seldom change in a step), and while a manoeuvre being flown
+    // still leads to the path planned with it (on the map, robust, its spare height within
+    // a metre of the plan's; one plan checks that).
+    if g.commit.is_none() && g.idle > 0 {
+        g.idle -= 1;
+        return take(g, &plan, PathMode::Approach, None, first_bank(&plan, p, dt));
+    }
     let commit = g.commit.take();
+    if let Some(c) = commit
+        && c.steps > 1
+        && let Some(cc) = after(s, c.bank, c.steps - 1, g, p, cfg, dt)
+        && cc.on_map
+        && cc.robust()
+        && (cc.spare - g.spare_m).abs() < 1.0
+    {
+        let rest = Prefix {
+            bank: c.bank,
+            steps: c.steps - 1,
+        };
+        return take(g, &cc, PathMode::Burn, Some(rest), c.bank);
+    }
     let mut best = (Prefix::FOLLOW, plan);
     for frac in PREFIX_BANKS {
         let bank = frac * p.bank_limit;
         let mut st = *s;
         for k in 1..=PREFIX_STEPS {
             st = step(&st, bank, p, 1.0, dt);
-            if st.phase != Phase::Flying
-                || !inside(st.pos.truncate(), g.extent, cfg.path_edge_m)
-                || st.pos.z < want
-            {
+            if !manoeuvre_goes_on(&st, g, cfg) {
                 break;
             }
             let committed = commit.is_some_and(|c: Prefix| c.bank == bank && c.steps == k + 1);
@@ -240,9 +265,41 @@ pub fn path_bank(
     }
     let (prefix, c) = best;
     if prefix == Prefix::FOLLOW {
+        if !c.robust() {
+            g.idle = SEARCH_IDLE;
+        }
         return take(g, &c, PathMode::Approach, None, first_bank(&c, p, dt));
     }
     take(g, &c, PathMode::Burn, Some(prefix), prefix.bank)
+}
+
+/// The best path after holding `bank` for `steps` steps from `s` (flown with the kernel);
+/// `None` when the manoeuvre leaves the air, the map or the margin first, or has no path.
+fn after(
+    s: &GliderState,
+    bank: f32,
+    steps: u32,
+    g: &PathGuide,
+    p: &GlideParams,
+    cfg: &ScriptedConfig,
+    dt: f32,
+) -> Option<Candidate> {
+    let mut st = *s;
+    for _ in 0..steps {
+        st = step(&st, bank, p, 1.0, dt);
+        if !manoeuvre_goes_on(&st, g, cfg) {
+            return None;
+        }
+    }
+    best_plan(&st, g, p, cfg)
+}
+
+/// Whether a manoeuvre may go on from `st`: still flying, inside the map's margin and above
+/// the height margin.
+fn manoeuvre_goes_on(st: &GliderState, g: &PathGuide, cfg: &ScriptedConfig) -> bool {
+    st.phase == Phase::Flying
+        && inside(st.pos.truncate(), g.extent, cfg.path_edge_m)
+        && st.pos.z >= cfg.path_margin_m
 }
 
 /// Records the path `c` (planned after the manoeuvre `commit`, if any) in `g` and returns
@@ -291,6 +348,10 @@ const PREFIX_STEPS: u32 = 64;
 const PREFIX_CHECKS: [u32; 18] = [
     1, 2, 3, 4, 5, 6, 8, 10, 12, 15, 18, 22, 27, 33, 40, 48, 56, 64,
 ];
+
+/// Steps the manoeuvre search waits after one that found nothing better than an unrobust
+/// path.
+const SEARCH_IDLE: u32 = 3;
 
 /// Spare height above the margin that path guidance leaves to the final, m.
 const BAND: f32 = 10.0;
@@ -501,6 +562,15 @@ fn on_map(
     edge: f32,
 ) -> bool {
     let len = path.length();
+    // Every point of the track lies within len × (1 + |wind| / airspeed) of `pos`: when
+    // that disc is inside, so is every sample, and none needs working out.
+    if inside(
+        pos,
+        extent,
+        edge + len * (1.0 + p.wind.length() / p.airspeed),
+    ) {
+        return true;
+    }
     let mut t = 0.0;
     while t < len {
         let q = path.sample(t);
