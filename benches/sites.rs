@@ -5,13 +5,13 @@
 //! too-high test), and from 64 aircraft drawn anywhere over the map at 64–480 m (the
 //! `anywhere` scenario's start box; divide by 64). Then path guidance (the scripted
 //! controller's decisions, `plugins/scripted/path.rs`): 16 of those aircraft each flown to
-//! touchdown on its site of most height to spare, decision by decision with the kernel, in
-//! still air and in the wind (divide by the decisions printed).
+//! touchdown on the site `BestReachable(rank: Margin)` chooses for it, decision by decision
+//! with the kernel, in still air and in the wind (divide by the decisions printed).
 use criterion::{Criterion, criterion_group, criterion_main};
 use deadstick::aircraft::dynamics::{GlideParams, GliderState, Phase, step};
 use deadstick::plugins::scripted::ScriptedConfig;
 use deadstick::plugins::scripted::path::{PathGuide, path_bank};
-use deadstick::sites::{ReachOptions, SiteOptions, catalogue, reach_all};
+use deadstick::sites::{Rank, ReachOptions, SiteOptions, catalogue, choose_or_longest, reach_all};
 use deadstick::terrain::{MapGrid, TerrainParams, generate};
 use glam::{Vec2, Vec3};
 use std::hint::black_box;
@@ -82,7 +82,7 @@ fn sites(c: &mut Criterion) {
     });
     g.finish();
 
-    // Path guidance: each of 16 starts flown to touchdown on its site of most spare height.
+    // Path guidance: each of 16 starts flown to touchdown on the site chosen for it.
     let cfg = ScriptedConfig::default();
     let mut g = c.benchmark_group("path_guidance_16_flights");
     g.sample_size(10);
@@ -91,13 +91,8 @@ fn sites(c: &mut Criterion) {
             .iter()
             .take(16)
             .map(|s| {
-                let best = reach_all(&cat, s, &p, &r)
-                    .iter()
-                    .zip(&cat.sites)
-                    .filter_map(|(v, site)| v.map(|v| (v.margin_m, site)))
-                    .max_by(|a, b| a.0.total_cmp(&b.0))
-                    .expect("a site whose roll fits")
-                    .1;
+                let (best, _) =
+                    choose_or_longest(&cat, s, &p, &r, Rank::Margin).expect("a catalogue");
                 let guide = PathGuide {
                     aim_beyond: true,
                     ..PathGuide::new(
