@@ -3,7 +3,8 @@
 //! per aircraft for 100 sites), in still air and in a 8 m/s wind: from one aircraft 420 m up
 //! in the middle of the sites (a hard case: most sites are near, reachable and need the
 //! too-high test), and from 64 aircraft drawn anywhere over the map at 64–480 m (the
-//! `anywhere` scenario's start box; divide by 64). Then path guidance (the scripted
+//! `anywhere` scenario's start box; divide by 64), with the map's edge kept (as `reach_all`
+//! does) and left out. Then path guidance (the scripted
 //! controller's decisions, `plugins/scripted/path.rs`): 16 of those aircraft each flown to
 //! touchdown on the site `BestReachable(rank: Margin)` chooses for it, decision by decision
 //! with the kernel, in still air and in the wind (divide by the decisions printed).
@@ -11,6 +12,7 @@ use criterion::{Criterion, criterion_group, criterion_main};
 use deadstick::aircraft::dynamics::{GlideParams, GliderState, Phase, step};
 use deadstick::plugins::scripted::ScriptedConfig;
 use deadstick::plugins::scripted::path::{PathGuide, path_bank};
+use deadstick::sites::reach::{Aircraft, reach_from};
 use deadstick::sites::{Rank, ReachOptions, SiteOptions, catalogue, choose_or_longest, reach_all};
 use deadstick::terrain::{MapGrid, TerrainParams, generate};
 use glam::{Vec2, Vec3};
@@ -79,6 +81,20 @@ fn sites(c: &mut Criterion) {
                 black_box(reach_all(&cat, s, &windy, &r));
             }
         })
+    });
+    // The same verdicts with the map's edge left out (`reach_all` keeps the paths on the
+    // map): what the edge check costs, side by side.
+    let edgeless = |p: &GlideParams| {
+        for s in &starts {
+            let a = Aircraft::new(s, p, &r);
+            for site in &cat.sites {
+                black_box(reach_from(&a, site, p, site.kind.roll_friction(), &r));
+            }
+        }
+    };
+    g.bench_function("calm_64_starts_edge_left_out", |b| b.iter(|| edgeless(&p)));
+    g.bench_function("wind_8_64_starts_edge_left_out", |b| {
+        b.iter(|| edgeless(&windy))
     });
     g.finish();
 

@@ -108,7 +108,7 @@ fn a_straight_in_glide_needs_the_sink_over_the_ground_speed() {
             (need + o.margin_m - 5.0, false),
         ] {
             let s = GliderState::new(Vec3::new(2000.0 - d, 2000.0, z), 0.0);
-            let r = reach_site(&s, &site, &p, 1.0, &o).expect("the strip holds the roll");
+            let r = reach_site(&s, &site, &p, 1.0, &o, None).expect("the strip holds the roll");
             assert!(
                 (r.margin_m - (z - need)).abs() < 1.0,
                 "wind {wind}: margin {} against {}",
@@ -123,14 +123,14 @@ fn a_straight_in_glide_needs_the_sink_over_the_ground_speed() {
     let ahead = GliderState::new(Vec3::new(-1000.0, 2000.0, 600.0), 0.0);
     let away = GliderState::new(Vec3::new(-1000.0, 2000.0, 600.0), std::f32::consts::PI);
     let (a, b) = (
-        reach_site(&ahead, &site, &p, 1.0, &o).expect("a"),
-        reach_site(&away, &site, &p, 1.0, &o).expect("b"),
+        reach_site(&ahead, &site, &p, 1.0, &o, None).expect("a"),
+        reach_site(&away, &site, &p, 1.0, &o, None).expect("b"),
     );
     let half_turn = p.sink_rate * std::f32::consts::PI * p.min_turn_radius() / p.airspeed;
     assert!(a.margin_m - b.margin_m > 0.8 * half_turn, "{a:?} {b:?}");
     // Too high to lose: 300 m before the threshold at 200 m.
     let high = GliderState::new(Vec3::new(1700.0, 2000.0, 200.0), 0.0);
-    let r = reach_site(&high, &site, &p, 1.0, &o).expect("r");
+    let r = reach_site(&high, &site, &p, 1.0, &o, None).expect("r");
     assert!(r.too_high && !r.reachable, "{r:?}");
     // A tailwind's roll that the strip cannot hold.
     let short = Site {
@@ -141,7 +141,44 @@ fn a_straight_in_glide_needs_the_sink_over_the_ground_speed() {
         wind: Vec2::new(8.0, 0.0),
         ..Default::default()
     };
-    assert!(reach_site(&ahead, &short, &tail, 1.0, &o).is_none());
+    assert!(reach_site(&ahead, &short, &tail, 1.0, &o, None).is_none());
+}
+
+#[test]
+fn paths_off_the_map_and_excess_height_no_weave_can_lose_are_out_of_reach() {
+    let o = ReachOptions::default();
+    let site = strip();
+    let p = GlideParams::default();
+    let extent = 4096.0;
+    // Heading for the edge 200 m away: every way round (a turn of the full-bank radius)
+    // crosses it, so the site is out of reach on this map and within reach without one.
+    let out = GliderState::new(Vec3::new(extent - 200.0, 2000.0, 1000.0), 0.0);
+    let open = reach_site(&out, &site, &p, 1.0, &o, None).expect("open");
+    let edged = reach_site(&out, &site, &p, 1.0, &o, Some(extent)).expect("edged");
+    assert!(open.reachable && !open.off_map, "{open:?}");
+    assert!(edged.off_map && !edged.reachable, "{edged:?}");
+    // Far from the edge the map changes nothing.
+    let mid = GliderState::new(Vec3::new(600.0, 2600.0, 400.0), -0.5);
+    assert_eq!(
+        reach_site(&mid, &site, &p, 1.0, &o, None),
+        reach_site(&mid, &site, &p, 1.0, &o, Some(extent))
+    );
+    // 500 m before the threshold and 490 m beside the centreline, crossing it at right
+    // angles, about 100 m too high: too little room to weave it away, too little excess
+    // for an orbit, and every longer final loops round at a cost of more than it has.
+    let at = |z: f32| GliderState::new(Vec3::new(1500.0, 2490.0, z), -std::f32::consts::FRAC_PI_2);
+    let probe = reach_site(&at(400.0), &site, &p, 1.0, &o, None).expect("probe");
+    let z = 400.0 - (probe.margin_m - (o.margin_m + 100.0));
+    let r = reach_site(&at(z), &site, &p, 1.0, &o, None).expect("r");
+    assert!((r.margin_m - o.margin_m - 100.0).abs() < 1.0, "{r:?}");
+    assert!(r.too_high && !r.reachable, "{r:?}");
+    // S-turns that could lengthen the way by twice the straight line would take it.
+    let weaving = ReachOptions {
+        weave_gain: 2.0,
+        ..o
+    };
+    let w = reach_site(&at(z), &site, &p, 1.0, &weaving, None).expect("w");
+    assert!(w.reachable && !w.too_high, "{w:?}");
 }
 
 fn write(dir: &Path, text: &str) -> PathBuf {
@@ -295,12 +332,14 @@ fn best_reachable_goals_record_their_site_and_feasibility_and_agree_with_the_sim
         assert!((x - want).abs() < 1e-6, "{xs:?}");
     }
     assert!(out_dir.join("sweep_height.png").is_file());
-    // Higher starts are more often feasible.
+    // Low starts are the least often feasible. Higher is not always more: heading out of
+    // the map near its edge, height does not help, and some starts close to every site
+    // are too high to lose.
     let feas: Vec<u64> = pts
         .iter()
         .map(|p| p["feasible"].as_u64().unwrap())
         .collect();
-    assert!(feas[0] < feas[1] && feas[1] <= feas[2], "{feas:?}");
+    assert!(feas[0] < feas[1].min(feas[2]), "{feas:?}");
 }
 
 /// Aircraft holding their heading (a constant zero bank) over the paper's map, 420 m up, with
@@ -366,7 +405,11 @@ fn sites_are_chosen_again_in_flight_when_they_fall_out_of_reach() {
             continue;
         }
         changed += 1;
-        assert_ne!(a["site"], b["site"], "a change back to the first site: {b}");
+        // One change goes to another site. After two or more the first may be back: a site
+        // too high to lose at one check can be within reach at a later one.
+        if changes(b) == 1 {
+            assert_ne!(a["site"], b["site"], "a change back to the first site: {b}");
+        }
         // The goal is the last site's middle, and success is judged in its field.
         let site = &b["site"];
         let l = site["length_m"].as_f64().unwrap();
@@ -498,7 +541,8 @@ fn fly_open_air(wind: Vec2) -> (usize, usize) {
             rng.random_range(60.0..460.0),
         );
         let mut s = GliderState::new(start, rng.random_range(0.0..std::f32::consts::TAU));
-        let verdict = reach_site(&s, &site, &p, 1.0, &ReachOptions::default()).expect("roll fits");
+        let verdict =
+            reach_site(&s, &site, &p, 1.0, &ReachOptions::default(), None).expect("roll fits");
         if !verdict.reachable {
             continue;
         }
@@ -531,10 +575,12 @@ fn fly_open_air(wind: Vec2) -> (usize, usize) {
 
 #[test]
 fn path_guidance_lands_open_air_starts_called_reachable_on_the_strip() {
-    // Measured: 120 of 143 (84%) in still air, 106 of 143 (74%) in an 8 m/s crosswind.
+    // Measured: 83 of 91 (91%) in still air, 65 of 90 (72%) in an 8 m/s crosswind (the reach
+    // model keeps the map's edge and calls fewer of the 300 starts reachable than it did
+    // before: 143 and 143, of which 120 and 106 landed).
     for (wind, floor) in [(Vec2::ZERO, 0.75), (Vec2::new(0.0, 8.0), 0.6)] {
         let (reachable, landed) = fly_open_air(wind);
-        assert!(reachable > 100, "wind {wind}: {reachable} reachable starts");
+        assert!(reachable > 60, "wind {wind}: {reachable} reachable starts");
         let rate = landed as f64 / reachable as f64;
         eprintln!("wind {wind}: {landed} of {reachable} on the strip");
         assert!(
@@ -595,6 +641,22 @@ fn bad_landing_input_is_refused_naming_the_field() {
                 scripted,
             ),
             ["landing.reach.margin_m", "finite"],
+        ),
+        (
+            "weave",
+            best(
+                &format!("{goal} landing: LandingSpec(reach: ReachOptions(weave_gain: -0.5)),"),
+                scripted,
+            ),
+            ["landing.reach.weave_gain", "≥ 0"],
+        ),
+        (
+            "edge",
+            best(
+                &format!("{goal} landing: LandingSpec(reach: ReachOptions(edge_m: NaN)),"),
+                scripted,
+            ),
+            ["landing.reach.edge_m", "finite"],
         ),
         (
             "water",

@@ -48,7 +48,7 @@
 
 use super::{ScriptedConfig, steer, wrap};
 use crate::aircraft::dynamics::{GlideParams, GliderState, Phase, step};
-use crate::sites::reach::{air_path, roll_m, turn_sink_factor};
+use crate::sites::reach::{air_path, inside, roll_m, track_on_map, turn_sink_factor};
 use dubins_paths::PathType;
 use dubins_paths::SegmentType;
 use glam::Vec2;
@@ -398,7 +398,7 @@ fn best_plan(
         });
         match cands
             .iter()
-            .position(|c| on_map(&c.a.path, pos, p, g.extent, cfg.path_edge_m))
+            .position(|c| track_on_map(&c.a, pos, p, g.extent, cfg.path_edge_m))
         {
             Some(i) => Ok(cands.swap_remove(i)),
             None => Err(cands),
@@ -410,7 +410,7 @@ fn best_plan(
         && g.rho_m >= p.min_turn_radius()
         && let Some(c) = eval(g.final_m, g.rho_m, None, g.aim_m)
         && (0.5 * want..=want + BAND).contains(&c.spare)
-        && on_map(&c.a.path, pos, p, g.extent, cfg.path_edge_m)
+        && track_on_map(&c.a, pos, p, g.extent, cfg.path_edge_m)
     {
         return Some(c);
     }
@@ -550,45 +550,6 @@ impl Candidate {
             e.abs() < eb.abs()
         }
     }
-}
-
-/// Whether the ground track of the air-mass `path` from `pos` (drifting with the wind)
-/// stays `edge` m inside a map of side `extent`, sampled every 50 m.
-fn on_map(
-    path: &dubins_paths::f32::DubinsPath,
-    pos: Vec2,
-    p: &GlideParams,
-    extent: f32,
-    edge: f32,
-) -> bool {
-    let len = path.length();
-    // Every point of the track lies within len × (1 + |wind| / airspeed) of `pos`: when
-    // that disc is inside, so is every sample, and none needs working out.
-    if inside(
-        pos,
-        extent,
-        edge + len * (1.0 + p.wind.length() / p.airspeed),
-    ) {
-        return true;
-    }
-    let mut t = 0.0;
-    while t < len {
-        let q = path.sample(t);
-        if !inside(
-            pos + Vec2::new(q.x(), q.y()) + p.wind * (t / p.airspeed),
-            extent,
-            edge,
-        ) {
-            return false;
-        }
-        t += 50.0;
-    }
-    true
-}
-
-/// Whether `q` lies more than `edge` m inside a square map of side `extent`.
-fn inside(q: Vec2, extent: f32, edge: f32) -> bool {
-    q.x > edge && q.y > edge && q.x < extent - edge && q.y < extent - edge
 }
 
 /// The final: track the centreline over the ground, land long on the strip's slack, burn the

@@ -91,6 +91,7 @@ pub fn observation(
         &ctx.params,
         st.kind.roll_friction(),
         &ReachOptions::default(),
+        None,
     )
     .map_or(-MARGIN_CAP_M, |r| {
         r.margin_m.clamp(-MARGIN_CAP_M, MARGIN_CAP_M)

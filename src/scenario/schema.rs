@@ -50,8 +50,8 @@ pub enum GoalSpec {
     /// closest to reach (the trial is then recorded as infeasible). The catalogue and the
     /// reachability test are the scenario's `landing` settings.
     BestReachable {
-        /// How reachable sites are ranked (default `Weighted(200.0)`: height to spare plus
-        /// 200 m per unit of quality).
+        /// How reachable sites are ranked (default `Quality`: the best strip that can be
+        /// reached; `Weighted(200.0)` adds 200 m per unit of quality to the height to spare).
         #[serde(default)]
         rank: crate::sites::Rank,
         /// Re-choose in flight every this many seconds (0, the default: never). At each

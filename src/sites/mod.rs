@@ -166,10 +166,12 @@ impl Site {
 
 /// The landing sites of one map for one aircraft type, in a deterministic order (by field,
 /// then course).
-#[derive(Clone, Debug, Default, PartialEq)]
+#[derive(Clone, Debug, PartialEq)]
 pub struct SiteCatalogue {
     /// The strips.
     pub sites: Vec<Site>,
+    /// Side of the square map, m: the paths of the reach model stay on it.
+    pub extent_m: f32,
 }
 
 /// Length of clear run from `from` along `dir` over tiles of `field` whose kind is admissible
@@ -293,7 +295,10 @@ pub fn catalogue(grid: &MapGrid, p: &GlideParams, o: &SiteOptions) -> SiteCatalo
         let half = 0.5 * pole.side as f32 * grid.tile_m;
         sites.extend(strips_through(grid, centre, field, half, p, o));
     }
-    SiteCatalogue { sites }
+    SiteCatalogue {
+        sites,
+        extent_m: grid.extent,
+    }
 }
 
 /// What a trial's record says about whether its task could be done at all, computed from its
@@ -322,21 +327,18 @@ pub struct Feasibility {
 #[derive(Component, Clone, Copy, Debug, PartialEq)]
 pub struct LandingSite(pub Site);
 
-/// How `BestReachable` ranks the reachable sites.
-#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+/// How `BestReachable` ranks the reachable sites. The default is `Quality`: on
+/// `anywhere.ron` it lands more than `Weighted(200.0)` (the earlier default) and `Margin` for
+/// every controller, because most height to spare is also most height to lose.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub enum Rank {
     /// Most height to spare.
     Margin,
     /// Best quality (ties: more height to spare).
+    #[default]
     Quality,
     /// Height to spare plus this many metres per unit of quality.
     Weighted(f32),
-}
-
-impl Default for Rank {
-    fn default() -> Self {
-        Rank::Weighted(200.0)
-    }
 }
 
 impl Rank {
@@ -367,7 +369,7 @@ pub fn reach_all(
     p: &GlideParams,
     o: &ReachOptions,
 ) -> Vec<Option<Reach>> {
-    let a = reach::Aircraft::new(s, p, o);
+    let a = reach::Aircraft::new(s, p, o).on_map(cat.extent_m);
     cat.sites
         .iter()
         .map(|site| reach::reach_from(&a, site, p, site.kind.roll_friction(), o))
@@ -492,7 +494,10 @@ pub fn goal_feasibility(
     let mut goal_reachable = false;
     for (site, v) in own
         .iter()
-        .map(|st| (st, reach_site(s, st, p, st.kind.roll_friction(), o)))
+        .map(|st| {
+            let v = reach_site(s, st, p, st.kind.roll_friction(), o, Some(cat.extent_m));
+            (st, v)
+        })
         .chain(cat.sites.iter().zip(verdicts.iter().copied()))
     {
         if site.field != field {
@@ -597,7 +602,14 @@ pub fn rechoose_sites(
             continue;
         }
         let p = &table.0[ty.0 as usize];
-        let own = reach_site(&s, &site.0, p, site.0.kind.roll_friction(), &r.reach);
+        let own = reach_site(
+            &s,
+            &site.0,
+            p,
+            site.0.kind.roll_friction(),
+            &r.reach,
+            Some(r.catalogue.extent_m),
+        );
         if own.is_some_and(|v| v.reachable) {
             continue;
         }

@@ -24,26 +24,41 @@
 //! are tried (a CCC word is never shortest there), and the CCC words only when the best CSC
 //! word is longer than half a circle of the radius (a CCC word's middle arc alone is that
 //! long).
-//! What one aircraft's verdicts share (heading, radius, sink factor) is worked out once
-//! ([`Aircraft`], [`reach_from`]). A site is reachable when the height to spare is
-//! at least [`ReachOptions::margin_m`], unless it is too high to lose: its excess is less than
-//! one orbit at the path radius (which would burn it), more than S-turns on the way (about the
-//! straight-line distance again) and a long landing (the strip's slack) can take, and no
-//! final of ¼, ½, ¾ or all of the room the map leaves ([`Site::final_room_m`]) needs a height
-//! within that reach either. Above that an aircraft can always orbit its excess away.
+//! What one aircraft's verdicts share (heading, radius, sink factor, the map) is worked out
+//! once ([`Aircraft`], [`reach_from`]).
+//!
+//! **The map's edge.** On a known map ([`Aircraft::on_map`]; [`super::reach_all`] and
+//! [`super::choose`] take it from the catalogue) the path's drifting ground track must keep
+//! [`ReachOptions::edge_m`] inside the edge, sampled every 50 m ([`track_on_map`], the check
+//! path guidance flies by). When the shortest path leaves the map, the other Dubins words
+//! are tried, as path guidance does, and the best that stays on gives the margin; when none
+//! does, the site is out of reach ([`Reach::off_map`]).
+//!
+//! **Too high.** A site is reachable when the height to spare is at least
+//! [`ReachOptions::margin_m`], unless it is too high to lose: its excess is less than one
+//! orbit at the path radius (which would burn it), more than S-turns on the way
+//! ([`ReachOptions::weave_gain`] × the straight-line distance) and a long landing (half the
+//! strip's slack, as far as path guidance lands long) can take, and no final of ¼, ½, ¾ or
+//! all of the room the map leaves ([`Site::final_room_m`]) needs a height within that reach
+//! either. Above that an aircraft can always orbit its excess away. Close to a site the
+//! lengths of the paths a glider can fly to it have a gap: a turn radius of over 300 m
+//! leaves no way between the straight-in (with what S-turns add) and a loop round, which
+//! costs nearly an orbit. On `anywhere.ron` most of the scripted controller's failures were
+//! such sites, chosen because the earlier test let S-turns take the whole straight-line
+//! distance again and a long landing the whole slack.
 //!
 //! [`air_path`] is public: the scripted controller's path guidance
 //! (`plugins/scripted/path.rs`) flies the very paths this model measures.
 //!
-//! What this leaves out, on purpose: obstacles and the map's edge along the way (the
-//! catalogue checks the approach of each strip), and the controller's own flying (the test
-//! against the full simulation in `tests/sites.rs` measures how far that matters).
+//! What this leaves out, on purpose: obstacles along the way (the catalogue checks the
+//! approach of each strip), and the controller's own flying (the test against the full
+//! simulation in `tests/sites.rs` measures how far that matters).
 
 use super::Site;
 use super::dubins;
 use crate::aircraft::dynamics::{GlideParams, GliderState, SinkModel};
-use dubins_paths::PathType;
 use dubins_paths::f32::DubinsPath;
+use dubins_paths::{PathType, SegmentType};
 use glam::Vec2;
 use serde::{Deserialize, Serialize};
 
@@ -57,6 +72,15 @@ pub struct ReachOptions {
     pub final_m: f32,
     /// Turn radius of the paths as a multiple of the full-bank radius (≥ 1).
     pub radius_factor: f32,
+    /// How much longer than the straight line to a site S-turns on the way can make the
+    /// path, as a fraction of that line, in the too-high test (module docs). The default 0.2
+    /// is what arcs at the bank limit weaving ±60° across the track add (their length is
+    /// α / sin α ≈ 1.21 × the track's); tighter weaves need room a short approach lacks.
+    pub weave_gain: f32,
+    /// Distance the path's ground track must keep from the map's edge, m, where the map is
+    /// known (the scripted controller keeps its paths as far inside:
+    /// `ScriptedConfig::path_edge_m`).
+    pub edge_m: f32,
 }
 
 impl Default for ReachOptions {
@@ -65,6 +89,8 @@ impl Default for ReachOptions {
             margin_m: 10.0,
             final_m: 60.0,
             radius_factor: 1.0,
+            weave_gain: 0.2,
+            edge_m: 60.0,
         }
     }
 }
@@ -85,6 +111,15 @@ impl ReachOptions {
         if !(self.radius_factor.is_finite() && self.radius_factor >= 1.0) {
             return Err(("radius_factor".into(), "must be a finite number ≥ 1".into()));
         }
+        if !(self.weave_gain.is_finite() && self.weave_gain >= 0.0) {
+            return Err(("weave_gain".into(), "must be a finite number ≥ 0".into()));
+        }
+        if !(self.edge_m.is_finite() && self.edge_m >= 0.0) {
+            return Err((
+                "edge_m".into(),
+                "must be a finite number of metres ≥ 0".into(),
+            ));
+        }
         Ok(())
     }
 }
@@ -94,8 +129,11 @@ impl ReachOptions {
 pub struct Reach {
     /// Height to spare on arrival, m (negative: short by that much).
     pub margin_m: f32,
-    /// `margin_m ≥ ReachOptions::margin_m`, and not too high (below).
+    /// `margin_m ≥ ReachOptions::margin_m`, on the map, and not too high (below).
     pub reachable: bool,
+    /// Every path the model tries with the margin leaves the map (its edge less
+    /// `ReachOptions::edge_m`): not reachable. A site short of the margin is not checked.
+    pub off_map: bool,
     /// Too high to lose the excess: more height than the longest final the map leaves room
     /// for needs, yet less than one more orbit would burn.
     pub too_high: bool,
@@ -115,6 +153,10 @@ pub struct AirPath {
     pub t: f32,
     /// The part of it spent turning, s.
     pub t_arc: f32,
+    /// The gate, relative to the aircraft in the air mass (the path's end), m.
+    pub gate: Vec2,
+    /// The landing course there (the path's final heading).
+    pub course: Vec2,
 }
 
 impl AirPath {
@@ -213,6 +255,8 @@ fn air_path_from(
             path,
             t: t_new,
             t_arc: arcs / v,
+            gate: g,
+            course: u,
         });
         if calm || (t_new - t).abs() < 0.25 {
             break;
@@ -253,6 +297,10 @@ pub struct Aircraft {
     turn_sink: f32,
     /// The fastest ground speed, m/s.
     fastest: f32,
+    /// Side of the square map the paths must stay on, m (`None`: the edge is left out).
+    extent: Option<f32>,
+    /// Distance they keep from its edge, m.
+    edge: f32,
 }
 
 impl Aircraft {
@@ -267,20 +315,34 @@ impl Aircraft {
             rho: o.radius_factor * p.min_turn_radius(),
             turn_sink: turn_sink_factor(p),
             fastest: p.airspeed + p.wind.length(),
+            extent: None,
+            edge: o.edge_m,
         }
+    }
+
+    /// The same, on a square map of side `extent_m`: its paths must keep
+    /// [`ReachOptions::edge_m`] inside the edge.
+    pub fn on_map(mut self, extent_m: f32) -> Self {
+        self.extent = Some(extent_m);
+        self
     }
 }
 
 /// Whether the aircraft in state `s` can reach `site` (see the module docs). `None` when the
 /// strip cannot hold the ground roll in this wind.
+/// `extent_m` is the side of the square map the path must stay on (`None`: the edge is left
+/// out).
 pub fn reach_site(
     s: &GliderState,
     site: &Site,
     p: &GlideParams,
     friction: f32,
     o: &ReachOptions,
+    extent_m: Option<f32>,
 ) -> Option<Reach> {
-    reach_from(&Aircraft::new(s, p, o), site, p, friction, o)
+    let mut a = Aircraft::new(s, p, o);
+    a.extent = extent_m;
+    reach_from(&a, site, p, friction, o)
 }
 
 /// [`reach_site`] for an aircraft already prepared (many sites, one aircraft).
@@ -305,6 +367,8 @@ pub fn reach_from(
         rho,
         turn_sink,
         fastest,
+        extent,
+        edge,
     } = *a;
     // A lower bound first: the ground distance at the fastest ground speed. A site short
     // by more than the margin on it is out of reach without a Dubins path (its margin is then
@@ -318,6 +382,7 @@ pub fn reach_from(
         return Some(Reach {
             margin_m: bound,
             reachable: false,
+            off_map: false,
             too_high: false,
             touchdown: reach_x,
         });
@@ -328,47 +393,74 @@ pub fn reach_from(
     // wind iteration's tolerance (0.25 s).
     let margin_bound =
         |x_rel: Vec2, f: f32| z + 1.0 - p.sink_rate * ((x_rel - u * f).length() + f) / fastest;
-    let path_margin = |x_rel: Vec2, f: f32| {
-        air_path_from(theta, h, x_rel, u, p, rho, f, None)
-            .map(|a| z - a.height(p.sink_rate, turn_sink))
+    // The margin of the shortest path and whether it stays on the map; when it leaves it,
+    // the best of the other words that does not (turning the other way round, at the cost
+    // of height), as path guidance flies them. Only a margin the verdict can use (`useful`)
+    // is checked against the edge; any other counts as on the map, unchecked.
+    let path_margin = |x_rel: Vec2, f: f32, useful: &dyn Fn(f32) -> bool| -> Option<Margin> {
+        let a = air_path_from(theta, h, x_rel, u, p, rho, f, None)?;
+        let m = z - a.height(p.sink_rate, turn_sink);
+        let Some(ext) = extent.filter(|_| useful(m)) else {
+            return Some(Margin { m, on_map: true });
+        };
+        if track_on_map(&a, pos, p, ext, edge) {
+            return Some(Margin { m, on_map: true });
+        }
+        let other = PathType::ALL
+            .into_iter()
+            .filter(|&w| w != a.path.path_type)
+            .filter_map(|w| air_path_from(theta, h, x_rel, u, p, rho, f, Some(w)))
+            .map(|b| (z - b.height(p.sink_rate, turn_sink), b))
+            .filter(|(mb, b)| useful(*mb) && track_on_map(b, pos, p, ext, edge))
+            .map(|(mb, _)| mb)
+            .reduce(f32::max);
+        Some(match other {
+            Some(m) => Margin { m, on_map: true },
+            None => Margin { m, on_map: false },
+        })
     };
+    let enough = |m: f32| m >= o.margin_m;
     // The threshold first; the far touchdown point can only help an aircraft already past
-    // it, and only when its bound beats the threshold's margin.
-    let at_threshold = path_margin(x0 - pos, o.final_m);
+    // it, and only when its bound beats the threshold's margin (or the threshold's paths
+    // leave the map).
+    let at_threshold = path_margin(x0 - pos, o.final_m, &enough);
     let mut best = at_threshold.map(|m| (m, x0));
     if ahead > 0.0 && slack > 0.0 {
         let x = x0 + u * slack;
-        if best.is_none_or(|(b, _)| margin_bound(x - pos, o.final_m) > b)
-            && let Some(m) = path_margin(x - pos, o.final_m)
-            && best.is_none_or(|(b, _)| m > b)
+        if best.is_none_or(|(b, _)| !b.on_map || margin_bound(x - pos, o.final_m) > b.m)
+            && let Some(m) = path_margin(x - pos, o.final_m, &enough)
+            && best.is_none_or(|(b, _)| m.beats(&b))
         {
             best = Some((m, x));
         }
     }
     let (margin, touchdown) = best?;
     let mut r = Reach {
-        margin_m: margin,
-        reachable: margin >= o.margin_m,
+        margin_m: margin.m,
+        reachable: margin.on_map && margin.m >= o.margin_m,
+        off_map: !margin.on_map,
         too_high: false,
         touchdown,
     };
     // Too high: below one orbit's excess, some final of a few lengths up to the room the map
     // leaves must need between the height less the margin and that less what S-turns on the
-    // way (about the straight-line distance again) and a long landing (the strip's slack)
-    // can take. The shortest final at the threshold is the path already worked out above,
-    // and a final whose bound leaves less than the margin needs no path.
+    // way (`weave_gain` × the straight-line distance) and a long landing (half the strip's
+    // slack, as far as path guidance lands long) can take. The shortest final at the
+    // threshold is the path already worked out above, and a final whose bound leaves less
+    // than the margin needs no path.
     let orbit = std::f32::consts::TAU * rho / p.airspeed * p.sink_rate * turn_sink;
     if r.reachable && r.margin_m < orbit {
         let x_rel = x0 - pos;
-        let absorb = (x_rel.length() + slack) * p.sink_rate / p.airspeed;
+        let absorb = (o.weave_gain * x_rel.length() + 0.5 * slack) * p.sink_rate / p.airspeed;
         let room = site.final_room_m.max(o.final_m);
-        let spare_fits = |m: f32| (0.0..=absorb).contains(&(m - o.margin_m));
+        let window = |m: f32| (0.0..=absorb).contains(&(m - o.margin_m));
+        let spare_fits = |m: Margin| m.on_map && window(m.m);
         let fits = |f: f32| {
             if f == o.final_m {
                 at_threshold.is_some_and(spare_fits)
             } else {
                 margin_bound(x_rel, f) >= o.margin_m
-                    && path_margin(x_rel, f).is_some_and(spare_fits)
+                    && path_margin(x_rel, f, &enough).is_some_and(spare_fits)
             }
         };
         let finals = [o.final_m, 0.25 * room, 0.5 * room, 0.75 * room, room];
@@ -378,4 +470,169 @@ pub fn reach_from(
         }
     }
     Some(r)
+}
+
+/// A path's height to spare and whether its track stays on the map.
+#[derive(Clone, Copy)]
+struct Margin {
+    m: f32,
+    on_map: bool,
+}
+
+impl Margin {
+    /// On the map first, then more height to spare.
+    fn beats(&self, b: &Margin) -> bool {
+        if self.on_map != b.on_map {
+            return self.on_map;
+        }
+        self.m > b.m
+    }
+}
+
+/// Whether the ground track of the air-mass path `a` from `pos` (drifting with the wind)
+/// stays `edge` m inside a square map of side `extent`, sampled every 50 m. Two bounds come
+/// first, and either accepts a track without sampling it: every point lies within the path's
+/// length (stretched by the drift) of `pos`; and each of the path's three segments lies in
+/// its own box (an arc's box holds its ends and the points of its circle that face along
+/// the axes within its sweep, a straight's its ends), stretched by the drift over that
+/// segment's time. Neither rejects, so the verdict is the sampled one.
+pub fn track_on_map(a: &AirPath, pos: Vec2, p: &GlideParams, extent: f32, edge: f32) -> bool {
+    let path = &a.path;
+    let len = path.length();
+    if inside(
+        pos,
+        extent,
+        edge + len * (1.0 + p.wind.length() / p.airspeed),
+    ) {
+        return true;
+    }
+    segments_inside(path, pos, p, extent, edge) || track_sampled(path, pos, p, extent, edge)
+}
+
+/// The track of `path` from `pos`, drifting with the wind, sampled every 50 m: whether every
+/// sample lies `edge` m inside the map.
+fn track_sampled(path: &DubinsPath, pos: Vec2, p: &GlideParams, extent: f32, edge: f32) -> bool {
+    let len = path.length();
+    let mut t = 0.0;
+    while t < len {
+        let q = path.sample(t);
+        if !inside(
+            pos + Vec2::new(q.x(), q.y()) + p.wind * (t / p.airspeed),
+            extent,
+            edge,
+        ) {
+            return false;
+        }
+        t += 50.0;
+    }
+    true
+}
+
+/// The segment-box bound of [`track_on_map`]: walks the path's segments from its start
+/// (an arc turns the radius vector by its sweep about its centre) and checks each box.
+fn segments_inside(path: &DubinsPath, pos: Vec2, p: &GlideParams, extent: f32, edge: f32) -> bool {
+    let rho = path.rho;
+    let mut at = Vec2::new(path.qi.x(), path.qi.y());
+    let mut h = Vec2::from_angle(path.qi.rot());
+    let mut dist = 0.0;
+    let drift_per_m = p.wind / p.airspeed;
+    for (i, seg) in path.path_type.to_segment_types().iter().enumerate() {
+        let sweep = path.param[i];
+        let l = sweep * rho;
+        let (from, mut lo, mut hi);
+        match seg {
+            SegmentType::S => {
+                from = at;
+                at += h * l;
+                lo = from.min(at);
+                hi = from.max(at);
+            }
+            SegmentType::L | SegmentType::R => {
+                let left = *seg == SegmentType::L;
+                let c = if left {
+                    at + rho * h.perp()
+                } else {
+                    at - rho * h.perp()
+                };
+                let turn = Vec2::from_angle(if left { sweep } else { -sweep });
+                let r0 = at - c;
+                let r1 = turn.rotate(r0);
+                from = at;
+                at = c + r1;
+                h = turn.rotate(h);
+                lo = from.min(at);
+                hi = from.max(at);
+                // The arc runs counter-clockwise from `a0` to `a1` (a right turn is the
+                // left turn from its end back to its start).
+                let (a0, a1) = if left { (r0, r1) } else { (r1, r0) };
+                let minor =
+                    |a: Vec2, b: Vec2, e: Vec2| a.perp_dot(e) >= 0.0 && e.perp_dot(b) >= 0.0;
+                for e in [Vec2::X, Vec2::Y, Vec2::NEG_X, Vec2::NEG_Y] {
+                    let on_arc = if sweep <= std::f32::consts::PI {
+                        minor(a0, a1, e)
+                    } else {
+                        !minor(a1, a0, e) || a1.perp_dot(e) == 0.0 || e.perp_dot(a0) == 0.0
+                    };
+                    if on_arc {
+                        let q = c + rho * e;
+                        lo = lo.min(q);
+                        hi = hi.max(q);
+                    }
+                }
+            }
+        }
+        let (d0, d1) = (drift_per_m * dist, drift_per_m * (dist + l));
+        dist += l;
+        let (lo, hi) = (pos + lo + d0.min(d1), pos + hi + d0.max(d1));
+        if !(inside(lo, extent, edge) && inside(hi, extent, edge)) {
+            return false;
+        }
+    }
+    true
+}
+
+/// Whether `q` lies more than `edge` m inside a square map of side `extent`.
+pub fn inside(q: Vec2, extent: f32, edge: f32) -> bool {
+    q.x > edge && q.y > edge && q.x < extent - edge && q.y < extent - edge
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use proptest::prelude::*;
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(3000))]
+        /// The bounds only ever accept tracks the samples accept: every word, calm and
+        /// windy, starts anywhere on a 4 096 m map (the segment bound is exercised too).
+        #[test]
+        fn the_bounds_never_change_the_sampled_verdict(
+            x in 0.0f32..4096.0,
+            y in 0.0f32..4096.0,
+            theta in -3.2f32..3.2,
+            gx in -2500.0f32..2500.0,
+            gy in -2500.0f32..2500.0,
+            course in -3.2f32..3.2,
+            wx in -9.0f32..9.0,
+            wy in -9.0f32..9.0,
+            word in 0usize..6,
+        ) {
+            let p = GlideParams { wind: Vec2::new(wx, wy), ..Default::default() };
+            let u = Vec2::from_angle(course);
+            let w = Some(PathType::ALL[word]);
+            let rho = p.min_turn_radius();
+            match air_path(theta, Vec2::new(gx, gy), u, &p, rho, 60.0, w) {
+                Some(a) => {
+                    let pos = Vec2::new(x, y);
+                    let truth = track_sampled(&a.path, pos, &p, 4096.0, 60.0);
+                    prop_assert_eq!(track_on_map(&a, pos, &p, 4096.0, 60.0), truth);
+                    if segments_inside(&a.path, pos, &p, 4096.0, 60.0) {
+                        prop_assert!(truth);
+                    }
+                }
+                // LSL and RSR always have a path (the others need room between the circles).
+                None => prop_assert!(!matches!(PathType::ALL[word], PathType::LSL | PathType::RSR)),
+            }
+        }
+    }
 }
