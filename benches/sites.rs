@@ -2,9 +2,9 @@
 //! map), and the reachability of every site of the 256² catalogue (the target is under 50 µs
 //! per aircraft for 100 sites), in still air and in a 8 m/s wind: from one aircraft 420 m up
 //! in the middle of the sites (a hard case: most sites are near, reachable and need the
-//! too-high test), and from 64 aircraft drawn anywhere over the map at 64–480 m (the
-//! `anywhere` scenario's start box; divide by 64), with the map's edge kept (as `reach_all`
-//! does) and left out. Then path guidance (the scripted
+//! too-high test), and from 64 aircraft drawn in the `anywhere` scenario's start box (118 of
+//! the map's 128 tiles either side of its middle, 64–480 m up; divide by 64), with the map's
+//! edge kept (as `reach_all` does) and left out. Then path guidance (the scripted
 //! controller's decisions, `plugins/scripted/path.rs`): 16 of those aircraft each flown to
 //! touchdown on the site `BestReachable(rank: Margin)` chooses for it, decision by decision
 //! with the kernel, in still air and in the wind (divide by the decisions printed).
@@ -64,7 +64,9 @@ fn sites(c: &mut Criterion) {
     let size = grid.extent;
     let starts: Vec<GliderState> = (0..64)
         .map(|_| {
-            let pos = Vec3::new(uniform() * size, uniform() * size, 64.0 + 416.0 * uniform());
+            // `anywhere.ron`'s box: 118 of the map's 128 tiles either side of the middle.
+            let xy = |u: f32| size * (0.5 + (u - 0.5) * 118.0 / 128.0);
+            let pos = Vec3::new(xy(uniform()), xy(uniform()), 64.0 + 416.0 * uniform());
             GliderState::new(pos, uniform() * std::f32::consts::TAU)
         })
         .collect();

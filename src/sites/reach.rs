@@ -157,6 +157,8 @@ pub struct AirPath {
     pub gate: Vec2,
     /// The landing course there (the path's final heading).
     pub course: Vec2,
+    /// The heading at the start, as a unit vector.
+    pub heading: Vec2,
 }
 
 impl AirPath {
@@ -257,6 +259,7 @@ fn air_path_from(
             t_arc: arcs / v,
             gate: g,
             course: u,
+            heading: h,
         });
         if calm || (t_new - t).abs() < 0.25 {
             break;
@@ -406,6 +409,10 @@ pub fn reach_from(
         if track_on_map(&a, pos, p, ext, edge) {
             return Some(Margin { m, on_map: true });
         }
+        // Every track's first sample is the aircraft itself: outside, no word stays on.
+        if !inside(pos, ext, edge) {
+            return Some(Margin { m, on_map: false });
+        }
         let other = PathType::ALL
             .into_iter()
             .filter(|&w| w != a.path.path_type)
@@ -490,12 +497,16 @@ impl Margin {
 }
 
 /// Whether the ground track of the air-mass path `a` from `pos` (drifting with the wind)
-/// stays `edge` m inside a square map of side `extent`, sampled every 50 m. Two bounds come
-/// first, and either accepts a track without sampling it: every point lies within the path's
-/// length (stretched by the drift) of `pos`; and each of the path's three segments lies in
-/// its own box (an arc's box holds its ends and the points of its circle that face along
-/// the axes within its sweep, a straight's its ends), stretched by the drift over that
-/// segment's time. Neither rejects, so the verdict is the sampled one.
+/// stays `edge` m inside a square map of side `extent`, sampled every [`TRACK_STEP_M`] m of
+/// path from its start. Bounds come first, and either accepts without sampling: every point
+/// lies within the path's length (stretched by the drift) of `pos`; and each of the path's
+/// three segments lies in its own box (an arc's box holds its ends and the points of its
+/// circle that face along the axes within its sweep, a straight's its ends), stretched by
+/// the drift over that segment's time. Only a segment whose box leaves the map is sampled:
+/// a straight's samples lie on a line (drift and all), and the inside of the map is convex,
+/// so its first and last samples decide; an arc's samples are walked by one rotation each.
+/// The verdict is the samples' (a test holds it to sampling the whole path with
+/// `dubins_paths`).
 pub fn track_on_map(a: &AirPath, pos: Vec2, p: &GlideParams, extent: f32, edge: f32) -> bool {
     let path = &a.path;
     let len = path.length();
@@ -506,11 +517,37 @@ pub fn track_on_map(a: &AirPath, pos: Vec2, p: &GlideParams, extent: f32, edge: 
     ) {
         return true;
     }
-    segments_inside(path, pos, p, extent, edge) || track_sampled(path, pos, p, extent, edge)
+    // A CSC word lies in the hull of its two full circles (centred a radius to the side of
+    // the start and of the gate: no angle needed), stretched by the whole drift.
+    let segs = path.path_type.to_segment_types();
+    if segs[1] == SegmentType::S {
+        let side = |s: SegmentType, d: Vec2| {
+            if s == SegmentType::L {
+                d.perp()
+            } else {
+                -d.perp()
+            }
+        };
+        let rho = path.rho;
+        let c1 = side(segs[0], a.heading) * rho;
+        let c2 = a.gate + side(segs[2], a.course) * rho;
+        let drift = p.wind * (len / p.airspeed);
+        let lo = pos + c1.min(c2) - Vec2::splat(rho) + drift.min(Vec2::ZERO);
+        let hi = pos + c1.max(c2) + Vec2::splat(rho) + drift.max(Vec2::ZERO);
+        if inside(lo, extent, edge) && inside(hi, extent, edge) {
+            return true;
+        }
+    }
+    segments_on_map(path, pos, p, extent, edge)
 }
 
-/// The track of `path` from `pos`, drifting with the wind, sampled every 50 m: whether every
-/// sample lies `edge` m inside the map.
+/// The spacing of [`track_on_map`]'s samples along the path, m.
+pub const TRACK_STEP_M: f32 = 50.0;
+
+/// The track of `path` from `pos`, drifting with the wind, sampled every [`TRACK_STEP_M`] m
+/// with `dubins_paths`: whether every sample lies `edge` m inside the map. The reference
+/// [`track_on_map`] is held to.
+#[cfg(test)]
 fn track_sampled(path: &DubinsPath, pos: Vec2, p: &GlideParams, extent: f32, edge: f32) -> bool {
     let len = path.length();
     let mut t = 0.0;
@@ -523,22 +560,35 @@ fn track_sampled(path: &DubinsPath, pos: Vec2, p: &GlideParams, extent: f32, edg
         ) {
             return false;
         }
-        t += 50.0;
+        t += TRACK_STEP_M;
     }
     true
 }
 
-/// The segment-box bound of [`track_on_map`]: walks the path's segments from its start
-/// (an arc turns the radius vector by its sweep about its centre) and checks each box.
-fn segments_inside(path: &DubinsPath, pos: Vec2, p: &GlideParams, extent: f32, edge: f32) -> bool {
+/// The segment walk of [`track_on_map`]: from the path's start, an arc turns the radius
+/// vector by its sweep about its centre; each segment's box is checked, and a segment whose
+/// box leaves the map has its own samples (the multiples of [`TRACK_STEP_M`] within its
+/// stretch of the path) checked.
+fn segments_on_map(path: &DubinsPath, pos: Vec2, p: &GlideParams, extent: f32, edge: f32) -> bool {
     let rho = path.rho;
+    let len = path.length();
     let mut at = Vec2::new(path.qi.x(), path.qi.y());
     let mut h = Vec2::from_angle(path.qi.rot());
     let mut dist = 0.0;
     let drift_per_m = p.wind / p.airspeed;
+    let on = |q: Vec2, t: f32| inside(pos + q + drift_per_m * t, extent, edge);
     for (i, seg) in path.path_type.to_segment_types().iter().enumerate() {
         let sweep = path.param[i];
         let l = sweep * rho;
+        // This segment's stretch of the path and its samples, `first` + k × step < `end`.
+        let end = if i == 2 { len } else { dist + l };
+        let first = (dist / TRACK_STEP_M).ceil() * TRACK_STEP_M;
+        let count = if first < end {
+            ((end - first) / TRACK_STEP_M).ceil() as u32
+        } else {
+            0
+        };
+        let last = first + (count.max(1) - 1) as f32 * TRACK_STEP_M;
         let (from, mut lo, mut hi);
         match seg {
             SegmentType::S => {
@@ -546,6 +596,14 @@ fn segments_inside(path: &DubinsPath, pos: Vec2, p: &GlideParams, extent: f32, e
                 at += h * l;
                 lo = from.min(at);
                 hi = from.max(at);
+                let (d0, d1) = (drift_per_m * dist, drift_per_m * (dist + l));
+                let (lo, hi) = (pos + lo + d0.min(d1), pos + hi + d0.max(d1));
+                if !(inside(lo, extent, edge) && inside(hi, extent, edge))
+                    && count > 0
+                    && !(on(from + h * (first - dist), first) && on(from + h * (last - dist), last))
+                {
+                    return false;
+                }
             }
             SegmentType::L | SegmentType::R => {
                 let left = *seg == SegmentType::L;
@@ -554,7 +612,8 @@ fn segments_inside(path: &DubinsPath, pos: Vec2, p: &GlideParams, extent: f32, e
                 } else {
                     at - rho * h.perp()
                 };
-                let turn = Vec2::from_angle(if left { sweep } else { -sweep });
+                let sign = if left { 1.0 } else { -1.0 };
+                let turn = Vec2::from_angle(sign * sweep);
                 let r0 = at - c;
                 let r1 = turn.rotate(r0);
                 from = at;
@@ -579,14 +638,23 @@ fn segments_inside(path: &DubinsPath, pos: Vec2, p: &GlideParams, extent: f32, e
                         hi = hi.max(q);
                     }
                 }
+                let (d0, d1) = (drift_per_m * dist, drift_per_m * (dist + l));
+                let (lo, hi) = (pos + lo + d0.min(d1), pos + hi + d0.max(d1));
+                if !(inside(lo, extent, edge) && inside(hi, extent, edge)) {
+                    let step = Vec2::from_angle(sign * TRACK_STEP_M / rho);
+                    let mut r = Vec2::from_angle(sign * (first - dist) / rho).rotate(r0);
+                    let mut t = first;
+                    for _ in 0..count {
+                        if !on(c + r, t) {
+                            return false;
+                        }
+                        r = step.rotate(r);
+                        t += TRACK_STEP_M;
+                    }
+                }
             }
         }
-        let (d0, d1) = (drift_per_m * dist, drift_per_m * (dist + l));
         dist += l;
-        let (lo, hi) = (pos + lo + d0.min(d1), pos + hi + d0.max(d1));
-        if !(inside(lo, extent, edge) && inside(hi, extent, edge)) {
-            return false;
-        }
     }
     true
 }
@@ -603,8 +671,9 @@ mod tests {
 
     proptest! {
         #![proptest_config(ProptestConfig::with_cases(3000))]
-        /// The bounds only ever accept tracks the samples accept: every word, calm and
-        /// windy, starts anywhere on a 4 096 m map (the segment bound is exercised too).
+        /// The segment walk gives the verdict of sampling the whole path with the crate:
+        /// every word, calm and windy, starts anywhere on a 4 096 m map (the bounds, the
+        /// straights' end samples and the arcs' rotations are all exercised).
         #[test]
         fn the_bounds_never_change_the_sampled_verdict(
             x in 0.0f32..4096.0,
@@ -626,9 +695,6 @@ mod tests {
                     let pos = Vec2::new(x, y);
                     let truth = track_sampled(&a.path, pos, &p, 4096.0, 60.0);
                     prop_assert_eq!(track_on_map(&a, pos, &p, 4096.0, 60.0), truth);
-                    if segments_inside(&a.path, pos, &p, 4096.0, 60.0) {
-                        prop_assert!(truth);
-                    }
                 }
                 // LSL and RSR always have a path (the others need room between the circles).
                 None => prop_assert!(!matches!(PathType::ALL[word], PathType::LSL | PathType::RSR)),
