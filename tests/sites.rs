@@ -2,7 +2,7 @@
 //! glide's physics and with the full simulation, `BestReachable` goals and feasibility reach
 //! the results, sweeps expand into curves, and bad input is refused naming the field.
 use deadstick::aircraft::dynamics::{GlideParams, GliderState};
-use deadstick::sites::{ReachOptions, Site, SiteOptions, catalogue, reach_site};
+use deadstick::sites::{ReachOptions, Site, SiteCatalogue, SiteOptions, catalogue, reach_site};
 use deadstick::terrain::{MapGrid, TerrainKind, TerrainParams, generate};
 use glam::{Vec2, Vec3};
 use std::path::{Path, PathBuf};
@@ -47,11 +47,15 @@ fn every_strip_lies_on_clear_admissible_ground_and_holds_the_roll() {
             let (a, u) = (s.threshold(), s.dir());
             let mut d = 0.0;
             while d <= s.length_m {
-                let q = a + u * d;
-                let c = grid.cell(q.x, q.y).expect("strip on the map");
-                assert_eq!(grid.data.kinds[c], TerrainKind::Grass as u8, "{s:?} at {d}");
-                assert_eq!(grid.data.fields[c], s.field, "{s:?} at {d}");
-                assert!(grid.obstacle_in(c).is_none(), "{s:?} at {d}");
+                // The centreline and both sides, `width_m` apart.
+                for off in [-0.5, 0.0, 0.5] {
+                    let q = a + u * d + u.perp() * (off * o.width_m);
+                    let c = grid.cell(q.x, q.y).expect("strip on the map");
+                    let at = format!("{s:?} at {d} m, {} m aside", off * o.width_m);
+                    assert_eq!(grid.data.kinds[c], TerrainKind::Grass as u8, "{at}");
+                    assert_eq!(grid.data.fields[c], s.field, "{at}");
+                    assert!(grid.obstacle_in(c).is_none(), "{at}");
+                }
                 d += 2.0;
             }
             // Nothing above the still-air glide line under the approach.
@@ -67,14 +71,34 @@ fn every_strip_lies_on_clear_admissible_ground_and_holds_the_roll() {
             }
         }
     }
-    // Beaches admitted: more sites, some of them sand.
+    // Beaches admitted: more sites, some of them sand. This map's beaches are a tile or two
+    // wide, too narrow for a 16 m strip, so these strips are lines (`width_m: 0`).
     let grid = map(5005);
     let both = SiteOptions {
         surfaces: vec![TerrainKind::Grass, TerrainKind::Sand],
+        width_m: 0.0,
         ..Default::default()
     };
     let cat = catalogue(&grid, &p, &both);
     assert!(cat.sites.iter().any(|s| s.kind == TerrainKind::Sand));
+    // The wider the strip, the fewer and shorter the strips.
+    let narrow = catalogue(
+        &grid,
+        &p,
+        &SiteOptions {
+            width_m: 0.0,
+            ..Default::default()
+        },
+    );
+    let wide = catalogue(&grid, &p, &o);
+    assert!(wide.sites.len() <= narrow.sites.len());
+    let total = |c: &SiteCatalogue| c.sites.iter().map(|s| s.length_m).sum::<f32>();
+    assert!(
+        total(&wide) < total(&narrow),
+        "{} vs {}",
+        total(&wide),
+        total(&narrow)
+    );
 }
 
 /// A strip at the origin along +x, long enough for any roll here.
@@ -657,6 +681,14 @@ fn bad_landing_input_is_refused_naming_the_field() {
                 scripted,
             ),
             ["landing.reach.edge_m", "finite"],
+        ),
+        (
+            "width",
+            best(
+                &format!("{goal} landing: LandingSpec(sites: SiteOptions(width_m: -30.0)),"),
+                scripted,
+            ),
+            ["landing.sites.width_m", "≥ 0"],
         ),
         (
             "water",

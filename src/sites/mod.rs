@@ -7,7 +7,8 @@
 //! largest all-admissible square (the field's pole, [`crate::terrain::poi::poles_per_label`]),
 //! one per direction of a fan of [`SiteOptions::directions`] courses. A strip ([`Site`]) is the
 //! clear run through that centre along the course, inside the one field, on admissible tiles
-//! without obstacles, with an end margin cut off each end. It is kept when:
+//! without obstacles, along its centreline and along both its sides
+//! ([`SiteOptions::width_m`] wide), with an end margin cut off each end. It is kept when:
 //!
 //! * its length holds the still-air ground roll plus [`SiteOptions::roll_margin_m`];
 //! * nothing stands above the glide path under its approach: along
@@ -55,6 +56,10 @@ pub struct SiteOptions {
     pub clearance_m: f32,
     /// Smallest pole square a field needs to get strips, tiles.
     pub min_side_tiles: u32,
+    /// Width of a strip, m: its run must be clear along both its sides, half this off the
+    /// centreline, as along the centreline itself. A strip that runs along a field's edge
+    /// leaves no room for the few metres by which a landing misses the centreline.
+    pub width_m: f32,
 }
 
 impl Default for SiteOptions {
@@ -67,6 +72,7 @@ impl Default for SiteOptions {
             approach_m: 400.0,
             clearance_m: 3.0,
             min_side_tiles: 3,
+            width_m: 30.0,
         }
     }
 }
@@ -90,6 +96,7 @@ impl SiteOptions {
             ("roll_margin_m", self.roll_margin_m),
             ("approach_m", self.approach_m),
             ("clearance_m", self.clearance_m),
+            ("width_m", self.width_m),
         ] {
             if !(v.is_finite() && v >= 0.0) {
                 return e(f, "must be a finite number ≥ 0");
@@ -175,19 +182,31 @@ pub struct SiteCatalogue {
 }
 
 /// Length of clear run from `from` along `dir` over tiles of `field` whose kind is admissible
-/// and that hold no obstacle, sampled every quarter tile, up to `cap`.
-fn clear_run(grid: &MapGrid, ok: &[bool; 6], field: u32, from: Vec2, dir: Vec2, cap: f32) -> f32 {
+/// and that hold no obstacle, on the centreline and `half_width` m to either side of it,
+/// sampled every quarter tile, up to `cap`.
+#[allow(clippy::too_many_arguments)]
+fn clear_run(
+    grid: &MapGrid,
+    ok: &[bool; 6],
+    field: u32,
+    from: Vec2,
+    dir: Vec2,
+    half_width: f32,
+    cap: f32,
+) -> f32 {
     let step = 0.25 * grid.tile_m;
+    let side = dir.perp() * half_width;
+    let clear = |p: Vec2| {
+        grid.cell(p.x, p.y).is_some_and(|cell| {
+            ok[grid.data.kinds[cell] as usize]
+                && grid.data.fields[cell] == field
+                && grid.data.cell_obstacle[cell] == u32::MAX
+        })
+    };
     let mut d = 0.0;
     while d < cap {
         let p = from + dir * (d + step);
-        let Some(cell) = grid.cell(p.x, p.y) else {
-            break;
-        };
-        if !ok[grid.data.kinds[cell] as usize]
-            || grid.data.fields[cell] != field
-            || grid.data.cell_obstacle[cell] != u32::MAX
-        {
+        if !(clear(p) && clear(p + side) && clear(p - side)) {
             break;
         }
         d += step;
@@ -220,8 +239,9 @@ pub fn strips_through(
     for k in 0..o.directions {
         let a = k as f32 * std::f32::consts::TAU / o.directions as f32;
         let u = Vec2::new(a.cos(), a.sin());
-        let back = clear_run(grid, &ok, field, centre, -u, cap);
-        let fwd = clear_run(grid, &ok, field, centre, u, cap);
+        let w = 0.5 * o.width_m;
+        let back = clear_run(grid, &ok, field, centre, -u, w, cap);
+        let fwd = clear_run(grid, &ok, field, centre, u, w, cap);
         let length = back + fwd - 2.0 * o.end_margin_m;
         if length < need {
             continue;
