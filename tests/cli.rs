@@ -1,15 +1,14 @@
 //! The `engine` command line: determinism across thread counts, outputs and error exits.
-use std::path::PathBuf;
+mod common;
+
 use std::process::Command;
 
 fn engine() -> Command {
     Command::new(env!("CARGO_BIN_EXE_engine"))
 }
 
-fn tmp(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("deadstick-cli-{}-{name}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    d
+fn tmp(name: &str) -> common::Scratch {
+    common::scratch("cli", name, false)
 }
 
 #[test]

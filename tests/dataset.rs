@@ -1,5 +1,7 @@
 //! `engine dataset` / `dataset-info`: a Minari dataset that the `minari` package loads,
 //! deterministic across thread counts, resumable, and clear about bad input.
+mod common;
+
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
@@ -7,11 +9,8 @@ fn engine() -> Command {
     Command::new(env!("CARGO_BIN_EXE_engine"))
 }
 
-fn tmp(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("deadstick-ds-{}-{name}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).expect("tmp dir");
-    d
+fn tmp(name: &str) -> common::Scratch {
+    common::scratch("ds", name, true)
 }
 
 /// Writes `text` (a fixture: default.ron with a lighter planner, 300 iterations, so the tests

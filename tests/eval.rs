@@ -1,5 +1,7 @@
 //! Evaluation matrices: same starts per cell, a report with intervals, shards that merge into
 //! the single run's report, and clear errors before flying.
+mod common;
+
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
@@ -7,11 +9,8 @@ fn engine() -> Command {
     Command::new(env!("CARGO_BIN_EXE_engine"))
 }
 
-fn tmp(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("deadstick-eval-{}-{name}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).expect("tmp dir");
-    d
+fn tmp(name: &str) -> common::Scratch {
+    common::scratch("eval", name, true)
 }
 
 const MATRIX: &str = r#"Scenario(

@@ -7,6 +7,8 @@
 //! The mutations are drawn from a fixed seed, so a failure reproduces; each target runs for
 //! `DEADSTICK_FUZZ_SECONDS` (default 4) and at least a minimum of inputs. A failing input is
 //! written to a temporary file whose path the failure names.
+mod common;
+
 use deadstick::dataset::{Episode, read_episode, write_episode};
 use deadstick::learn::ModelSet;
 use deadstick::observation::OBS_DIM;
@@ -21,11 +23,8 @@ use std::time::{Duration, Instant};
 /// Longest time one input may take before it counts as a hang.
 const HANG: Duration = Duration::from_secs(5);
 
-fn tmp(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("deadstick-fuzz-{}-{name}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).expect("tmp dir");
-    d
+fn tmp(name: &str) -> common::Scratch {
+    common::scratch("fuzz", name, true)
 }
 
 fn budget() -> Duration {

@@ -2,6 +2,8 @@
 //! `results.json` recorded in `tests/golden/`, the proof that a refactor changes no behaviour.
 //! `tests/golden/README.md` says how they were recorded and how to re-record them when a change
 //! of behaviour is meant. Run in release (`scripts/test.sh`); the four runs take about 50 s.
+mod common;
+
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
@@ -13,10 +15,8 @@ fn engine() -> Command {
     Command::new(env!("CARGO_BIN_EXE_engine"))
 }
 
-fn tmp(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("deadstick-golden-{}-{name}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    d
+fn tmp(name: &str) -> common::Scratch {
+    common::scratch("golden", name, false)
 }
 
 /// The crate root as the engine resolves paths under it (canonical).

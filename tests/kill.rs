@@ -2,6 +2,8 @@
 //! random moments, then run again (a run starts over; a dataset job and a training run resume).
 //! No file is ever partial under its final name, and the final outputs are byte for byte those
 //! of an uninterrupted run.
+mod common;
+
 use rand::{RngExt, SeedableRng};
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -12,11 +14,8 @@ fn engine() -> Command {
     Command::new(env!("CARGO_BIN_EXE_engine"))
 }
 
-fn tmp(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("deadstick-kill-{}-{name}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).expect("tmp dir");
-    d
+fn tmp(name: &str) -> common::Scratch {
+    common::scratch("kill", name, true)
 }
 
 /// Every file under `dir` (relative path → bytes).

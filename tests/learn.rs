@@ -1,19 +1,18 @@
 //! Learned controllers: the shipped models load and fly, model files fail clearly, training
 //! writes its outputs and resumes, MBOP decisions do not depend on batching, and a model that
 //! produces NaN ends only its own aircraft.
+mod common;
+
 use deadstick::app::{RunOptions, run_scenario};
 use deadstick::learn::train::{TrainEvent, random_net};
 use deadstick::learn::{MbopParams, ModelKind, ModelSet, NetConfig, TrainConfig, trajopt};
 use deadstick::scenario::Scenario;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 const SHIPPED: &str = "models/default";
 
-fn tmp(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("deadstick-learn-{}-{name}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).expect("tmp dir");
-    d
+fn tmp(name: &str) -> common::Scratch {
+    common::scratch("learn", name, true)
 }
 
 fn copy_models(to: &Path) {

@@ -2,6 +2,8 @@
 //! lists the entities a user looks for. Needs the Rerun CLI: `scripts/test.sh` installs it
 //! (rerun-sdk 0.36.3 from PyPI) and points `DEADSTICK_RERUN` at it.
 #![cfg(feature = "rerun")]
+mod common;
+
 use std::process::Command;
 
 fn rerun_cli() -> String {
@@ -25,8 +27,7 @@ fn record(dir: &std::path::Path, file: &std::path::Path) -> std::path::PathBuf {
 
 #[test]
 fn engine_run_writes_a_recording_that_rerun_verifies_and_lists() {
-    let dir = std::env::temp_dir().join(format!("deadstick-rrd-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).expect("dir");
+    let dir = common::scratch("rrd", "run", true);
     // default.ron with 20 scripted aircraft carrying a 64 × 64 camera and 20 bc aircraft.
     let text = include_str!("fixtures/recording_small_camera.ron");
     let file = dir.join("small.ron");
@@ -87,9 +88,8 @@ fn engine_run_writes_a_recording_that_rerun_verifies_and_lists() {
 
 /// Writes `text` as `NAME.ron` in a fresh folder, records it (`record`), and returns the
 /// folder, the recording and what `rerun rrd print -vv` says of it.
-fn record_text(name: &str, text: &str) -> (std::path::PathBuf, std::path::PathBuf, String) {
-    let dir = std::env::temp_dir().join(format!("deadstick-rrd-{name}-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).expect("dir");
+fn record_text(name: &str, text: &str) -> (common::Scratch, std::path::PathBuf, String) {
+    let dir = common::scratch("rrd", name, true);
     let file = dir.join(format!("{name}.ron"));
     std::fs::write(&file, text).expect("write");
     let rrd = record(&dir, &file);

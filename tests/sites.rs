@@ -1,6 +1,8 @@
 //! Landing sites: the catalogue's strips are what it claims, reachability agrees with the
 //! glide's physics and with the full simulation, `BestReachable` goals and feasibility reach
 //! the results, sweeps expand into curves, and bad input is refused naming the field.
+mod common;
+
 use deadstick::aircraft::dynamics::{GlideParams, GliderState};
 use deadstick::sites::{ReachOptions, Site, SiteCatalogue, SiteOptions, catalogue, reach_site};
 use deadstick::terrain::{MapGrid, TerrainKind, TerrainParams, generate};
@@ -12,11 +14,8 @@ fn engine() -> Command {
     Command::new(env!("CARGO_BIN_EXE_engine"))
 }
 
-fn tmp(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("deadstick-sites-{}-{name}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).expect("tmp dir");
-    d
+fn tmp(name: &str) -> common::Scratch {
+    common::scratch("sites", name, true)
 }
 
 fn map(seed: u64) -> MapGrid {

@@ -196,7 +196,7 @@ fn camera_aircraft_get_a_frame_every_step() {
 
 #[test]
 fn engine_render_writes_pngs_of_the_right_sizes() {
-    let out = std::env::temp_dir().join(format!("deadstick-render-{}", std::process::id()));
+    let out = common::scratch("render", "pngs", false);
     let st = std::process::Command::new(env!("CARGO_BIN_EXE_engine"))
         .args([
             "render",

@@ -1,4 +1,6 @@
-//! Shared helpers for the integration tests: a real headless App and hand-made maps.
+//! Shared helpers for the integration tests: a real headless App, hand-made maps, and a
+//! scratch folder per test, removed when the test passes and kept when it fails, so that
+//! what the run wrote can be read (the golden test prints where its produced file lies).
 #![allow(dead_code)]
 
 use deadstick::aircraft::{AircraftId, AircraftSpawn, AircraftTable, spawn_aircraft};
@@ -7,6 +9,9 @@ use deadstick::health::Health;
 use deadstick::prelude::*;
 use deadstick::scenario::ControllerSpec;
 use deadstick::terrain::{MapData, ObstacleData, TerrainParams, spawn_map};
+use std::ffi::OsStr;
+use std::ops::Deref;
+use std::path::{Path, PathBuf};
 
 /// A headless engine app (single thread) with a step limit.
 pub fn test_app(max_steps: u64) -> App {
@@ -133,4 +138,46 @@ pub fn state_of(app: &mut App, e: Entity) -> GliderState {
     let w = app.world_mut();
     let mut q = w.query::<deadstick::aircraft::KinematicsQuery>();
     deadstick::aircraft::glider_state(q.get(w, e).expect("aircraft"))
+}
+
+/// A scratch folder, `deadstick-KIND-PID-NAME` under the system's temporary folder. It is
+/// removed on drop unless the thread is panicking (a failing test keeps it).
+pub struct Scratch(PathBuf);
+
+/// A fresh scratch folder for test `name` of the file `kind`: emptied, then created when
+/// `create` (left absent otherwise, for the commands that must create it themselves).
+pub fn scratch(kind: &str, name: &str, create: bool) -> Scratch {
+    let d = std::env::temp_dir().join(format!("deadstick-{kind}-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    if create {
+        std::fs::create_dir_all(&d).expect("scratch folder");
+    }
+    Scratch(d)
+}
+
+impl Drop for Scratch {
+    fn drop(&mut self) {
+        if !std::thread::panicking() {
+            let _ = std::fs::remove_dir_all(&self.0);
+        }
+    }
+}
+
+impl Deref for Scratch {
+    type Target = PathBuf;
+    fn deref(&self) -> &PathBuf {
+        &self.0
+    }
+}
+
+impl AsRef<Path> for Scratch {
+    fn as_ref(&self) -> &Path {
+        &self.0
+    }
+}
+
+impl AsRef<OsStr> for Scratch {
+    fn as_ref(&self) -> &OsStr {
+        self.0.as_os_str()
+    }
 }
