@@ -105,7 +105,7 @@ fn record_text(name: &str, text: &str) -> (common::Scratch, std::path::PathBuf, 
 
 #[test]
 fn a_recording_shows_the_landing_strips_chosen_for_best_reachable_goals() {
-    let (_, rrd, text) = record_text(
+    let (_dir, rrd, text) = record_text(
         "sites",
         r#"Scenario(
     name: "sites",

@@ -224,7 +224,9 @@ fn json(path: &Path) -> serde_json::Value {
 }
 
 /// Runs the scenario `text` in a fresh folder named `name`: its `results.json` and run folder.
-fn run_ok(name: &str, text: &str) -> (serde_json::Value, PathBuf) {
+/// Runs `text`; its results, its run folder and the scratch folder that holds it (kept alive
+/// by the caller while it reads the folder).
+fn run_ok(name: &str, text: &str) -> (serde_json::Value, PathBuf, common::Scratch) {
     let dir = tmp(name);
     let file = write(&dir, text);
     let out_dir = dir.join("run");
@@ -234,7 +236,7 @@ fn run_ok(name: &str, text: &str) -> (serde_json::Value, PathBuf) {
         "{}",
         String::from_utf8_lossy(&out.stderr)
     );
-    (json(&out_dir.join("results.json")), out_dir)
+    (json(&out_dir.join("results.json")), out_dir, dir)
 }
 
 const ANYWHERE: &str = r#"Scenario(
@@ -279,7 +281,7 @@ const ANYWHERE: &str = r#"Scenario(
 
 #[test]
 fn best_reachable_goals_record_their_site_and_feasibility_and_agree_with_the_simulation() {
-    let (r, out_dir) = run_ok("anywhere", ANYWHERE);
+    let (r, out_dir, _dir) = run_ok("anywhere", ANYWHERE);
     let aircraft = r["aircraft"].as_array().expect("aircraft");
     let anywhere: Vec<_> = aircraft
         .iter()
@@ -480,7 +482,7 @@ fn fixed_goals_record_their_feasibility() {
         ),
     ],
 )"#;
-    let (r, _) = run_ok("fixed", text);
+    let (r, ..) = run_ok("fixed", text);
     for a in r["aircraft"].as_array().unwrap() {
         let f = &a["feasibility"];
         let high = a["group"] == "high";
@@ -521,7 +523,7 @@ const CROSSWIND: &str = r#"Scenario(
 
 #[test]
 fn path_guidance_lands_the_scripted_baseline_in_a_crosswind() {
-    let (r, _) = run_ok("crosswind", CROSSWIND);
+    let (r, ..) = run_ok("crosswind", CROSSWIND);
     let rate = |name: &str| {
         let row = r["evaluation"]
             .as_array()
