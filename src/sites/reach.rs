@@ -498,9 +498,10 @@ impl Margin {
 
 /// Whether the ground track of the air-mass path `a` from `pos` (drifting with the wind)
 /// stays `edge` m inside a square map of side `extent`, sampled every [`TRACK_STEP_M`] m of
-/// path from its start. Bounds come first, and either accepts without sampling: every point
-/// lies within the path's length (stretched by the drift) of `pos`; and each of the path's
-/// three segments lies in its own box (an arc's box holds its ends and the points of its
+/// path from its start. Bounds come first, and each accepts without sampling: every point
+/// lies within the path's length (stretched by the drift) of `pos`; a CSC word lies in the
+/// box of its two full circles, stretched by the whole drift; and each of the path's three
+/// segments lies in its own box (an arc's box holds its ends and the points of its
 /// circle that face along the axes within its sweep, a straight's its ends), stretched by
 /// the drift over that segment's time. Only a segment whose box leaves the map is sampled:
 /// a straight's samples lie on a line (drift and all), and the inside of the map is convex,
@@ -521,16 +522,9 @@ pub fn track_on_map(a: &AirPath, pos: Vec2, p: &GlideParams, extent: f32, edge: 
     // the start and of the gate: no angle needed), stretched by the whole drift.
     let segs = path.path_type.to_segment_types();
     if segs[1] == SegmentType::S {
-        let side = |s: SegmentType, d: Vec2| {
-            if s == SegmentType::L {
-                d.perp()
-            } else {
-                -d.perp()
-            }
-        };
         let rho = path.rho;
-        let c1 = side(segs[0], a.heading) * rho;
-        let c2 = a.gate + side(segs[2], a.course) * rho;
+        let c1 = turn_centre(segs[0], a.heading, rho);
+        let c2 = a.gate + turn_centre(segs[2], a.course, rho);
         let drift = p.wind * (len / p.airspeed);
         let lo = pos + c1.min(c2) - Vec2::splat(rho) + drift.min(Vec2::ZERO);
         let hi = pos + c1.max(c2) + Vec2::splat(rho) + drift.max(Vec2::ZERO);
@@ -589,38 +583,23 @@ fn segments_on_map(path: &DubinsPath, pos: Vec2, p: &GlideParams, extent: f32, e
             0
         };
         let last = first + (count.max(1) - 1) as f32 * TRACK_STEP_M;
-        let (from, mut lo, mut hi);
-        match seg {
+        let from = at;
+        // The segment's box in the air mass, and for an arc its centre, start radius and turn.
+        let (mut lo, mut hi, arc) = match seg {
             SegmentType::S => {
-                from = at;
                 at += h * l;
-                lo = from.min(at);
-                hi = from.max(at);
-                let (d0, d1) = (drift_per_m * dist, drift_per_m * (dist + l));
-                let (lo, hi) = (pos + lo + d0.min(d1), pos + hi + d0.max(d1));
-                if !(inside(lo, extent, edge) && inside(hi, extent, edge))
-                    && count > 0
-                    && !(on(from + h * (first - dist), first) && on(from + h * (last - dist), last))
-                {
-                    return false;
-                }
+                (from.min(at), from.max(at), None)
             }
             SegmentType::L | SegmentType::R => {
                 let left = *seg == SegmentType::L;
-                let c = if left {
-                    at + rho * h.perp()
-                } else {
-                    at - rho * h.perp()
-                };
+                let c = at + turn_centre(*seg, h, rho);
                 let sign = if left { 1.0 } else { -1.0 };
                 let turn = Vec2::from_angle(sign * sweep);
                 let r0 = at - c;
                 let r1 = turn.rotate(r0);
-                from = at;
                 at = c + r1;
                 h = turn.rotate(h);
-                lo = from.min(at);
-                hi = from.max(at);
+                let (mut lo, mut hi) = (from.min(at), from.max(at));
                 // The arc runs counter-clockwise from `a0` to `a1` (a right turn is the
                 // left turn from its end back to its start).
                 let (a0, a1) = if left { (r0, r1) } else { (r1, r0) };
@@ -638,25 +617,50 @@ fn segments_on_map(path: &DubinsPath, pos: Vec2, p: &GlideParams, extent: f32, e
                         hi = hi.max(q);
                     }
                 }
-                let (d0, d1) = (drift_per_m * dist, drift_per_m * (dist + l));
-                let (lo, hi) = (pos + lo + d0.min(d1), pos + hi + d0.max(d1));
-                if !(inside(lo, extent, edge) && inside(hi, extent, edge)) {
+                (lo, hi, Some((c, r0, sign)))
+            }
+        };
+        // Stretched by the drift over the segment's time.
+        let (d0, d1) = (drift_per_m * dist, drift_per_m * (dist + l));
+        lo = pos + lo + d0.min(d1);
+        hi = pos + hi + d0.max(d1);
+        if !(inside(lo, extent, edge) && inside(hi, extent, edge)) && count > 0 {
+            let samples_on = match arc {
+                // On a line: the first and last samples decide.
+                None => on(from + h * (first - dist), first) && on(from + h * (last - dist), last),
+                Some((c, r0, sign)) => {
                     let step = Vec2::from_angle(sign * TRACK_STEP_M / rho);
                     let mut r = Vec2::from_angle(sign * (first - dist) / rho).rotate(r0);
                     let mut t = first;
+                    let mut all = true;
                     for _ in 0..count {
                         if !on(c + r, t) {
-                            return false;
+                            all = false;
+                            break;
                         }
                         r = step.rotate(r);
                         t += TRACK_STEP_M;
                     }
+                    all
                 }
+            };
+            if !samples_on {
+                return false;
             }
         }
         dist += l;
     }
     true
+}
+
+/// The centre of the turn `seg` (L or R) at radius `rho` entered on heading `h`, relative to
+/// the point where it is entered.
+fn turn_centre(seg: SegmentType, h: Vec2, rho: f32) -> Vec2 {
+    if seg == SegmentType::L {
+        rho * h.perp()
+    } else {
+        -rho * h.perp()
+    }
 }
 
 /// Whether `q` lies more than `edge` m inside a square map of side `extent`.
