@@ -1,5 +1,7 @@
 //! Prints the trajectory of one aircraft of a scenario, one line per step:
-//! `cargo run --release --example trace -- scenarios/default.ron GROUP INDEX`.
+//! `cargo run --release --example trace -- scenarios/default.ron GROUP INDEX`. Path guidance
+//! adds (mode, final, spare height, distance to go, offset left of the centreline, heading
+//! off the course in degrees).
 use deadstick::aircraft::AircraftId;
 use deadstick::app::{RunOptions, build_app};
 use deadstick::prelude::*;
@@ -52,8 +54,18 @@ fn main() {
                     st.bank.to_degrees(),
                     st.phase,
                     rec.map(|r| r.outcome),
-                    sg.and_then(|g| g.path)
-                        .map(|g| (g.mode, g.final_m.round(), g.spare_m.round()))
+                    sg.and_then(|g| g.path).map(|g| {
+                        let rel = st.pos.truncate() - g.threshold;
+                        let n = g.course.perp();
+                        (
+                            g.mode,
+                            g.final_m.round(),
+                            g.spare_m.round(),
+                            (-rel.dot(g.course)).round(),
+                            rel.dot(n).round(),
+                            (st.heading() - g.course.to_angle()).to_degrees().round(),
+                        )
+                    })
                 );
             }
         }

@@ -38,13 +38,25 @@
 //! heading), is left for one with room to correct. On `anywhere.ron` most of the scripted
 //! controller's failures were such paths lost a step later to a whole extra orbit.
 //!
-//! **The final** is flown as the reach model flies it: on the course in the air mass,
+//! **A step ahead.** A path is followed only if the path planned a kernel step later (the
+//! bank it commands, flown with the kernel) has lost no more than [`LOOKAHEAD_LOSS`] of its
+//! spare height. Close to the gate a step off the path can wrap one of its arcs round, and the
+//! next plan then needs a whole orbit more, which a low aircraft does not have; when that is
+//! ahead, following the path is judged by the plan a step later and the manoeuvre search
+//! looks for a bank that keeps a path.
+//!
+//! **The final** is joined from the path, or from anywhere within [`CAPTURE_M`] of the aim
+//! point lined up with the course (40 m, 15°) where the straight glide reaches it with spare
+//! height in the band, so a path that would be lost on short final is not flown. It is
+//! flown as the reach model flies it: on the course in the air mass,
 //! drifting across the centreline by the crosswind and meeting it at the threshold. The roll
 //! then starts along the strip. A little excess is taken by landing long on half the strip's
 //! slack; the rest is burnt with S-turns that stop 300 m short of the threshold.
 //!
 //! What it leaves out: obstacles and water along the way (the catalogue clears only each
-//! strip's approach), which is where most of its failures on `anywhere.ron` come from.
+//! strip's approach). On `anywhere.ron`'s 2 000-start copy most of its failures are still
+//! paths lost near the strip (an aircraft beside or past it, too high to land straight on and
+//! too low for the loop round), then long landings off short strips.
 
 use super::{ScriptedConfig, steer, wrap};
 use crate::aircraft::dynamics::{GlideParams, GliderState, Phase, step};
@@ -162,15 +174,18 @@ pub fn path_bank(
 
     // The final starts from the path itself, not from a manoeuvre before it (whose planned
     // spare height is that left after the manoeuvre).
-    if g.mode != PathMode::Final
-        && g.commit.is_none()
-        && to_aim > 0.0
+    let straight_in = s.pos.z - to_aim * p.sink_rate / vg;
+    let on_path = g.commit.is_none()
         && to_aim <= g.final_m + 150.0
-        && xt.abs() < 40.0
-        && track_err.abs() < 15f32.to_radians()
         && g.spare_m <= cfg.path_margin_m + BAND
         // The path being flown is the straight-in itself, not a loop back to it.
-        && s.pos.z - to_aim * p.sink_rate / vg <= g.spare_m + 30.0
+        && straight_in <= g.spare_m + 30.0;
+    let captured = to_aim <= CAPTURE_M && (0.0..=cfg.path_margin_m + BAND).contains(&straight_in);
+    if g.mode != PathMode::Final
+        && to_aim > 0.0
+        && xt.abs() < 40.0
+        && track_err.abs() < 15f32.to_radians()
+        && (on_path || captured)
     {
         g.mode = PathMode::Final;
     } else if g.mode == PathMode::Final && (xt.abs() > 250.0 || track_err.abs() > 2.0) {
@@ -187,8 +202,20 @@ pub fn path_bank(
         return 0.0;
     };
     // In the band with a path that leaves bank for corrections: follow it.
-    if plan.spare <= want + BAND && plan.robust() && plan.on_map {
-        return take(g, &plan, PathMode::Approach, None, first_bank(&plan, p, dt));
+    // The path must still be there a step later: a kernel step off the path can cost a
+    // whole orbit where one of its arcs wraps round ([`LOOKAHEAD_LOSS`]). `lost` is what
+    // following it leaves a step later when that is worse; the search then looks for a bank
+    // that keeps it.
+    let bank = first_bank(&plan, p, dt);
+    let lost = match after(s, bank, 1, g, p, cfg, dt) {
+        Some(c) if c.on_map == plan.on_map && c.spare >= plan.spare - LOOKAHEAD_LOSS => None,
+        next => Some(next.unwrap_or(Candidate {
+            on_map: false,
+            ..plan
+        })),
+    };
+    if plan.spare <= want + BAND && plan.robust() && plan.on_map && lost.is_none() {
+        return take(g, &plan, PathMode::Approach, None, bank);
     }
     // Far too high: orbit at full bank, on the side whose circle stays on the map, until
     // half an orbit's excess is left.
@@ -224,9 +251,9 @@ pub fn path_bank(
     // follow (such states seldom change in a step), and while a manoeuvre being flown
     // still leads to the path planned with it (on the map, robust, its spare height within
     // a metre of the plan's; one plan checks that).
-    if g.commit.is_none() && g.idle > 0 {
+    if g.commit.is_none() && g.idle > 0 && lost.is_none() {
         g.idle -= 1;
-        return take(g, &plan, PathMode::Approach, None, first_bank(&plan, p, dt));
+        return take(g, &plan, PathMode::Approach, None, bank);
     }
     let commit = g.commit.take();
     if let Some(c) = commit
@@ -242,7 +269,9 @@ pub fn path_bank(
         };
         return take(g, &cc, PathMode::Burn, Some(rest), c.bank);
     }
-    let mut best = (Prefix::FOLLOW, plan);
+    // Following the path is judged by what it leaves a step later when that was found
+    // worse.
+    let mut best = (Prefix::FOLLOW, lost.unwrap_or(plan));
     for frac in PREFIX_BANKS {
         let bank = frac * p.bank_limit;
         let mut st = *s;
@@ -265,10 +294,10 @@ pub fn path_bank(
     }
     let (prefix, c) = best;
     if prefix == Prefix::FOLLOW {
-        if !c.robust() {
+        if !plan.robust() {
             g.idle = SEARCH_IDLE;
         }
-        return take(g, &c, PathMode::Approach, None, first_bank(&c, p, dt));
+        return take(g, &plan, PathMode::Approach, None, bank);
     }
     take(g, &c, PathMode::Burn, Some(prefix), prefix.bank)
 }
@@ -355,6 +384,14 @@ const SEARCH_IDLE: u32 = 3;
 
 /// Spare height above the margin that path guidance leaves to the final, m.
 const BAND: f32 = 10.0;
+
+/// Spare height a path may lose over one step before path guidance looks for a bank that
+/// keeps it, m.
+const LOOKAHEAD_LOSS: f32 = 30.0;
+
+/// How far out an aircraft lined up with the final joins it when a straight glide reaches
+/// the aim point with spare height in the band, m.
+const CAPTURE_M: f32 = 800.0;
 
 /// The path to fly from state `s`: of the ladder of finals (at the guidance radius from
 /// [`ScriptedConfig::path_final_m`] to the room, then at full bank with a 60 m final as a
@@ -497,6 +534,7 @@ fn path_angle(c: &Candidate, upto: f32) -> f32 {
 }
 
 /// One planned path to the final's gate.
+#[derive(Clone, Copy)]
 struct Candidate {
     /// The full-bank fallback, with no bank left for corrections.
     fallback: bool,
