@@ -4,7 +4,9 @@
 mod common;
 
 use deadstick::aircraft::dynamics::{GlideParams, GliderState};
-use deadstick::sites::{ReachOptions, Site, SiteCatalogue, SiteOptions, catalogue, reach_site};
+use deadstick::sites::{
+    Rank, ReachOptions, Site, SiteCatalogue, SiteOptions, catalogue, choose, reach_site,
+};
 use deadstick::terrain::{MapGrid, TerrainKind, TerrainParams, generate};
 use glam::{Vec2, Vec3};
 use std::path::{Path, PathBuf};
@@ -202,6 +204,66 @@ fn paths_off_the_map_and_excess_height_no_weave_can_lose_are_out_of_reach() {
     };
     let w = reach_site(&at(z), &site, &p, 1.0, &weaving, None).expect("w");
     assert!(w.reachable && !w.too_high, "{w:?}");
+}
+
+#[test]
+fn best_reachable_prefers_a_site_it_can_reach_with_bank_to_spare() {
+    let o = ReachOptions::default();
+    let p = GlideParams::default();
+    // Heading +x over a strip that lands along -x: reaching it takes a turn right round.
+    let behind = Site {
+        course: [-1.0, 0.0],
+        ..strip()
+    };
+    let at = |z: f32| GliderState::new(Vec3::new(1200.0, 2000.0, z), 0.0);
+    let probe = reach_site(&at(600.0), &behind, &p, 1.0, &o, Some(4096.0)).expect("probe");
+    // 4 m above the margin at the full-bank radius.
+    let z = 600.0 - (probe.margin_m - (o.margin_m + 4.0));
+    let wide = ReachOptions {
+        radius_factor: o.prefer_radius_factor,
+        ..o
+    };
+    let tight = reach_site(&at(z), &behind, &p, 1.0, &o, Some(4096.0)).expect("tight");
+    let at_wide = reach_site(&at(z), &behind, &p, 1.0, &wide, Some(4096.0)).expect("wide");
+    assert!(
+        tight.reachable && !at_wide.reachable,
+        "{tight:?} {at_wide:?}"
+    );
+    // A worse strip straight ahead, 30 m to spare.
+    let d = (z - o.margin_m - 30.0) * p.airspeed / p.sink_rate;
+    let ahead = Site {
+        touchdown: [1200.0 + d, 2000.0],
+        quality: 0.8,
+        ..strip()
+    };
+    for opts in [o, wide] {
+        let r = reach_site(&at(z), &ahead, &p, 1.0, &opts, Some(4096.0)).expect("ahead");
+        assert!(r.reachable, "{r:?}");
+    }
+    let cat = SiteCatalogue {
+        sites: vec![behind, ahead],
+        extent_m: 4096.0,
+    };
+    // The better strip only when no preference is set; feasibility is the same either way.
+    let (site, _, f) = choose(&cat, &at(z), &p, &o, Rank::Quality).expect("choice");
+    assert_eq!(site, ahead);
+    assert!(f.goal_reachable && f.any_reachable, "{f:?}");
+    assert!((f.regret.expect("regret") - 0.2).abs() < 1e-6, "{f:?}");
+    let plain = ReachOptions {
+        prefer_radius_factor: o.radius_factor,
+        ..o
+    };
+    let (site, _, f) = choose(&cat, &at(z), &p, &plain, Rank::Quality).expect("choice");
+    assert_eq!(site, behind);
+    assert!(f.goal_reachable && f.regret == Some(0.0), "{f:?}");
+    // With nothing reachable at the preferred radius, the rank alone chooses.
+    let alone = SiteCatalogue {
+        sites: vec![behind],
+        extent_m: 4096.0,
+    };
+    let (site, _, f) = choose(&alone, &at(z), &p, &o, Rank::Quality).expect("choice");
+    assert_eq!(site, behind);
+    assert!(f.goal_reachable, "{f:?}");
 }
 
 fn write(dir: &Path, text: &str) -> PathBuf {
@@ -674,6 +736,16 @@ fn bad_landing_input_is_refused_naming_the_field() {
                 scripted,
             ),
             ["landing.reach.weave_gain", "≥ 0"],
+        ),
+        (
+            "prefer",
+            best(
+                &format!(
+                    "{goal} landing: LandingSpec(reach: ReachOptions(radius_factor: 1.2, prefer_radius_factor: 1.1)),"
+                ),
+                scripted,
+            ),
+            ["landing.reach.prefer_radius_factor", "≥ radius_factor"],
         ),
         (
             "edge",

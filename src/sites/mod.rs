@@ -23,7 +23,8 @@
 //! [`reach`] decides which sites an aircraft can reach from its state (Dubins paths at the bank
 //! limit in the air mass, the sink, the wind and a height margin; [`dubins`] finds the paths),
 //! and [`Feasibility`] is what a trial's record says about it. [`choose`] picks an aircraft's
-//! site at spawn; [`SitesPlugin`] owns re-choosing in flight ([`Rechoose`],
+//! site at spawn, by its [`Rank`] among the reachable sites, those still reachable at
+//! [`ReachOptions::prefer_radius_factor`] first; [`SitesPlugin`] owns re-choosing in flight ([`Rechoose`],
 //! [`rechoose_sites`]): controllers that keep per-site state refresh it when a
 //! [`LandingSite`] is inserted.
 
@@ -397,8 +398,9 @@ pub fn reach_all(
 }
 
 /// The best reachable site by `rank`, or when none is reachable the one with most height to
-/// spare (still a best effort), with the aircraft's [`Feasibility`]. `None` when the catalogue
-/// holds no site that can hold the roll.
+/// spare (still a best effort), with the aircraft's [`Feasibility`]. Sites also reachable at
+/// [`ReachOptions::prefer_radius_factor`] come before the other reachable ones. `None` when
+/// the catalogue holds no site that can hold the roll.
 pub fn choose(
     cat: &SiteCatalogue,
     s: &crate::aircraft::dynamics::GliderState,
@@ -407,7 +409,24 @@ pub fn choose(
     rank: Rank,
 ) -> Option<(Site, Reach, Feasibility)> {
     let verdicts = reach_all(cat, s, p, o);
-    let mut best: Option<(usize, f32)> = None;
+    // The verdicts at the preferred radius, only for the sites reachable at the model's.
+    let prefer = ReachOptions {
+        radius_factor: o.prefer_radius_factor,
+        ..*o
+    };
+    let preferred = |i: usize| {
+        o.prefer_radius_factor <= o.radius_factor
+            || reach::reach_site(
+                s,
+                &cat.sites[i],
+                p,
+                cat.sites[i].kind.roll_friction(),
+                &prefer,
+                Some(cat.extent_m),
+            )
+            .is_some_and(|r| r.reachable)
+    };
+    let mut best: Option<(usize, (bool, f32))> = None;
     let mut fallback: Option<(usize, f32)> = None;
     let mut best_q: Option<f32> = None;
     for (i, v) in verdicts.iter().enumerate() {
@@ -416,15 +435,21 @@ pub fn choose(
         if r.reachable {
             best_q = Some(best_q.map_or(q, |b: f32| b.max(q)));
             let sc = rank.score(q, r.margin_m);
-            if best.is_none_or(|(_, b)| sc > b) {
-                best = Some((i, sc));
+            // The preferred test runs only where it could change the choice: not for a site
+            // that ranks below a preferred one.
+            let could_win = best.is_none_or(|(_, (pref, b))| !pref || sc > b);
+            if could_win {
+                let key = (preferred(i), sc);
+                if best.is_none_or(|(_, b)| key > b) {
+                    best = Some((i, key));
+                }
             }
         }
         if fallback.is_none_or(|(_, b)| r.margin_m > b) {
             fallback = Some((i, r.margin_m));
         }
     }
-    let (i, _) = best.or(fallback)?;
+    let i = best.map(|b| b.0).or(fallback.map(|f| f.0))?;
     let r = verdicts[i].expect("chosen verdicts exist");
     let site = cat.sites[i];
     let f = Feasibility {

@@ -81,6 +81,14 @@ pub struct ReachOptions {
     /// known (the scripted controller keeps its paths as far inside:
     /// `ScriptedConfig::path_edge_m`).
     pub edge_m: f32,
+    /// Turn radius, as a multiple of the full-bank radius, of the paths by which
+    /// `BestReachable` prefers its site: of the reachable sites, those still reachable at
+    /// this radius (with bank left to correct a path, which a controller flying with one-second
+    /// steps needs) are ranked first, and the others only when none is. Feasibility is still
+    /// judged at [`Self::radius_factor`]. The default 1.1 is the scripted controller's path
+    /// radius (`ScriptedConfig::path_radius_factor`); equal to `radius_factor`, the rank
+    /// alone chooses.
+    pub prefer_radius_factor: f32,
 }
 
 impl Default for ReachOptions {
@@ -91,6 +99,7 @@ impl Default for ReachOptions {
             radius_factor: 1.0,
             weave_gain: 0.2,
             edge_m: 60.0,
+            prefer_radius_factor: 1.1,
         }
     }
 }
@@ -110,6 +119,14 @@ impl ReachOptions {
         }
         if !(self.radius_factor.is_finite() && self.radius_factor >= 1.0) {
             return Err(("radius_factor".into(), "must be a finite number ≥ 1".into()));
+        }
+        if !(self.prefer_radius_factor.is_finite()
+            && self.prefer_radius_factor >= self.radius_factor)
+        {
+            return Err((
+                "prefer_radius_factor".into(),
+                "must be a finite number ≥ radius_factor".into(),
+            ));
         }
         if !(self.weave_gain.is_finite() && self.weave_gain >= 0.0) {
             return Err(("weave_gain".into(), "must be a finite number ≥ 0".into()));
