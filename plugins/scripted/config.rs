@@ -36,7 +36,8 @@ pub struct ScriptedConfig {
     pub path_radius_factor: f32,
     /// Path guidance: shortest straight final, m.
     pub path_final_m: f32,
-    /// Path guidance: height the planned path keeps to spare, m.
+    /// Path guidance: height the planned path keeps to spare, m (less on a strip whose slack
+    /// cannot carry it off: landing long on half the slack takes what the strip has).
     pub path_margin_m: f32,
     /// Path guidance: how far inside the map's edge the paths and orbits stay, m.
     pub path_edge_m: f32,

@@ -13,8 +13,10 @@
 //! with a 60 m final at full bank as the fallback. Of these, the path that stays on the map
 //! (sampled every 50 m of its drifting ground track; the other Dubins words are tried when
 //! every shortest path leaves it) and leaves closest to [`ScriptedConfig::path_margin_m`] of
-//! spare height is flown. The final being flown is kept while its spare height stays in a
-//! 10 m band above the margin, so the gate does not jump about.
+//! spare height is flown; on a strip too short to carry that spare (landing long on half its
+//! slack takes less), closest to what that takes ([`want_m`]). The final being flown is kept
+//! while its spare height stays in a 10 m band above the margin, so the gate does not jump
+//! about.
 //!
 //! **Aim points.** On a landing site's strip ([`PathGuide::aim_beyond`]), an aircraft
 //! already past the threshold may touch down further on, at
@@ -177,10 +179,10 @@ pub fn path_bank(
     let straight_in = s.pos.z - to_aim * p.sink_rate / vg;
     let on_path = g.commit.is_none()
         && to_aim <= g.final_m + 150.0
-        && g.spare_m <= cfg.path_margin_m + BAND
+        && g.spare_m <= want_m(g, p, cfg) + BAND
         // The path being flown is the straight-in itself, not a loop back to it.
         && straight_in <= g.spare_m + 30.0;
-    let captured = to_aim <= CAPTURE_M && (0.0..=cfg.path_margin_m + BAND).contains(&straight_in);
+    let captured = to_aim <= CAPTURE_M && (0.0..=want_m(g, p, cfg) + BAND).contains(&straight_in);
     if g.mode != PathMode::Final
         && to_aim > 0.0
         && xt.abs() < 40.0
@@ -196,7 +198,7 @@ pub fn path_bank(
         return final_bank(s, g, p, cfg, to_go, xt, vg, dt);
     }
 
-    let want = cfg.path_margin_m;
+    let want = want_m(g, p, cfg);
     let Some(plan) = best_plan(s, g, p, cfg) else {
         // No path (a degenerate radius): keep the wings level.
         return 0.0;
@@ -393,6 +395,17 @@ const LOOKAHEAD_LOSS: f32 = 30.0;
 /// the aim point with spare height in the band, m.
 const CAPTURE_M: f32 = 800.0;
 
+/// The spare height path guidance plans to arrive with: [`ScriptedConfig::path_margin_m`],
+/// or on a strip too short for it what landing long on half its slack takes. A final
+/// shorter than the S-turns need can lose the spare only by landing long, and on
+/// `anywhere.ron`'s short strips the full margin was carried off the strip's end (73 of the
+/// scripted controller's failures on its 2 000 starts; 25 with this).
+fn want_m(g: &PathGuide, p: &GlideParams, cfg: &ScriptedConfig) -> f32 {
+    let vg = (p.airspeed + p.wind.dot(g.course)).max(1.0);
+    let slack = 0.5 * (g.length_m - roll_m(vg, p, g.friction)).max(0.0);
+    cfg.path_margin_m.min(slack * p.sink_rate / vg)
+}
+
 /// The path to fly from state `s`: of the ladder of finals (at the guidance radius from
 /// [`ScriptedConfig::path_final_m`] to the room, then at full bank with a 60 m final as a
 /// fallback), the one whose spare height is closest to the margin; the final being flown
@@ -410,7 +423,7 @@ fn best_plan(
     let ts = turn_sink_factor(p);
     let f_min = cfg.path_final_m;
     let room = g.room_m.max(f_min);
-    let want = cfg.path_margin_m;
+    let want = want_m(g, p, cfg);
     // Staying on the map is checked only for the candidates that could be flown, best first.
     let eval = |f: f32, rho: f32, word: Option<PathType>, d: f32| {
         air_path(theta, g.threshold + u * d - pos, u, p, rho, f, word).map(|a| Candidate {
