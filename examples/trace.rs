@@ -1,7 +1,7 @@
 //! Prints the trajectory of one aircraft of a scenario, one line per step:
 //! `cargo run --release --example trace -- scenarios/default.ron GROUP INDEX`. Path guidance
 //! adds (mode, final, spare height, distance to go, offset left of the centreline, heading
-//! off the course in degrees).
+//! off the course in degrees, the strip's usable length, the aim point beyond the threshold).
 use deadstick::aircraft::AircraftId;
 use deadstick::app::{RunOptions, build_app};
 use deadstick::prelude::*;
@@ -64,6 +64,8 @@ fn main() {
                             (-rel.dot(g.course)).round(),
                             rel.dot(n).round(),
                             (st.heading() - g.course.to_angle()).to_degrees().round(),
+                            g.length_m.round(),
+                            g.aim_m.round(),
                         )
                     })
                 );
