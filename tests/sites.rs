@@ -602,9 +602,11 @@ fn path_guidance_lands_the_scripted_baseline_in_a_crosswind() {
     assert!(path > pattern + 0.2, "path {path}, pattern {pattern}");
 }
 
-/// Flies path guidance in open air (no terrain) from 300 random starts around a strip, and
-/// returns (reachable starts, of them touched down on the strip aligned with it).
-fn fly_open_air(wind: Vec2) -> (usize, usize) {
+/// Flies path guidance in open air (no terrain) from 300 random starts around a strip of
+/// `length_m` (or, with `short_m`, one that long beyond the roll in this wind), and returns
+/// (reachable starts, of them touched down on the strip, aligned with it, early enough to
+/// stop on it).
+fn fly_open_air(wind: Vec2, length_m: f32, short_m: Option<f32>) -> (usize, usize) {
     use deadstick::aircraft::dynamics::{Phase, step};
     use deadstick::plugins::scripted::{PathGuide, ScriptedConfig, path::path_bank};
     use rand::{RngExt, SeedableRng};
@@ -613,12 +615,12 @@ fn fly_open_air(wind: Vec2) -> (usize, usize) {
         ..Default::default()
     };
     let cfg = ScriptedConfig::default();
+    let v_td = p.airspeed + wind.dot(strip().dir());
+    let roll = v_td * v_td / (2.0 * p.roll_decel);
     let site = Site {
-        length_m: 500.0,
+        length_m: short_m.map_or(length_m, |slack| roll + slack),
         ..strip()
     };
-    let v_td = p.airspeed + wind.dot(site.dir());
-    let roll = v_td * v_td / (2.0 * p.roll_decel);
     let mut rng = rand_pcg::Pcg64Mcg::seed_from_u64(17);
     let (mut reachable, mut landed) = (0, 0);
     for _ in 0..300 {
@@ -636,7 +638,15 @@ fn fly_open_air(wind: Vec2) -> (usize, usize) {
         reachable += 1;
         let mut g = PathGuide {
             aim_beyond: true,
-            ..PathGuide::new(site.threshold(), site.dir(), 500.0, 1500.0, 1.0, 1.0, 1e6)
+            ..PathGuide::new(
+                site.threshold(),
+                site.dir(),
+                site.length_m,
+                1500.0,
+                1.0,
+                1.0,
+                1e6,
+            )
         };
         for _ in 0..1000 {
             if s.phase != Phase::Flying {
@@ -666,13 +676,32 @@ fn path_guidance_lands_open_air_starts_called_reachable_on_the_strip() {
     // model keeps the map's edge and calls fewer of the 300 starts reachable than it did
     // before: 143 and 143, of which 120 and 106 landed).
     for (wind, floor) in [(Vec2::ZERO, 0.75), (Vec2::new(0.0, 8.0), 0.6)] {
-        let (reachable, landed) = fly_open_air(wind);
+        let (reachable, landed) = fly_open_air(wind, 500.0, None);
         assert!(reachable > 60, "wind {wind}: {reachable} reachable starts");
         let rate = landed as f64 / reachable as f64;
         eprintln!("wind {wind}: {landed} of {reachable} on the strip");
         assert!(
             rate > floor,
             "wind {wind}: {landed} of {reachable} on the strip"
+        );
+    }
+}
+
+#[test]
+fn path_guidance_stops_on_a_strip_too_short_to_carry_its_spare_height() {
+    // 120 m beyond the roll: the 15 m of spare height path guidance keeps on a long strip
+    // would land about 140 m long in still air. It keeps what landing long on half that
+    // slack takes instead (`path::want_m`). Measured: 64 of 75 reachable starts stop on the
+    // strip in still air, 54 of 68 with a 6 m/s tailwind and a 5 m/s crosswind; with the
+    // full margin kept, 24 of 75 in still air.
+    for (wind, floor) in [(Vec2::ZERO, 0.75), (Vec2::new(6.0, 5.0), 0.65)] {
+        let (reachable, landed) = fly_open_air(wind, 0.0, Some(120.0));
+        assert!(reachable > 60, "wind {wind}: {reachable} reachable starts");
+        let rate = landed as f64 / reachable as f64;
+        eprintln!("short strip, wind {wind}: {landed} of {reachable} stopped on it");
+        assert!(
+            rate > floor,
+            "wind {wind}: {landed} of {reachable} stopped on the short strip"
         );
     }
 }
