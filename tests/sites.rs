@@ -676,15 +676,25 @@ fn path_guidance_lands_open_air_starts_called_reachable_on_the_strip() {
     // model keeps the map's edge and calls fewer of the 300 starts reachable than it did
     // before: 143 and 143, of which 120 and 106 landed).
     for (wind, floor) in [(Vec2::ZERO, 0.75), (Vec2::new(0.0, 8.0), 0.6)] {
-        let (reachable, landed) = fly_open_air(wind, 500.0, None);
-        assert!(reachable > 60, "wind {wind}: {reachable} reachable starts");
-        let rate = landed as f64 / reachable as f64;
-        eprintln!("wind {wind}: {landed} of {reachable} on the strip");
-        assert!(
-            rate > floor,
-            "wind {wind}: {landed} of {reachable} on the strip"
-        );
+        assert_open_air_rate(wind, 500.0, None, floor);
     }
+}
+
+/// Asserts that more than `floor` of [`fly_open_air`]'s reachable starts (and more than 60
+/// of them) stop on the strip.
+fn assert_open_air_rate(wind: Vec2, length_m: f32, short_m: Option<f32>, floor: f64) {
+    let (reachable, landed) = fly_open_air(wind, length_m, short_m);
+    let strip = match short_m {
+        Some(slack) => format!("a strip {slack} m longer than the roll"),
+        None => format!("a {length_m} m strip"),
+    };
+    assert!(reachable > 60, "wind {wind}: {reachable} reachable starts");
+    let rate = landed as f64 / reachable as f64;
+    eprintln!("wind {wind}: {landed} of {reachable} stopped on {strip}");
+    assert!(
+        rate > floor,
+        "wind {wind}: {landed} of {reachable} stopped on {strip}"
+    );
 }
 
 #[test]
@@ -695,14 +705,7 @@ fn path_guidance_stops_on_a_strip_too_short_to_carry_its_spare_height() {
     // strip in still air, 54 of 68 with a 6 m/s tailwind and a 5 m/s crosswind; with the
     // full margin kept, 24 of 75 in still air.
     for (wind, floor) in [(Vec2::ZERO, 0.75), (Vec2::new(6.0, 5.0), 0.65)] {
-        let (reachable, landed) = fly_open_air(wind, 0.0, Some(120.0));
-        assert!(reachable > 60, "wind {wind}: {reachable} reachable starts");
-        let rate = landed as f64 / reachable as f64;
-        eprintln!("short strip, wind {wind}: {landed} of {reachable} stopped on it");
-        assert!(
-            rate > floor,
-            "wind {wind}: {landed} of {reachable} stopped on the short strip"
-        );
+        assert_open_air_rate(wind, 0.0, Some(120.0), floor);
     }
 }
 
