@@ -148,6 +148,17 @@ impl PathGuide {
             idle: 0,
         }
     }
+
+    /// The ground speed along the course in `p`'s wind (at least 1 m/s), m/s.
+    fn ground_speed(&self, p: &GlideParams) -> f32 {
+        (p.airspeed + p.wind.dot(self.course)).max(1.0)
+    }
+
+    /// What the final's long landing may take at ground speed `vg`: half the strip's length
+    /// beyond the roll, m.
+    fn slack_m(&self, vg: f32, p: &GlideParams) -> f32 {
+        0.5 * (self.length_m - roll_m(vg, p, self.friction)).max(0.0)
+    }
 }
 
 /// One decision of path guidance: the bank command (and `g`'s next state) for an aircraft
@@ -167,7 +178,7 @@ pub fn path_bank(
     let to_go = -rel.dot(u);
     // Distance still to go to the aim point of the path being flown.
     let to_aim = to_go + g.aim_m;
-    let vg = (p.airspeed + p.wind.dot(u)).max(1.0);
+    let vg = g.ground_speed(p);
     // The final is flown as the reach model flies it, on the course in the air mass: it
     // drifts across the centreline by the crosswind and meets it at the threshold. `xt` is
     // the offset from that drifting line.
@@ -176,13 +187,14 @@ pub fn path_bank(
 
     // The final starts from the path itself, not from a manoeuvre before it (whose planned
     // spare height is that left after the manoeuvre).
+    let want = want_m(g, p, cfg);
     let straight_in = s.pos.z - to_aim * p.sink_rate / vg;
     let on_path = g.commit.is_none()
         && to_aim <= g.final_m + 150.0
-        && g.spare_m <= want_m(g, p, cfg) + BAND
+        && g.spare_m <= want + BAND
         // The path being flown is the straight-in itself, not a loop back to it.
         && straight_in <= g.spare_m + 30.0;
-    let captured = to_aim <= CAPTURE_M && (0.0..=want_m(g, p, cfg) + BAND).contains(&straight_in);
+    let captured = to_aim <= CAPTURE_M && (0.0..=want + BAND).contains(&straight_in);
     if g.mode != PathMode::Final
         && to_aim > 0.0
         && xt.abs() < 40.0
@@ -198,7 +210,6 @@ pub fn path_bank(
         return final_bank(s, g, p, cfg, to_go, xt, vg, dt);
     }
 
-    let want = want_m(g, p, cfg);
     let Some(plan) = best_plan(s, g, p, cfg) else {
         // No path (a degenerate radius): keep the wings level.
         return 0.0;
@@ -401,9 +412,8 @@ const CAPTURE_M: f32 = 800.0;
 /// `anywhere.ron`'s short strips the full margin was carried off the strip's end (73 of the
 /// scripted controller's failures on its 2 000 starts; 25 with this).
 fn want_m(g: &PathGuide, p: &GlideParams, cfg: &ScriptedConfig) -> f32 {
-    let vg = (p.airspeed + p.wind.dot(g.course)).max(1.0);
-    let slack = 0.5 * (g.length_m - roll_m(vg, p, g.friction)).max(0.0);
-    cfg.path_margin_m.min(slack * p.sink_rate / vg)
+    let vg = g.ground_speed(p);
+    cfg.path_margin_m.min(g.slack_m(vg, p) * p.sink_rate / vg)
 }
 
 /// The path to fly from state `s`: of the ladder of finals (at the guidance radius from
@@ -477,10 +487,7 @@ fn best_plan(
     // The aim points: the threshold, and for an aircraft past it (which saves the turn back
     // by touching down further on) the middle and the end of what the final's long landing
     // takes (half the strip's slack), as the reach model's far touchdown point does.
-    let vg = (p.airspeed + p.wind.dot(u)).max(1.0);
-    // The aim stays short of the long landing's end by what the spare height the path
-    // leaves (the margin and the band) would carry it on.
-    let slack = 0.5 * (g.length_m - roll_m(vg, p, g.friction)).max(0.0);
+    let slack = g.slack_m(g.ground_speed(p), p);
     let past = (pos - g.threshold).dot(u) > -g.final_m.max(f_min);
     let aims: &[f32] = if g.aim_beyond && past && slack > 0.0 {
         &[0.0, 0.5, 1.0]
@@ -617,8 +624,7 @@ fn final_bank(
     dt: f32,
 ) -> f32 {
     let u = g.course;
-    let roll = roll_m(vg, p, g.friction);
-    let slack = 0.5 * (g.length_m - roll).max(0.0);
+    let slack = g.slack_m(vg, p);
     let z = s.pos.z;
     let excess = z - to_go.max(0.0) * p.sink_rate / vg;
     // Land long by what the slack takes of the excess.

@@ -414,17 +414,12 @@ pub fn choose(
         radius_factor: o.prefer_radius_factor,
         ..*o
     };
+    let pa = reach::Aircraft::new(s, p, &prefer).on_map(cat.extent_m);
     let preferred = |i: usize| {
+        let site = &cat.sites[i];
         o.prefer_radius_factor <= o.radius_factor
-            || reach::reach_site(
-                s,
-                &cat.sites[i],
-                p,
-                cat.sites[i].kind.roll_friction(),
-                &prefer,
-                Some(cat.extent_m),
-            )
-            .is_some_and(|r| r.reachable)
+            || reach::reach_from(&pa, site, p, site.kind.roll_friction(), &prefer)
+                .is_some_and(|r| r.reachable)
     };
     let mut best: Option<(usize, (bool, f32))> = None;
     let mut fallback: Option<(usize, f32)> = None;
