@@ -126,3 +126,38 @@ fn the_cost_sees_trees_under_the_final_glide_and_in_the_ground_roll() {
     assert!(clear_cost < short_cost);
     assert!(short_cost > grid.extent * std::f32::consts::SQRT_2);
 }
+
+#[test]
+fn plans_predict_where_the_simulation_stops_in_a_crosswind() {
+    // The plan's predicted stop is where its straight glide and ground roll end. Flown in the
+    // kernel's full step (touchdown and roll included) with the plan's banks and wings level
+    // after them, the aircraft must stop there, wind and all: a touchdown drawn along the
+    // heading alone misses it by the crosswind times the time to the ground (hundreds of
+    // metres from these heights at 8 m/s), and the planner then lands in the trees.
+    let (s, mut sp) = problem_parts();
+    sp.params.wind = Vec2::new(5.0, -6.0);
+    let cfg = MctsConfig {
+        steps: 300,
+        ..Default::default()
+    };
+    for i in 0..6 {
+        let start = spawn_start(&s, 0, i, 16.0);
+        let p = sp.from(start);
+        let r = plan(&p, &cfg, &mut rand_pcg::Pcg64Mcg::seed_from_u64(i as u64));
+        let mut st = start;
+        let mut k = 0;
+        while st.phase != Phase::Stopped && k < 4000 {
+            let bank = r.banks.get(k).copied().unwrap_or(0.0);
+            st = deadstick::aircraft::dynamics::step(&st, bank, &sp.params, 1.0, sp.dt);
+            k += 1;
+        }
+        assert_eq!(st.phase, Phase::Stopped, "start {i} never stopped");
+        let end = r.states.last().expect("a plan has its start at least");
+        let miss = st.pos.truncate().distance(r.predicted_stop);
+        assert!(
+            miss < 5.0,
+            "start {i}: stopped {miss:.0} m from the predicted stop (plan ends {:.0} m up)",
+            end.pos.z
+        );
+    }
+}

@@ -166,6 +166,13 @@ pub fn field_radius(p: &PlanProblem) -> f32 {
 /// Where the straight glide from a state ends: the distances from the goal to the stopping
 /// point and to the touchdown, and the two points. The one formula for the scalar and the
 /// lockstep roll-outs, so both round alike.
+///
+/// The aircraft moves at its airspeed along its heading plus the wind, as the kernel steps
+/// it: the touchdown lies `z / sink` seconds along that ground track, so a crosswind drifts
+/// it sideways (the wind across the heading times the time to the ground); the roll then
+/// runs along the heading at the along-heading ground speed, as the simulation rolls it.
+/// (Drawing the touchdown along the heading alone put it up to 500 m from where the
+/// simulation lands in a 9 m/s crosswind.)
 #[inline(always)]
 #[allow(clippy::too_many_arguments)]
 pub(crate) fn glide_stop(
@@ -177,10 +184,16 @@ pub(crate) fn glide_stop(
     cx: f32,
     sy: f32,
 ) -> (f32, f32, Vec2, Vec2) {
-    let ground_speed = prm.airspeed + prm.wind.x * cx + prm.wind.y * sy;
+    let along = prm.wind.x * cx + prm.wind.y * sy;
+    // Positive: a scenario's wind is slower than the airspeed (validated at load).
+    let ground_speed = prm.airspeed + along;
     let glide = z.max(0.0) * ground_speed / prm.sink_rate;
+    let time = z.max(0.0) / prm.sink_rate;
     let dir = Vec2::new(cx, sy);
-    let touchdown = Vec2::new(x, y) + dir * glide;
+    // The wind across the heading (exactly zero in still air, so still-air plans keep
+    // their bits).
+    let drift = (prm.wind - dir * along) * time;
+    let touchdown = Vec2::new(x, y) + dir * glide + drift;
     let stop = touchdown + dir * (ground_speed * ground_speed / (2.0 * prm.roll_decel));
     (
         stop.distance(goal),
@@ -190,68 +203,74 @@ pub(crate) fn glide_stop(
     )
 }
 
-/// Whether the end of a straight glide is clear: every tile of the ground roll from
-/// `touchdown` to `stop` is grass of the target field with no obstacle (`look(q)` gives
-/// "target grass" and the obstacle height at `q`), and no obstacle under the final glide is
-/// taller than the aircraft is high there (at `s` metres before the touchdown it is
-/// `s / ratio` high, `ratio` being ground metres per metre of height). Points are taken a
-/// tile apart, from the touchdown out to where the glide is above the tallest obstacle. The
-/// one check of the scalar and the lockstep roll-outs.
+/// Whether the end of a straight glide is clear, by the collision pass's own rule
+/// ([`crate::collision::check_segment`]): every tile the ground roll from `touchdown` to
+/// `stop` crosses is grass of the target field (`in_field(cell)`) with no obstacle, and
+/// every tile the final glide crosses is left above its obstacle. The glide comes along the
+/// ground track `track` (a unit vector): at `s` metres before the touchdown it is `s / ratio`
+/// high, `ratio` being ground metres per metre of height, and it is walked tile by tile
+/// from where it is above the tallest obstacle to the touchdown. The one check of the scalar
+/// and the lockstep roll-outs.
 #[inline(always)]
-#[allow(clippy::too_many_arguments)]
 pub(crate) fn end_clear(
+    grid: &MapGrid,
     touchdown: Vec2,
     stop: Vec2,
+    track: Vec2,
     ratio: f32,
-    tallest: f32,
-    tile: f32,
-    clear: (f32, f32),
-    look: impl Fn(Vec2) -> (bool, f32),
+    in_field: impl Fn(usize) -> bool,
 ) -> bool {
-    let roll = stop - touchdown;
-    let len = roll.length();
-    let dir = if len > 0.0 { roll / len } else { Vec2::ZERO };
-    // `clear`: the map's clearance bounds at the touchdown (`MapGrid::clearance_at`). Inside
-    // a disc free of non-grass and obstacles the roll needs no walk; inside an obstacle-free
-    // disc as wide as the low part of the glide, the approach needs none.
-    let n_roll = if clear.0 >= len {
-        0
-    } else {
-        (len / tile) as u32
+    let d = &grid.data;
+    let obstacle = |cell: usize| {
+        let i = d.cell_obstacle[cell];
+        if i == u32::MAX {
+            0.0
+        } else {
+            d.obstacles[i as usize].height
+        }
     };
-    for j in 1..=n_roll {
-        let (grass, h) = look(touchdown + dir * (j as f32 * tile));
-        if !grass || h > 0.0 {
+    let len = touchdown.distance(stop);
+    // The map's clearance bounds at the touchdown (`MapGrid::clearance_at`). Inside a disc
+    // free of non-grass and obstacles the roll needs no walk; inside an obstacle-free disc
+    // as wide as the low part of the glide, the approach needs none.
+    let clear = grid.clearance_at(touchdown);
+    if clear.0 < len {
+        let mut ok = true;
+        crate::collision::traverse_cells(grid, touchdown, stop, |cell, _| {
+            ok &= in_field(cell) && obstacle(cell) == 0.0;
+        });
+        if !ok {
             return false;
         }
     }
-    // The approach comes from the opposite side of the roll; a glide with no roll (zero
-    // ground speed) has no approach to check but its touchdown tile.
-    let reach = tallest * ratio;
+    let reach = d.max_obstacle_height * ratio;
     if clear.1 >= reach {
         return true;
     }
-    let n_glide = if len > 0.0 && ratio.is_finite() {
-        (reach / tile).ceil().min(4096.0) as u32
-    } else {
-        0
-    };
-    for j in 0..=n_glide {
-        let s = j as f32 * tile;
-        let (_, h) = look(touchdown - dir * s);
-        if h > s / ratio {
-            return false;
-        }
+    // A glide with no roll (zero ground speed) has no approach to check but its touchdown
+    // tile.
+    if !(len > 0.0 && ratio.is_finite()) {
+        return grid.obstacle_height_at(touchdown) == 0.0;
     }
-    true
+    // The approach, walked from where it is above the tallest obstacle down to the
+    // touchdown: a tile is left at segment parameter t, (1 − t) · high above the ground.
+    let from = touchdown - track * reach.min(4096.0 * grid.tile_m);
+    let high = touchdown.distance(from) / ratio;
+    let mut ok = true;
+    crate::collision::traverse_cells(grid, from, touchdown, |cell, t| {
+        ok &= high * (1.0 - t) >= obstacle(cell);
+    });
+    ok
 }
 
-/// Whether one glide step from (x0, y0, z0) to (x, y, z) passes above the obstacles: at its
-/// quarter points and its end (closer together than a tile at any airspeed below 64 m/s on
-/// 16 m tiles) the aircraft is higher than the obstacle of the tile below. A
-/// roll-out that fails it is dead: its vertices can be neither drawn nor the plan's end, so a
-/// plan never flies through a tree on its way down (the final glide's is [`end_clear`]). The
-/// one check of the scalar and the lockstep roll-outs.
+/// Whether one glide step from (x0, y0, z0) to (x, y, z) passes above the obstacles, by the
+/// collision pass's own rule ([`crate::collision::check_segment`]): every tile the step
+/// crosses is left above the height of its obstacle. (Points sampled along the step let a
+/// plan clip the corner of a tree's tile, or leave the tile lower than at the sample, and
+/// crash where it predicted a landing.) A roll-out that fails it is dead: its vertices can
+/// be neither drawn nor the plan's end, so a plan never flies through a tree on its way
+/// down (the final glide's is [`end_clear`]). The one check of the scalar and the lockstep
+/// roll-outs.
 #[inline(always)]
 pub(crate) fn step_clear(
     grid: &MapGrid,
@@ -266,17 +285,36 @@ pub(crate) fn step_clear(
     if z > top && z0 > top {
         return true;
     }
-    (1..=4).all(|j| {
-        let f = j as f32 * 0.25;
-        let q = Vec2::new(x0 + (x - x0) * f, y0 + (y - y0) * f);
-        z0 + (z - z0) * f > grid.obstacle_height_at(q)
-    })
+    // No obstacle tile within the step's length of its start (the map's clearance bound):
+    // no tile it crosses holds one, and the walk is not needed.
+    let (dx, dy) = (x - x0, y - y0);
+    let reach = grid.clearance_at(Vec2::new(x0, y0)).1;
+    if reach * reach > dx * dx + dy * dy {
+        return true;
+    }
+    let d = &grid.data;
+    let mut ok = true;
+    crate::collision::traverse_cells(grid, Vec2::new(x0, y0), Vec2::new(x, y), |cell, t| {
+        let i = d.cell_obstacle[cell];
+        ok &= i == u32::MAX || z0 + (z - z0) * t >= d.obstacles[i as usize].height;
+    });
+    ok
 }
 
-/// Ground metres per metre of height of a straight glide on heading (cx, sy).
+/// The ground track of a straight glide on heading (cx, sy) (a unit vector; the heading
+/// where the wind stops the aircraft over the ground) and its ground metres per metre of
+/// height.
 #[inline(always)]
-pub(crate) fn glide_ratio(prm: &GlideParams, cx: f32, sy: f32) -> f32 {
-    (prm.airspeed + prm.wind.x * cx + prm.wind.y * sy) / prm.sink_rate
+pub(crate) fn glide_track(prm: &GlideParams, cx: f32, sy: f32) -> (Vec2, f32) {
+    let dir = Vec2::new(cx, sy);
+    if prm.wind == Vec2::ZERO {
+        // Still air: the heading and V / Ż exactly.
+        return (dir, prm.airspeed / prm.sink_rate);
+    }
+    let ground = dir * prm.airspeed + prm.wind;
+    let speed = ground.length();
+    let track = if speed > 0.0 { ground / speed } else { dir };
+    (track, speed / prm.sink_rate)
 }
 
 /// [`state_cost`] that skips the field look-ups for points farther than `radius` from the goal
@@ -300,16 +338,12 @@ fn state_cost_within(
         && d_touchdown <= radius
         && in_field(p, stop)
         && in_field(p, touchdown)
-        && (!clear
-            || end_clear(
-                touchdown,
-                stop,
-                glide_ratio(p.params, cx, sy),
-                p.grid.data.max_obstacle_height,
-                p.grid.tile_m,
-                p.grid.clearance_at(touchdown),
-                |q| (in_field(p, q), p.grid.obstacle_height_at(q)),
-            ));
+        && (!clear || {
+            let (track, ratio) = glide_track(p.params, cx, sy);
+            end_clear(p.grid, touchdown, stop, track, ratio, |c| {
+                p.grid.data.fields[c] == p.field && p.grid.data.kinds[c] == TerrainKind::Grass as u8
+            })
+        });
     let cost = d + if ok { 0.0 } else { off_field_penalty(p.grid) };
     (cost, stop, ok)
 }
@@ -834,8 +868,11 @@ mod tests {
         routed
     }
 
-    /// Plans of the planner that wrote the shipped dataset (`models/default` was trained on
-    /// it), so a change shared by both roll-out paths cannot slip through either.
+    /// Recorded plans, so a change shared by both roll-out paths cannot slip through either.
+    /// Re-recorded when the obstacle checks took the collision pass's rule: start 0's plan
+    /// of 150 iterations now ends outside the field (its cost carries the penalty: no end it
+    /// found is clear by that rule); start 3's is unchanged. (The
+    /// shipped dataset and `models/default` came from the planner before that change.)
     #[test]
     fn plans_match_the_recorded_ones() {
         let (s, sp) = default_problem();
@@ -843,9 +880,9 @@ mod tests {
             (
                 0u32,
                 1000.0f32,
-                147017usize,
-                147571u64,
-                0x43a773cbu32,
+                147048usize,
+                147609u64,
+                0x45caf2d5u32,
                 256usize,
                 [0xbe35e205u32, 0xbe57662c, 0x3e8c436c, 0x3e8e9b92],
             ),
