@@ -161,3 +161,58 @@ fn plans_predict_where_the_simulation_stops_in_a_crosswind() {
         );
     }
 }
+
+#[test]
+fn a_final_glide_that_clips_a_trees_tile_is_no_landing() {
+    // A 15 m tree on one 16 m tile of a grass map, and final glides on a diagonal course
+    // that pass it at every lateral offset, some through its middle and some across a corner
+    // of its tile. The cost must call a glide clear exactly when the aircraft is nowhere
+    // below the tree's top over its tile: the collision pass's rule, checked here by
+    // sampling the glide every 5 cm. (Points a tile apart missed the corners.)
+    let grid = common::flat_map(
+        64,
+        TerrainKind::Grass,
+        &[(20, 20, ObstacleKind::ForestTree, 15.0)],
+    );
+    let params = GlideParams::default();
+    let ratio = params.airspeed / params.sink_rate;
+    let dir = Vec2::new(1.0, 1.0).normalize();
+    let perp = Vec2::new(-dir.y, dir.x);
+    let centre = Vec2::new(328.0, 328.0);
+    let p = PlanProblem {
+        start: GliderState::new(Vec3::new(100.0, 100.0, 100.0), 0.0),
+        params: &params,
+        grid: &grid,
+        goal: centre + dir * 300.0,
+        field: 0,
+        z_max: 1024.0,
+        dt: 1.0,
+    };
+    let below_a_treetop = |touchdown: Vec2| {
+        (0..=3000).any(|k| {
+            let s = k as f32 * 0.05;
+            grid.obstacle_height_at(touchdown - dir * s) > s / ratio
+        })
+    };
+    let (mut blocked, mut clear) = (0, 0);
+    for along in [40.0f32, 70.0, 100.0] {
+        for j in -64..=64 {
+            let touchdown = centre + dir * along + perp * (j as f32 * 0.25);
+            let z = 30.0;
+            let from = touchdown - dir * (z * ratio);
+            let (_, _, ok) = state_cost(&p, from.x, from.y, z, dir.x, dir.y);
+            let hit = below_a_treetop(touchdown);
+            assert_eq!(
+                ok,
+                !hit,
+                "touchdown {along} m past the tree, {} m off its centre: cost says clear = {ok}",
+                j as f32 * 0.25
+            );
+            if hit { blocked += 1 } else { clear += 1 }
+        }
+    }
+    assert!(
+        blocked > 30 && clear > 30,
+        "{blocked} blocked, {clear} clear"
+    );
+}
