@@ -630,9 +630,11 @@ fn fly_open_air(wind: Vec2, length_m: f32, short_m: Option<f32>) -> (usize, usiz
             rng.random_range(60.0..460.0),
         );
         let mut s = GliderState::new(start, rng.random_range(0.0..std::f32::consts::TAU));
-        let verdict =
-            reach_site(&s, &site, &p, 1.0, &ReachOptions::default(), None).expect("roll fits");
-        if !verdict.reachable {
+        // No verdict (no path whose drift settles; the roll always fits here): not
+        // reachable.
+        let called_reachable = reach_site(&s, &site, &p, 1.0, &ReachOptions::default(), None)
+            .is_some_and(|v| v.reachable);
+        if !called_reachable {
             continue;
         }
         reachable += 1;

@@ -207,7 +207,9 @@ pub fn turn_sink_factor(p: &GlideParams) -> f32 {
 }
 
 /// See [`AirPath`]: the path of one Dubins word (`Some`), or the shortest of all (`None`);
-/// `None` when that word has no path (the shortest always exists for a valid radius).
+/// `None` when that word has no path (the shortest always exists for a valid radius), or
+/// when the wind's drift does not settle: eight steps of the time iteration leave the path's
+/// time more than 0.25 s from the one its gate was placed for.
 pub fn air_path(
     theta: f32,
     x_rel: Vec2,
@@ -250,7 +252,6 @@ fn air_path_from(
             }
         }
     }
-    let mut out = None;
     // Steffensen: every second step jumps to the fixed point of the line through the last
     // three iterates (Aitken's extrapolation), which the contraction makes nearly linear.
     let mut prev: Option<f32> = None;
@@ -270,7 +271,7 @@ fn air_path_from(
             _ => (path.param[0] + path.param[2]) * rho,
         };
         let t_new = (len + f) / v;
-        out = Some(AirPath {
+        let out = Some(AirPath {
             path,
             t: t_new,
             t_arc: arcs / v,
@@ -279,7 +280,7 @@ fn air_path_from(
             heading: h,
         });
         if calm || (t_new - t).abs() < 0.25 {
-            break;
+            return out;
         }
         t = match prev.take() {
             // t0, t and t_new are three iterates in a row.
@@ -298,7 +299,11 @@ fn air_path_from(
             }
         };
     }
-    out
+    // Not settled: the path found flies to where the gate was at another time than its
+    // own, so its height says nothing (such paths called a low aircraft past the strip
+    // 27 m to spare one step and -182 m the next, and path guidance followed them).
+    // Sixteen or thirty-two steps settle none of them either.
+    None
 }
 
 /// What the verdicts for one aircraft share, worked out once for all its sites.
@@ -349,7 +354,8 @@ impl Aircraft {
 }
 
 /// Whether the aircraft in state `s` can reach `site` (see the module docs). `None` when the
-/// strip cannot hold the ground roll in this wind.
+/// strip cannot hold the ground roll in this wind, or when no path to it has a drift that
+/// settles ([`air_path`]); callers count the site as out of reach.
 /// `extent_m` is the side of the square map the path must stay on (`None`: the edge is left
 /// out).
 pub fn reach_site(
@@ -458,6 +464,8 @@ pub fn reach_from(
             best = Some((m, x));
         }
     }
+    // No path whose drift settles, to either touchdown point: no verdict, as for a strip
+    // too short (a margin would mislead the choice among unreachable sites).
     let (margin, touchdown) = best?;
     let mut r = Reach {
         margin_m: margin.m,
@@ -691,6 +699,38 @@ mod tests {
     use proptest::prelude::*;
 
     proptest! {
+        #![proptest_config(ProptestConfig::with_cases(4000))]
+        /// Every air path flies to where its gate will be when it gets there: the time its
+        /// gate was placed for (read back from the gate's drift) is within the iteration's
+        /// 0.25 s of the path's own. Strips close by, in winds up to 9 m/s, where the drift's
+        /// iteration can cycle; a path that had not settled used to be returned anyway.
+        #[test]
+        fn every_air_path_meets_its_drifting_gate(
+            theta in -3.2f32..3.2,
+            gx in -800.0f32..800.0,
+            gy in -800.0f32..800.0,
+            course in -3.2f32..3.2,
+            wind in 4.0f32..9.0,
+            wdir in -3.2f32..3.2,
+            f in 60.0f32..400.0,
+        ) {
+            let p = GlideParams { wind: Vec2::from_angle(wdir) * wind, ..Default::default() };
+            let u = Vec2::from_angle(course);
+            let x = Vec2::new(gx, gy);
+            let rho = 1.1 * p.min_turn_radius();
+            if let Some(a) = air_path(theta, x, u, &p, rho, f, None) {
+                let t_gate = (x - u * f - a.gate).dot(p.wind) / p.wind.length_squared();
+                prop_assert!((a.t - t_gate).abs() < 0.25 + 1e-3 * a.t, "{} s against {t_gate} s", a.t);
+            } else {
+                // No path only because the drift did not settle: in still air the shortest
+                // word always exists.
+                let calm = GlideParams::default();
+                prop_assert!(air_path(theta, x, u, &calm, rho, f, None).is_some());
+            }
+        }
+    }
+
+    proptest! {
         #![proptest_config(ProptestConfig::with_cases(3000))]
         /// The segment walk gives the verdict of sampling the whole path with the crate:
         /// every word, calm and windy, starts anywhere on a 4 096 m map (the bounds, the
@@ -717,8 +757,16 @@ mod tests {
                     let truth = track_sampled(&a.path, pos, &p, 4096.0, 60.0);
                     prop_assert_eq!(track_on_map(&a, pos, &p, 4096.0, 60.0), truth);
                 }
-                // LSL and RSR always have a path (the others need room between the circles).
-                None => prop_assert!(!matches!(PathType::ALL[word], PathType::LSL | PathType::RSR)),
+                // LSL and RSR always have a path in still air (the others need room between
+                // the circles); in a wind only a drift that does not settle takes it away.
+                None => {
+                    let calm = GlideParams::default();
+                    let still = air_path(theta, Vec2::new(gx, gy), u, &calm, rho, 60.0, w);
+                    prop_assert!(
+                        !matches!(PathType::ALL[word], PathType::LSL | PathType::RSR)
+                            || (p.wind != Vec2::ZERO && still.is_some())
+                    );
+                }
             }
         }
     }
