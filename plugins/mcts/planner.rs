@@ -135,12 +135,14 @@ pub struct Plan {
 
 #[inline(always)]
 fn in_field(p: &PlanProblem, q: Vec2) -> bool {
-    let g = p.grid;
-    if !g.contains(q.x, q.y) {
-        return false;
-    }
-    let c = g.cell_clamped(q.x, q.y);
-    g.data.fields[c] == p.field && g.data.kinds[c] == TerrainKind::Grass as u8
+    p.grid.contains(q.x, q.y) && in_field_cell(p, p.grid.cell_clamped(q.x, q.y))
+}
+
+/// Whether tile `cell` is grass of the target field.
+#[inline(always)]
+fn in_field_cell(p: &PlanProblem, cell: usize) -> bool {
+    let d = &p.grid.data;
+    d.fields[cell] == p.field && d.kinds[cell] == TerrainKind::Grass as u8
 }
 
 /// Cost of a state (see the module docs) and its straight-glide stopping point.
@@ -220,15 +222,7 @@ pub(crate) fn end_clear(
     ratio: f32,
     in_field: impl Fn(usize) -> bool,
 ) -> bool {
-    let d = &grid.data;
-    let obstacle = |cell: usize| {
-        let i = d.cell_obstacle[cell];
-        if i == u32::MAX {
-            0.0
-        } else {
-            d.obstacles[i as usize].height
-        }
-    };
+    let obstacle = |cell: usize| grid.cell_obstacle_height(cell);
     let len = touchdown.distance(stop);
     // The map's clearance bounds at the touchdown (`MapGrid::clearance_at`). Inside a disc
     // free of non-grass and obstacles the roll needs no walk; inside an obstacle-free disc
@@ -243,7 +237,7 @@ pub(crate) fn end_clear(
             return false;
         }
     }
-    let reach = d.max_obstacle_height * ratio;
+    let reach = grid.data.max_obstacle_height * ratio;
     if clear.1 >= reach {
         return true;
     }
@@ -292,11 +286,9 @@ pub(crate) fn step_clear(
     if reach * reach > dx * dx + dy * dy {
         return true;
     }
-    let d = &grid.data;
     let mut ok = true;
     crate::collision::traverse_cells(grid, Vec2::new(x0, y0), Vec2::new(x, y), |cell, t| {
-        let i = d.cell_obstacle[cell];
-        ok &= i == u32::MAX || z0 + (z - z0) * t >= d.obstacles[i as usize].height;
+        ok &= z0 + (z - z0) * t >= grid.cell_obstacle_height(cell);
     });
     ok
 }
@@ -341,7 +333,7 @@ fn state_cost_within(
         && (!clear || {
             let (track, ratio) = glide_track(p.params, cx, sy);
             end_clear(p.grid, touchdown, stop, track, ratio, |c| {
-                p.grid.data.fields[c] == p.field && p.grid.data.kinds[c] == TerrainKind::Grass as u8
+                in_field_cell(p, c)
             })
         });
     let cost = d + if ok { 0.0 } else { off_field_penalty(p.grid) };

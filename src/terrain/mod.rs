@@ -444,7 +444,13 @@ impl MapGrid {
         if !self.contains(q.x, q.y) {
             return 0.0;
         }
-        let i = self.data.cell_obstacle[self.cell_clamped(q.x, q.y)];
+        self.cell_obstacle_height(self.cell_clamped(q.x, q.y))
+    }
+
+    /// Height of the obstacle in tile `cell`, m; 0 where there is none.
+    #[inline(always)]
+    pub fn cell_obstacle_height(&self, cell: usize) -> f32 {
+        let i = self.data.cell_obstacle[cell];
         if i == u32::MAX {
             0.0
         } else {
