@@ -2,7 +2,8 @@
 //! `../shared/peers/mbop_ref.py` (numpy + OpenBLAS, same shapes) when python3 with numpy is
 //! there (`DEADSTICK_PYTHON`, `DEADSTICK_PEERS`; `DEADSTICK_NO_PEER=1` skips it).
 //!
-//! * Training: AdamW steps per second at batch 512 on a 2 × 500 dynamics network, the achieved
+//! * Training: AdamW steps per second at batch 512 on a 2 × 500 dynamics network, the engine's
+//!   fused trainer beside candle's autograd with candle-nn's AdamW, alternating; the achieved
 //!   GFLOP/s (forward + backward = 3 × the forward FLOPs) and a plain matmul of the largest
 //!   layer's shape (512 × 500 × 500), the ceiling.
 //! * MBOP-TrajOpt: decision time for N = 100, H = 10 with 1, 64 and 1 000 aircraft (2 × 500
@@ -12,6 +13,7 @@
 use candle_core::{Device, Tensor};
 use candle_nn::Optimizer;
 use deadstick::bench_support::median;
+use deadstick::learn::fused::FusedTrainer;
 use deadstick::learn::train::{TrainNet, random_net};
 use deadstick::learn::{MbopParams, ModelKind, NetConfig, trajopt};
 use std::time::Instant;
@@ -48,31 +50,58 @@ fn main() {
     // Training.
     let v1 = deadstick::observation::ObsVersion::V1;
     let t = TrainNet::new(ModelKind::Dynamics, &net, v1).expect("net");
-    let mut opt = candle_nn::AdamW::new(t.vars.all_vars(), Default::default()).expect("adamw");
+    let (din, dout) = (
+        ModelKind::Dynamics.in_dim(v1),
+        ModelKind::Dynamics.out_dim(v1),
+    );
     let dev = Device::Cpu;
-    let x = Tensor::randn(0f32, 1.0, (512, ModelKind::Dynamics.in_dim(v1)), &dev).expect("x");
-    let y = Tensor::randn(0f32, 1.0, (512, ModelKind::Dynamics.out_dim(v1)), &dev).expect("y");
+    let x = Tensor::randn(0f32, 1.0, (512, din), &dev).expect("x");
+    let y = Tensor::randn(0f32, 1.0, (512, dout), &dev).expect("y");
+    let (xs, ys) = (
+        x.flatten_all().and_then(|t| t.to_vec1::<f32>()).expect("x"),
+        y.flatten_all().and_then(|t| t.to_vec1::<f32>()).expect("y"),
+    );
     let steps = if quick { 20 } else { 100 };
-    let per_step = time(5, || {
-        for _ in 0..steps {
-            let l = t.loss(&x, &y).expect("loss");
-            opt.backward_step(&l).expect("step");
-        }
-    }) / steps as f64;
     let fwd: u64 = [(10usize, 500usize), (500, 500), (500, 10)]
         .iter()
         .map(|&(i, o)| 2 * (i * o) as u64)
         .sum();
     let train_flops = 3.0 * 512.0 * fwd as f64;
+    // The engine's trainer and candle's autograd with candle-nn's AdamW, alternating so both
+    // see the same machine; then the ceiling.
+    let mut fused = FusedTrainer::new(&t, 1e-3, 1e-4).expect("trainer");
+    let mut opt = candle_nn::AdamW::new(t.vars.all_vars(), Default::default()).expect("adamw");
+    let (mut ours, mut theirs) = (Vec::new(), Vec::new());
+    for _ in 0..5 {
+        ours.push(
+            time(1, || {
+                for _ in 0..steps {
+                    fused.step(&xs, &ys, 512);
+                }
+            }) / steps as f64,
+        );
+        theirs.push(
+            time(1, || {
+                for _ in 0..steps {
+                    let l = t.loss(&x, &y).expect("loss");
+                    opt.backward_step(&l).expect("step");
+                }
+            }) / steps as f64,
+        );
+    }
+    let (ours, theirs) = (median(ours), median(theirs));
     let ceiling_512 = matmul_rate(512, if quick { 20 } else { 100 });
     println!("Training (dynamics 10-500-500-10, batch 512, AdamW):");
-    println!(
-        "  {:.0} steps/s, {:.1} GFLOP/s; matmul 512x500x500 ceiling {:.1} GFLOP/s -> {:.0}% of the ceiling",
-        1.0 / per_step,
-        train_flops / per_step / 1e9,
-        ceiling_512 / 1e9,
-        100.0 * train_flops / per_step / ceiling_512
-    );
+    for (who, per_step) in [("engine (fused)", ours), ("candle autograd", theirs)] {
+        println!(
+            "  {who:<16} {:>4.0} steps/s, {:>6.1} GFLOP/s; matmul 512x500x500 ceiling {:.1} GFLOP/s -> {:.0}% of the ceiling",
+            1.0 / per_step,
+            train_flops / per_step / 1e9,
+            ceiling_512 / 1e9,
+            100.0 * train_flops / per_step / ceiling_512
+        );
+    }
+    println!("  engine is {:.2}x candle autograd's speed", theirs / ours);
     // MBOP.
     let policy = random_net(ModelKind::Policy, &net, 1).expect("policy");
     let dynamics = random_net(ModelKind::Dynamics, &net, 2).expect("dynamics");

@@ -22,11 +22,12 @@
 //! Inference uses [`Net::predict_rows`] on one batch for every aircraft flown by the same
 //! model; each layer is one augmented matrix (bias and normalisation folded in), multiplied
 //! with `gemm` in blocks of exactly [`BLOCK`] rows so that a row's output never depends on
-//! the batch it is in. Training ([`train`]) uses candle's autograd.
+//! the batch it is in. Training ([`train`]) steps with [`fused::FusedTrainer`]: each layer's
+//! products are `gemm` calls and everything else is fused into a few passes.
 
-mod adamw;
 mod config;
 mod data;
+pub mod fused;
 pub mod mbop;
 pub mod train;
 

@@ -3,7 +3,7 @@
 //! A training file (RON, [`TrainConfig`]) names the dataset and the output folder. Episodes are
 //! split 90/10 into training and validation *by episode* (a deterministic shuffle of the
 //! seed), so no validation tuple shares an episode with a training one. Each model is trained
-//! with AdamW on minibatches drawn from a stream keyed by (seed, step), the loss being the
+//! with AdamW ([`super::fused::FusedTrainer`]) on minibatches drawn from a stream keyed by (seed, step), the loss being the
 //! MSE of standardised outputs summed over ensemble members. Every `eval_every` steps the
 //! validation loss is measured. The model (`<kind>.safetensors` + `<kind>.json`) is the last
 //! weights under a cosine schedule and the weights of the best validation loss under a
@@ -11,7 +11,7 @@
 //! improvement.
 //!
 //! **Resume.** After every evaluation one checkpoint file, `<kind>.last.safetensors`, is
-//! written atomically: the latest weights, AdamW's moments ([`super::adamw`]) and, in its
+//! written atomically: the latest weights, AdamW's moments ([`super::fused`]) and, in its
 //! metadata, the progress (step, best loss, history; also copied to `<kind>.state.json` for
 //! people and plots). A new run with the same configuration continues from there exactly
 //! (minibatches are keyed by step), so a run killed at any moment and resumed writes the same
@@ -36,7 +36,7 @@
 pub use super::config::{Keep, LrSchedule, TrainConfig};
 pub use super::data::{Split, Tuples, find_data_dir, load_split};
 
-use super::adamw::AdamW;
+use super::fused::FusedTrainer;
 use super::{LearnError, ModelKind, ModelMeta, NetConfig, Normaliser, layer_dims};
 use crate::observation::ObsVersion;
 use candle_core::{DType, Device, Tensor};
@@ -118,6 +118,8 @@ pub struct TrainNet {
     /// Its variables.
     pub vars: VarMap,
     members: Vec<Vec<candle_nn::Linear>>,
+    /// (in, out) of each layer, first to last (the same in every member).
+    dims: Vec<(usize, usize)>,
 }
 
 impl TrainNet {
@@ -138,7 +140,22 @@ impl TrainNet {
             }
             members.push(layers);
         }
-        Ok(TrainNet { vars, members })
+        Ok(TrainNet {
+            vars,
+            members,
+            dims,
+        })
+    }
+
+    /// The name of member `m`'s layer `l`'s `"weight"` (out × in) or `"bias"` among
+    /// [`TrainNet::vars`] (and in model files).
+    pub fn var_name(m: usize, l: usize, what: &str) -> String {
+        format!("m{m}.l{l}.{what}")
+    }
+
+    /// (in, out) of each layer, first to last, per member.
+    pub fn member_dims(&self) -> Vec<Vec<(usize, usize)>> {
+        vec![self.dims.clone(); self.members.len()]
     }
 
     /// Outputs of every member for standardised inputs.
@@ -319,7 +336,7 @@ fn train_one(
     // Initialisation is seeded through candle's own generator only on some devices; make it
     // reproducible by overwriting the weights from our stream.
     seed_weights(&net, cfg.seed ^ ((kind as u64 + 1) * 0x9e37_79b9))?;
-    let mut opt = AdamW::new(&net.vars, cfg.lr, cfg.weight_decay)?;
+    let mut opt = FusedTrainer::new(&net, cfg.lr, cfg.weight_decay)?;
     let mut state = TrainState {
         config: config_json.clone(),
         best_val: f32::INFINITY,
@@ -341,17 +358,6 @@ fn train_one(
         write_json(&state_path, &old)?;
         if old.done {
             return Ok(old);
-        }
-        {
-            let data = net.vars.data().lock().expect("varmap lock");
-            for (name, var) in data.iter() {
-                let t = tensors.get(name).ok_or_else(|| {
-                    super::model_err(&last_path, format!("cannot resume: {name} is missing"))
-                })?;
-                var.set(t).map_err(|e| {
-                    super::model_err(&last_path, format!("cannot resume: {name}: {e}"))
-                })?;
-            }
         }
         opt.load_state(&tensors, old.step).map_err(|m| {
             super::model_err(
@@ -395,12 +401,8 @@ fn train_one(
             bx[r * din..(r + 1) * din].copy_from_slice(&xs[i * din..(i + 1) * din]);
             by[r * dout..(r + 1) * dout].copy_from_slice(&ys[i * dout..(i + 1) * dout]);
         }
-        let xt = Tensor::from_slice(&bx, (batch, din), &Device::Cpu)?;
-        let yt = Tensor::from_slice(&by, (batch, dout), &Device::Cpu)?;
-        let loss = net.loss(&xt, &yt)?;
         opt.set_lr(cfg.lr_schedule.lr(cfg.lr, state.step, cfg.max_steps));
-        opt.backward_step(&loss)?;
-        let l = loss.to_scalar::<f32>()?;
+        let l = opt.step(&bx, &by, batch);
         if !l.is_finite() {
             return Err(LearnError::Input(format!(
                 "{stem}: the training loss became {l} at step {}; lower `lr`",
@@ -414,6 +416,7 @@ fn train_one(
             step: state.step,
         });
         if state.step.is_multiple_of(cfg.eval_every) || state.step == cfg.max_steps {
+            opt.write_to(&net)?;
             let val = eval_loss(&net, &xv, &yv, din, dout)?;
             let train = (acc.0 / acc.1.max(1) as f64) as f32;
             acc = (0.0, 0);
@@ -451,7 +454,7 @@ fn train_one(
             }
             state.done = state.step >= cfg.max_steps || state.since_best >= cfg.patience;
             let mut checkpoint = tensors;
-            checkpoint.extend(opt.state_tensors());
+            checkpoint.extend(opt.state_tensors()?);
             save_checkpoint(&checkpoint, &state, &last_path)?;
             write_json(&state_path, &state)?;
             write_loss_outputs(out, cfg)?;
