@@ -454,6 +454,41 @@ fn tiny_dataset(dir: &Path, episodes: u32) {
 }
 
 #[test]
+fn training_writes_the_same_model_on_one_thread_and_on_two() {
+    // The products of the training step run on gemm's threads; at the default recipe's
+    // sizes (2 × 256, batch 256) they are split between the threads.
+    let data = tmp("train-threads");
+    tiny_dataset(&data, 6);
+    let run = |threads: &str| {
+        let dir = data.join(format!("t{threads}"));
+        std::fs::create_dir_all(&dir).expect("mkdir");
+        std::fs::write(
+            dir.join("train.ron"),
+            "TrainConfig(dataset: \"../ds\", out: \"models\", models: [Policy, Dynamics], \
+             net: NetConfig(hidden: [256, 256]), batch: 256, max_steps: 40, eval_every: 20)",
+        )
+        .expect("train.ron");
+        let out = std::process::Command::new(env!("CARGO_BIN_EXE_engine"))
+            .current_dir(&dir)
+            .args(["train", "train.ron", "--quiet"])
+            .env("RAYON_NUM_THREADS", threads)
+            .output()
+            .expect("engine runs");
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        ["policy", "dynamics"].map(|k| {
+            std::fs::read(dir.join(format!("models/{k}.safetensors"))).expect("model written")
+        })
+    };
+    let (one, two) = (run("1"), run("2"));
+    assert!(one[0] == two[0], "the policy differs between 1 and 2 threads");
+    assert!(one[1] == two[1], "the dynamics differ between 1 and 2 threads");
+}
+
+#[test]
 fn training_writes_models_and_curves_and_resumes_where_it_stopped() {
     let dir = tmp("train");
     tiny_dataset(&dir, 6);
