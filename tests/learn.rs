@@ -484,8 +484,14 @@ fn training_writes_the_same_model_on_one_thread_and_on_two() {
         })
     };
     let (one, two) = (run("1"), run("2"));
-    assert!(one[0] == two[0], "the policy differs between 1 and 2 threads");
-    assert!(one[1] == two[1], "the dynamics differ between 1 and 2 threads");
+    assert!(
+        one[0] == two[0],
+        "the policy differs between 1 and 2 threads"
+    );
+    assert!(
+        one[1] == two[1],
+        "the dynamics differ between 1 and 2 threads"
+    );
 }
 
 #[test]
