@@ -311,6 +311,7 @@ impl FusedTrainer {
             let last = layers.len() - 1;
             let o = &acts[last];
             let count = o.len();
+            assert_eq!(y.len(), count, "targets: rows × outputs");
             let scale = 2.0 / count as f32;
             dz.clear();
             let mut sq = 0f64;
@@ -348,7 +349,8 @@ impl FusedTrainer {
     }
 
     /// One AdamW step on `x` (rows × in) and `y` (rows × out), standardised; returns the
-    /// loss before the step (summed over members, as [`TrainNet::loss`]).
+    /// loss before the step (summed over members, as [`TrainNet::loss`]). Panics if the
+    /// buffers are not of those sizes.
     pub fn step(&mut self, x: &[f32], y: &[f32], rows: usize) -> f32 {
         let loss = self.loss_and_grads(x, y, rows);
         self.step_t += 1;
