@@ -434,18 +434,23 @@ fn a_rows_prediction_is_bit_identical_whatever_the_batch_and_threads() {
 fn tiny_dataset(dir: &Path, episodes: u32) {
     let file = dir.join("tiny.ron");
     std::fs::write(&file, include_str!("fixtures/learn_tiny_mcts200.ron")).expect("write");
-    let out = std::process::Command::new(env!("CARGO_BIN_EXE_engine"))
-        .args([
-            "dataset",
-            "--quiet",
-            "--episodes",
-            &episodes.to_string(),
-            "--out",
-        ])
-        .arg(dir.join("ds"))
-        .arg(&file)
-        .output()
-        .expect("engine runs");
+    engine_ok(
+        std::process::Command::new(env!("CARGO_BIN_EXE_engine"))
+            .args([
+                "dataset",
+                "--quiet",
+                "--episodes",
+                &episodes.to_string(),
+                "--out",
+            ])
+            .arg(dir.join("ds"))
+            .arg(&file),
+    );
+}
+
+/// Runs an `engine` command; it must succeed (its error output is shown if not).
+fn engine_ok(c: &mut std::process::Command) {
+    let out = c.output().expect("engine runs");
     assert!(
         out.status.success(),
         "{}",
@@ -468,16 +473,11 @@ fn training_writes_the_same_model_on_one_thread_and_on_two() {
              net: NetConfig(hidden: [256, 256]), batch: 256, max_steps: 40, eval_every: 20)",
         )
         .expect("train.ron");
-        let out = std::process::Command::new(env!("CARGO_BIN_EXE_engine"))
-            .current_dir(&dir)
-            .args(["train", "train.ron", "--quiet"])
-            .env("RAYON_NUM_THREADS", threads)
-            .output()
-            .expect("engine runs");
-        assert!(
-            out.status.success(),
-            "{}",
-            String::from_utf8_lossy(&out.stderr)
+        engine_ok(
+            std::process::Command::new(env!("CARGO_BIN_EXE_engine"))
+                .current_dir(&dir)
+                .args(["train", "train.ron", "--quiet"])
+                .env("RAYON_NUM_THREADS", threads),
         );
         ["policy", "dynamics"].map(|k| {
             std::fs::read(dir.join(format!("models/{k}.safetensors"))).expect("model written")

@@ -27,8 +27,8 @@
 //! **Threads.** The products use `gemm`'s own parallelism over the same thread count as
 //! candle's (`RAYON_NUM_THREADS`, else every core), as candle's training did.
 
-use super::LearnError;
 use super::train::TrainNet;
+use super::{LearnError, layer_names};
 use candle_core::{Device, Tensor};
 use std::collections::HashMap;
 
@@ -231,18 +231,13 @@ impl FusedTrainer {
     /// A trainer starting from `net`'s current weights, with zero moments.
     pub fn new(net: &TrainNet, lr: f64, weight_decay: f64) -> Result<Self, LearnError> {
         let mut members = Vec::new();
-        let mut widest = 0;
-        for (m, dims) in net.member_dims().into_iter().enumerate() {
+        for m in 0..net.ensemble() {
             let mut layers = Vec::new();
-            for (l, (inp, out)) in dims.into_iter().enumerate() {
-                let (wn, bn) = (
-                    TrainNet::var_name(m, l, "weight"),
-                    TrainNet::var_name(m, l, "bias"),
-                );
+            for (l, &(inp, out)) in net.layer_dims().iter().enumerate() {
+                let (wn, bn) = layer_names(m, l);
                 let w = read_var(net, &wn)?;
                 let b = read_var(net, &bn)?;
                 assert_eq!((w.len(), b.len()), (out * inp, out), "layer shape of {wn}");
-                widest = widest.max(inp).max(out);
                 layers.push(Layer {
                     w: Param::new(wn, w),
                     b: Param::new(bn, b),

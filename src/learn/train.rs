@@ -3,8 +3,8 @@
 //! A training file (RON, [`TrainConfig`]) names the dataset and the output folder. Episodes are
 //! split 90/10 into training and validation *by episode* (a deterministic shuffle of the
 //! seed), so no validation tuple shares an episode with a training one. Each model is trained
-//! with AdamW ([`super::fused::FusedTrainer`]) on minibatches drawn from a stream keyed by (seed, step), the loss being the
-//! MSE of standardised outputs summed over ensemble members. Every `eval_every` steps the
+//! with AdamW ([`super::fused::FusedTrainer`]) on minibatches drawn from a stream keyed by
+//! (seed, step), the loss being the MSE of standardised outputs summed over ensemble members. Every `eval_every` steps the
 //! validation loss is measured. The model (`<kind>.safetensors` + `<kind>.json`) is the last
 //! weights under a cosine schedule and the weights of the best validation loss under a
 //! constant rate (`keep`, [`Keep`]); training stops early after `patience` evaluations without
@@ -147,15 +147,14 @@ impl TrainNet {
         })
     }
 
-    /// The name of member `m`'s layer `l`'s `"weight"` (out × in) or `"bias"` among
-    /// [`TrainNet::vars`] (and in model files).
-    pub fn var_name(m: usize, l: usize, what: &str) -> String {
-        format!("m{m}.l{l}.{what}")
+    /// (in, out) of each layer, first to last (the same in every member).
+    pub fn layer_dims(&self) -> &[(usize, usize)] {
+        &self.dims
     }
 
-    /// (in, out) of each layer, first to last, per member.
-    pub fn member_dims(&self) -> Vec<Vec<(usize, usize)>> {
-        vec![self.dims.clone(); self.members.len()]
+    /// Ensemble members.
+    pub fn ensemble(&self) -> usize {
+        self.members.len()
     }
 
     /// Outputs of every member for standardised inputs.
