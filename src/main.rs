@@ -667,40 +667,89 @@ fn train_cmd(
     );
     let t0 = Instant::now();
     let mut last = std::collections::HashMap::new();
-    let states = deadstick::learn::train(cfg, base, &mut |ev| match ev {
-        TrainEvent::Start {
-            kind,
-            step,
-            max_steps,
-            train,
-            val,
-        } => {
-            bar.set_prefix(kind.stem());
-            bar.set_length(max_steps);
-            bar.set_position(step);
-            bar.set_message(format!("({train} train / {val} validation tuples)"));
-            true
+    let mut judge = match &cfg.select {
+        Some(sel) => Some(deadstick::jobs::select::ScenarioJudge::load(
+            &base.join(&sel.scenario),
+            RunOptions::default(),
+        )?),
+        None => None,
+    };
+    // Lines above the bar (plain lines when it is hidden, as under --quiet).
+    let say = |bar: &ProgressBar, line: String| {
+        if bar.is_hidden() {
+            println!("{line}");
+        } else {
+            bar.println(line);
         }
-        TrainEvent::Step { step, .. } => {
-            bar.set_position(step);
-            true
-        }
-        TrainEvent::Eval {
-            kind,
-            step,
-            train,
-            val,
-        } => {
-            bar.set_message(format!("train {train:.4} val {val:.4}"));
-            last.insert(kind, (step, train, val));
-            #[cfg(feature = "rerun")]
-            if let Some(l) = losses.as_mut() {
-                l.log(kind.stem(), step, train, val);
+    };
+    if let Some(j) = &judge {
+        say(
+            &bar,
+            format!(
+                "choosing the policy's checkpoint by its safe landings on {} starts of {}",
+                j.trials(),
+                cfg.select.as_ref().map_or("", |s| s.scenario.as_str())
+            ),
+        );
+    }
+    let judge = judge
+        .as_mut()
+        .map(|j| j as &mut dyn deadstick::learn::train::Judge);
+    let states = deadstick::learn::train::train_judged(
+        cfg,
+        base,
+        &mut |ev| match ev {
+            TrainEvent::Start {
+                kind,
+                step,
+                max_steps,
+                train,
+                val,
+            } => {
+                bar.set_prefix(kind.stem());
+                bar.set_length(max_steps);
+                bar.set_position(step);
+                bar.set_message(format!("({train} train / {val} validation tuples)"));
+                true
             }
-            true
-        }
-        TrainEvent::Done { .. } => true,
-    });
+            TrainEvent::Step { step, .. } => {
+                bar.set_position(step);
+                true
+            }
+            TrainEvent::Eval {
+                kind,
+                step,
+                train,
+                val,
+            } => {
+                bar.set_message(format!("train {train:.4} val {val:.4}"));
+                last.insert(kind, (step, train, val));
+                #[cfg(feature = "rerun")]
+                if let Some(l) = losses.as_mut() {
+                    l.log(kind.stem(), step, train, val);
+                }
+                true
+            }
+            TrainEvent::Judged {
+                step,
+                success,
+                trials,
+                best,
+            } => {
+                say(
+                    &bar,
+                    format!(
+                        "policy    step {step}: {success}/{trials} safe landings ({:.1}%){}",
+                        100.0 * success as f64 / trials.max(1) as f64,
+                        if best { ", the best so far" } else { "" }
+                    ),
+                );
+                true
+            }
+            TrainEvent::Done { .. } => true,
+        },
+        judge,
+    );
     bar.finish_and_clear();
     let states = states?;
     let out = base.join(&cfg.out);
@@ -719,6 +768,13 @@ fn train_cmd(
         );
         if let Some(k) = st.keep_bank_val {
             println!("          (keeping the previous bank: validation loss {k:.5})");
+        }
+        if let Some((step, k, n)) = st.selected() {
+            println!(
+                "          the model is step {step}'s weights: {k}/{n} safe landings ({:.1}%), the most of {} checkpoints flown",
+                100.0 * k as f64 / n.max(1) as f64,
+                st.judged.len()
+            );
         }
     }
     println!(

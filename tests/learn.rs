@@ -646,3 +646,188 @@ fn the_kept_weights_are_the_last_or_the_best_as_configured() {
     let json = serde_json::to_value(TrainConfig::new("a", "b")).expect("json");
     assert!(json.get("keep").is_none(), "{json}");
 }
+
+/// A judge that scores each candidate by its training step from a table, so a test knows
+/// which checkpoint must win; it records the steps it was shown.
+struct ByStep {
+    scores: std::collections::HashMap<u64, u64>,
+    seen: Vec<u64>,
+}
+
+impl deadstick::learn::train::Judge for ByStep {
+    fn judge(&mut self, dir: &Path) -> Result<(u64, u64), deadstick::learn::LearnError> {
+        let net = deadstick::learn::Net::load(dir, ModelKind::Policy)?;
+        self.seen.push(net.meta.step);
+        Ok((self.scores[&net.meta.step], 50))
+    }
+}
+
+#[test]
+fn select_keeps_the_checkpoint_that_lands_most_and_resumes_its_choice() {
+    use deadstick::learn::train::{Select, train_judged};
+    let dir = tmp("select");
+    tiny_dataset(&dir, 4);
+    let cfg = TrainConfig {
+        net: NetConfig {
+            hidden: vec![16],
+            ensemble: 1,
+        },
+        max_steps: 100,
+        eval_every: 10,
+        batch: 16,
+        models: vec![ModelKind::Policy],
+        select: Some(Select {
+            scenario: "unused.ron".into(),
+            from_step: 40,
+            every: 20,
+        }),
+        ..TrainConfig::new("ds", "sel")
+    };
+    // Steps 60 and 80 tie for the most landings: the later one wins.
+    let scores = std::collections::HashMap::from([(40, 30), (60, 41), (80, 41), (100, 12)]);
+    let mut judge = ByStep {
+        scores: scores.clone(),
+        seen: vec![],
+    };
+    // Interrupted after the evaluation of step 60, as a killed run would be.
+    let first = train_judged(
+        &cfg,
+        &dir,
+        &mut |ev| !matches!(ev, TrainEvent::Eval { step: 60, .. }),
+        Some(&mut judge),
+    )
+    .expect("first run");
+    assert_eq!(first[0].1.step, 60);
+    assert_eq!(judge.seen, vec![40, 60]);
+    let mut judge = ByStep {
+        scores,
+        seen: vec![],
+    };
+    let mut best = vec![];
+    let second = train_judged(
+        &cfg,
+        &dir,
+        &mut |ev| {
+            if let TrainEvent::Judged { step, best: b, .. } = ev {
+                best.push((step, b));
+            }
+            true
+        },
+        Some(&mut judge),
+    )
+    .expect("resumed run");
+    assert_eq!(judge.seen, vec![80, 100], "no checkpoint judged twice");
+    assert_eq!(best, vec![(80, true), (100, false)]);
+    let st = &second[0].1;
+    assert_eq!(
+        st.judged,
+        vec![(40, 30, 50), (60, 41, 50), (80, 41, 50), (100, 12, 50)]
+    );
+    assert_eq!(st.selected(), Some((80, 41, 50)));
+    let net = deadstick::learn::Net::load(&dir.join("sel"), ModelKind::Policy).expect("loads");
+    assert_eq!(net.meta.step, 80, "the model is the chosen checkpoint");
+    let val = st.history.iter().find(|h| h.0 == 80).expect("evaluated").2;
+    assert_eq!(net.meta.val_loss, val);
+    // Without a judge a `select` run is refused, not trained by another rule.
+    let e = deadstick::learn::train(&cfg, &dir, &mut |_| true).unwrap_err();
+    assert!(e.to_string().contains("select"), "{e}");
+}
+
+#[test]
+fn engine_train_chooses_the_policy_by_its_landings_on_a_scenario() {
+    let dir = tmp("select_cli");
+    tiny_dataset(&dir, 4);
+    // The first controller is not a BC one: the judge flies the first Bc controller's cells.
+    let scenario = dir.join("judge.ron");
+    std::fs::write(
+        &scenario,
+        r#"Scenario(
+    name: "judge",
+    seed: 5,
+    maps: [MapSpec(name: "main", seed: 7)],
+    goal: Poi,
+    evaluation: Some(Evaluation(
+        conditions: [Condition(name: "cube"), Condition(name: "low", start: Some(StartSpec(
+            centre_tiles: (128.0, 128.0, 30.0), half_xy_tiles: (10.0, 10.0), depth_tiles: 10.0,
+            heading_deg: Uniform(0.0, 360.0))))],
+        controllers: [
+            EvalController(name: "scripted", controller: Scripted(ScriptedConfig())),
+            EvalController(name: "bc", controller: Bc(BcConfig(model: "models/default"))),
+        ],
+        seeds: 1,
+        per_cell: 3,
+    )),
+    limits: Limits(dt_s: 1.0, max_steps: 1000, z_max_m: 1024.0),
+)"#,
+    )
+    .expect("write");
+    let train = dir.join("sel.train.ron");
+    std::fs::write(
+        &train,
+        r#"TrainConfig(
+    dataset: "ds",
+    out: "sel",
+    models: [Policy],
+    net: NetConfig(hidden: [16]),
+    batch: 16,
+    max_steps: 40,
+    eval_every: 10,
+    select: Some(Select(scenario: "judge.ron", from_step: 20, every: 10)),
+)"#,
+    )
+    .expect("write");
+    let engine_train = || {
+        std::process::Command::new(env!("CARGO_BIN_EXE_engine"))
+            .args(["train", "--quiet"])
+            .arg(&train)
+            .output()
+            .expect("engine runs")
+    };
+    let out = engine_train();
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(text.contains("on 6 starts of judge.ron"), "{text}");
+    for step in [20, 30, 40] {
+        assert!(text.contains(&format!("step {step}: ")), "{text}");
+    }
+    let state: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(dir.join("sel/policy.state.json")).expect("state"),
+    )
+    .expect("json");
+    let judged: Vec<(u64, u64, u64)> =
+        serde_json::from_value(state["judged"].clone()).expect("judged");
+    assert_eq!(judged.iter().map(|j| j.0).collect::<Vec<_>>(), [20, 30, 40]);
+    assert!(judged.iter().all(|j| j.2 == 6 && j.1 <= 6), "{judged:?}");
+    // The most landings; of a tie the later step (max_by_key returns the last maximum).
+    let best = judged.iter().max_by_key(|j| j.1).expect("judged").0;
+    let net = deadstick::learn::Net::load(&dir.join("sel"), ModelKind::Policy).expect("loads");
+    assert_eq!(net.meta.step, best, "{judged:?}");
+    assert!(
+        text.contains(&format!("the model is step {best}'s weights")),
+        "{text}"
+    );
+    // A scenario with no BC controller is refused, naming the file and the field.
+    std::fs::write(
+        &scenario,
+        std::fs::read_to_string(&scenario)
+            .expect("read")
+            .replace(
+                r#"Bc(BcConfig(model: "models/default"))"#,
+                "Scripted(ScriptedConfig())",
+            )
+            .replace(r#"name: "bc""#, r#"name: "scripted2""#),
+    )
+    .expect("write");
+    std::fs::remove_dir_all(dir.join("sel")).expect("clean");
+    let out = engine_train();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success());
+    assert!(
+        err.contains("judge.ron") && err.contains("select.scenario") && err.contains("Bc"),
+        "{err}"
+    );
+}

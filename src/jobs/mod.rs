@@ -5,6 +5,9 @@
 //!   and written as a Minari dataset (resumable).
 //! * [`pipeline`]: `engine pipeline`'s presets and its evaluation scenario (dataset →
 //!   training → MCTS, BC and MBOP on the same starts).
+//! * [`select`]: flies a training run's policy checkpoints on a scenario's starts
+//!   (`select` of a training file).
 
 pub mod dataset;
 pub mod pipeline;
+pub mod select;

@@ -63,9 +63,43 @@ pub struct TrainConfig {
     /// Use only the dataset's first episodes (its prefix: ablations of dataset size).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub max_episodes: Option<u64>,
+    /// Choose the policy's weights by closed-loop success on held-out starts instead of by
+    /// `keep` ([`Select`]; default: none).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub select: Option<Select>,
     /// Seed of the split, the initialisation and the minibatches.
     #[serde(default)]
     pub seed: u64,
+}
+
+/// Choosing the policy's checkpoint by how it flies, not by its validation loss.
+///
+/// From step `from_step` on, every `every` steps and at the last step, the policy's weights
+/// are flown closed loop on the starts of an evaluation scenario (`engine train` flies them
+/// with [`crate::jobs::select::ScenarioJudge`]: every group of the scenario's first BC
+/// controller flies the candidate instead of its own model). The weights with the most safe
+/// landings in the target field become the model; a tie goes to the later step. The
+/// validation loss does not see what a closed-loop flight compounds (see [`Keep`]), and
+/// single conditions of held-out maps move by tens of points between checkpoints and seeds
+/// whose losses agree to three digits. The scenario's maps should be held out from both the
+/// training data and the maps the policy is finally measured on.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Select {
+    /// Evaluation scenario (relative to the training file).
+    pub scenario: String,
+    /// First step judged.
+    pub from_step: u64,
+    /// Steps between judged checkpoints: a multiple of `eval_every`.
+    pub every: u64,
+}
+
+impl Select {
+    /// Whether the checkpoint at `step` of a run of `max_steps` is judged.
+    pub fn judges(&self, step: u64, max_steps: u64) -> bool {
+        step == max_steps
+            || (step >= self.from_step && (step - self.from_step).is_multiple_of(self.every))
+    }
 }
 
 /// Which weights of a run become the model.
@@ -184,6 +218,7 @@ impl TrainConfig {
             value_discount: None,
             max_episodes: None,
             keep: Keep::Auto,
+            select: None,
             seed: 0,
         }
     }
@@ -248,6 +283,32 @@ impl TrainConfig {
         {
             return bad("value_discount", "must lie in (0, 1]");
         }
+        if let Some(sel) = &self.select {
+            if !self.models.contains(&ModelKind::Policy) {
+                return bad(
+                    "select",
+                    "chooses the policy's weights, but `models` has no Policy",
+                );
+            }
+            if sel.scenario.trim().is_empty() {
+                return bad("select.scenario", "names no scenario");
+            }
+            if sel.every == 0 || !sel.every.is_multiple_of(self.eval_every) {
+                return bad(
+                    "select.every",
+                    &format!(
+                        "must be a positive multiple of `eval_every` ({})",
+                        self.eval_every
+                    ),
+                );
+            }
+            if sel.from_step > self.max_steps {
+                return bad(
+                    "select.from_step",
+                    &format!("lies after `max_steps` ({})", self.max_steps),
+                );
+            }
+        }
         Ok(())
     }
 
@@ -270,5 +331,48 @@ mod tests {
         assert!(c.lr(1e-3, 30, 100) > c.lr(1e-3, 31, 100), "decreasing");
         assert_eq!(LrSchedule::Constant.lr(1e-3, 99, 100), 1e-3);
         assert_eq!(LrSchedule::default(), LrSchedule::Cosine);
+    }
+
+    fn with_select(every: u64, from_step: u64) -> TrainConfig {
+        let mut c = TrainConfig::new("d", "o");
+        c.max_steps = 10_000;
+        c.eval_every = 1000;
+        c.select = Some(Select {
+            scenario: "s.ron".into(),
+            from_step,
+            every,
+        });
+        c
+    }
+
+    #[test]
+    fn select_judges_from_its_first_step_every_few_steps_and_the_last() {
+        let s = with_select(2000, 5000).select.unwrap();
+        let judged: Vec<u64> = (1..=10)
+            .map(|k| k * 1000)
+            .filter(|&t| s.judges(t, 10_000))
+            .collect();
+        assert_eq!(judged, vec![5000, 7000, 9000, 10_000]);
+    }
+
+    #[test]
+    fn bad_select_settings_name_their_field() {
+        assert!(with_select(2000, 5000).validate().is_ok());
+        let e = with_select(1500, 5000).validate().unwrap_err();
+        assert!(
+            e.contains("select.every") && e.contains("eval_every"),
+            "{e}"
+        );
+        let e = with_select(0, 5000).validate().unwrap_err();
+        assert!(e.contains("select.every"), "{e}");
+        let e = with_select(1000, 20_000).validate().unwrap_err();
+        assert!(e.contains("select.from_step"), "{e}");
+        let mut c = with_select(1000, 0);
+        c.models = vec![ModelKind::Dynamics];
+        let e = c.validate().unwrap_err();
+        assert!(e.contains("`select`") && e.contains("Policy"), "{e}");
+        let mut c = with_select(1000, 0);
+        c.select.as_mut().unwrap().scenario = " ".into();
+        assert!(c.validate().unwrap_err().contains("select.scenario"));
     }
 }

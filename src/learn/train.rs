@@ -33,7 +33,7 @@
 //! from demonstrations only: successful, unperturbed episodes (a dataset with failures and
 //! perturbed replays gives them to the dynamics and the value).
 
-pub use super::config::{Keep, LrSchedule, TrainConfig};
+pub use super::config::{Keep, LrSchedule, Select, TrainConfig};
 pub use super::data::{Split, Tuples, find_data_dir, load_split};
 
 use super::fused::FusedTrainer;
@@ -68,6 +68,32 @@ pub struct TrainState {
     /// action, and the gap says how much of the labels is predictable).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub keep_bank_val: Option<f32>,
+    /// Policy under `select` only: (step, safe landings in the target field, trials) of every
+    /// checkpoint flown.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub judged: Vec<(u64, u64, u64)>,
+}
+
+impl TrainState {
+    /// Under `select`: the judged checkpoint that became the model (the most successes, the
+    /// later of a tie), as (step, successes, trials).
+    pub fn selected(&self) -> Option<(u64, u64, u64)> {
+        self.judged
+            .iter()
+            .copied()
+            .fold(None, |best, j| match best {
+                Some(b) if b.1 > j.1 => Some(b),
+                _ => Some(j),
+            })
+    }
+}
+
+/// Flies a candidate policy closed loop for [`TrainConfig::select`]. `engine train` uses
+/// [`crate::jobs::select::ScenarioJudge`]; tests may count anything.
+pub trait Judge {
+    /// Flies the policy in the model folder `dir` (`policy.safetensors` and `policy.json`)
+    /// and returns (safe landings in the target field, trials).
+    fn judge(&mut self, dir: &Path) -> Result<(u64, u64), LearnError>;
 }
 
 /// What training reports as it goes.
@@ -103,6 +129,17 @@ pub enum TrainEvent {
         train: f32,
         /// Validation loss.
         val: f32,
+    },
+    /// Under `select`: a checkpoint of the policy was flown.
+    Judged {
+        /// Steps done.
+        step: u64,
+        /// Safe landings in the target field.
+        success: u64,
+        /// Trials flown.
+        trials: u64,
+        /// Whether it is the best so far (and so the model now).
+        best: bool,
     },
     /// A model is finished (now or by an earlier run).
     Done {
@@ -267,7 +304,23 @@ pub fn train(
     base: &Path,
     events: &mut dyn FnMut(TrainEvent) -> bool,
 ) -> Result<Vec<(ModelKind, TrainState)>, LearnError> {
+    train_judged(cfg, base, events, None)
+}
+
+/// [`train`] with the judge that flies the policy's checkpoints when the configuration has
+/// a `select` (which needs one).
+pub fn train_judged(
+    cfg: &TrainConfig,
+    base: &Path,
+    events: &mut dyn FnMut(TrainEvent) -> bool,
+    mut judge: Option<&mut dyn Judge>,
+) -> Result<Vec<(ModelKind, TrainState)>, LearnError> {
     cfg.validate().map_err(LearnError::Input)?;
+    if cfg.select.is_some() && judge.is_none() {
+        return Err(LearnError::Input(
+            "field `select`: this caller has no judge to fly the policy's checkpoints; run `engine train`".into(),
+        ));
+    }
     let data = find_data_dir(&base.join(&cfg.dataset))?;
     let out = base.join(&cfg.out);
     std::fs::create_dir_all(&out).map_err(|source| LearnError::Io {
@@ -278,7 +331,11 @@ pub fn train(
     let config_json = serde_json::to_value(cfg).expect("serialisable");
     let mut results = Vec::new();
     for &kind in &cfg.models {
-        let state = train_one(cfg, &config_json, kind, &split, &out, events)?;
+        let judge = match judge.as_mut() {
+            Some(j) if kind == ModelKind::Policy => Some(&mut **j as &mut dyn Judge),
+            _ => None,
+        };
+        let state = train_one(cfg, &config_json, kind, &split, &out, events, judge)?;
         let done = state.done;
         if done {
             events(TrainEvent::Done {
@@ -303,8 +360,11 @@ fn train_one(
     split: &Split,
     out: &Path,
     events: &mut dyn FnMut(TrainEvent) -> bool,
+    mut judge: Option<&mut dyn Judge>,
 ) -> Result<TrainState, LearnError> {
     let stem = kind.stem();
+    // Under `select` the policy's checkpoints are flown; the others keep by `keep`.
+    let select = cfg.select.as_ref().filter(|_| judge.is_some());
     let state_path = out.join(format!("{stem}.state.json"));
     let last_path = out.join(format!("{stem}.last.safetensors"));
     let net_cfg = cfg.net_of(kind).clone();
@@ -429,29 +489,62 @@ fn train_one(
             } else {
                 state.since_best += 1;
             }
-            if better || cfg.keep.last(cfg.lr_schedule) {
-                let meta = ModelMeta {
-                    format: 1,
-                    observation_version: v.number(),
-                    kind,
-                    net: net_cfg.clone(),
-                    input: input.clone(),
-                    output: output.clone(),
-                    action_scale: split.action_scale,
-                    value_horizon: cfg.value_horizon,
-                    dataset: split.dataset.clone(),
-                    step: state.step,
-                    val_loss: val,
-                    config: config_json.clone(),
-                };
-                save_tensors(
-                    &tensors,
-                    Some(&meta),
-                    &out.join(format!("{stem}.safetensors")),
-                )?;
-                write_json(&out.join(format!("{stem}.json")), &meta)?;
-            }
+            let step = state.step;
+            let meta = || ModelMeta {
+                format: 1,
+                observation_version: v.number(),
+                kind,
+                net: net_cfg.clone(),
+                input: input.clone(),
+                output: output.clone(),
+                action_scale: split.action_scale,
+                value_horizon: cfg.value_horizon,
+                dataset: split.dataset.clone(),
+                step,
+                val_loss: val,
+                config: config_json.clone(),
+            };
             state.done = state.step >= cfg.max_steps || state.since_best >= cfg.patience;
+            match (select, judge.as_deref_mut()) {
+                (Some(sel), Some(j)) => {
+                    // Judged at its steps and at the run's end, early stops included, so a
+                    // finished run always has a model.
+                    if sel.judges(state.step, cfg.max_steps) || state.done {
+                        let dir = out.join("select");
+                        std::fs::create_dir_all(&dir).map_err(|source| LearnError::Io {
+                            path: dir.clone(),
+                            source,
+                        })?;
+                        let m = meta();
+                        save_tensors(&tensors, Some(&m), &dir.join(format!("{stem}.safetensors")))?;
+                        write_json(&dir.join(format!("{stem}.json")), &m)?;
+                        let (success, trials) = j.judge(&dir)?;
+                        state.judged.push((state.step, success, trials));
+                        let best = state.selected() == Some((state.step, success, trials));
+                        if best {
+                            save_tensors(
+                                &tensors,
+                                Some(&m),
+                                &out.join(format!("{stem}.safetensors")),
+                            )?;
+                            write_json(&out.join(format!("{stem}.json")), &m)?;
+                        }
+                        events(TrainEvent::Judged {
+                            step: state.step,
+                            success,
+                            trials,
+                            best,
+                        });
+                    }
+                }
+                _ => {
+                    if better || cfg.keep.last(cfg.lr_schedule) {
+                        let m = meta();
+                        save_tensors(&tensors, Some(&m), &out.join(format!("{stem}.safetensors")))?;
+                        write_json(&out.join(format!("{stem}.json")), &m)?;
+                    }
+                }
+            }
             let mut checkpoint = tensors;
             checkpoint.extend(opt.state_tensors()?);
             save_checkpoint(&checkpoint, &state, &last_path)?;
