@@ -864,3 +864,97 @@ fn bad_landing_input_is_refused_naming_the_field() {
         }
     }
 }
+
+/// Flies path guidance in open air from low starts around the middle of a field whose four
+/// strips cross there (courses 0°, 90°, 180° and 270°, 600 m each), bound for the first, and
+/// keeps the starts from which the path to it is already lost. Returns (such starts, of them
+/// stopped on one of the four strips, aligned with it), switching to another strip of the
+/// field when the path is lost (`switch`) or not.
+fn fly_lost(wind: Vec2, switch: bool) -> (usize, usize) {
+    use deadstick::aircraft::dynamics::{Phase, step};
+    use deadstick::plugins::scripted::path::{LOST_M, other_strip, path_bank};
+    use deadstick::plugins::scripted::{PathGuide, ScriptedConfig};
+    use rand::{RngExt, SeedableRng};
+    let p = GlideParams {
+        wind,
+        ..Default::default()
+    };
+    let cfg = ScriptedConfig::default();
+    let centre = Vec2::new(2000.0, 2000.0);
+    let strips: Vec<Site> = (0..4)
+        .map(|k| {
+            let u = Vec2::from_angle(k as f32 * std::f32::consts::FRAC_PI_2);
+            let t = centre - u * 300.0;
+            Site {
+                touchdown: [t.x, t.y],
+                course: [u.x, u.y],
+                ..strip()
+            }
+        })
+        .collect();
+    let guide = |st: &Site| PathGuide {
+        aim_beyond: true,
+        ..PathGuide::new(st.threshold(), st.dir(), st.length_m, 1500.0, 1.0, 1.0, 1e6)
+    };
+    let mut rng = rand_pcg::Pcg64Mcg::seed_from_u64(29);
+    let (mut lost, mut landed) = (0, 0);
+    for _ in 0..3000 {
+        let off = Vec2::new(
+            rng.random_range(-700.0..700.0),
+            rng.random_range(-700.0..700.0),
+        );
+        let mut s = GliderState::new(
+            (centre + off).extend(rng.random_range(60.0..220.0)),
+            rng.random_range(0.0..std::f32::consts::TAU),
+        );
+        let mut g = guide(&strips[0]);
+        path_bank(&s, &mut g, &p, &cfg, 1.0);
+        if g.spare_m >= LOST_M || g.mode != deadstick::plugins::scripted::PathMode::Approach {
+            continue;
+        }
+        lost += 1;
+        let mut g = guide(&strips[0]);
+        for _ in 0..600 {
+            if s.phase != Phase::Flying {
+                break;
+            }
+            let mut bank = path_bank(&s, &mut g, &p, &cfg, 1.0);
+            if switch && let Some(mut other) = other_strip(&s, &g, strips.iter(), &p, &cfg) {
+                bank = path_bank(&s, &mut other, &p, &cfg, 1.0);
+                g = other;
+            }
+            s = step(&s, bank, &p, 1.0, 1.0);
+        }
+        let on_a_strip = strips.iter().any(|st| {
+            let rel = s.pos.truncate() - st.threshold();
+            let along = rel.dot(st.dir());
+            (0.0..=st.length_m).contains(&along)
+                && rel.perp_dot(st.dir()).abs() < 30.0
+                && s.dir.angle_to(st.dir()).abs() < 10f32.to_radians()
+        });
+        if s.phase != Phase::Flying && on_a_strip {
+            landed += 1;
+        }
+    }
+    (lost, landed)
+}
+
+#[test]
+fn an_aircraft_that_loses_its_strip_lands_on_another_of_the_field() {
+    for wind in [Vec2::ZERO, Vec2::new(-6.0, 4.0)] {
+        let (lost, with) = fly_lost(wind, true);
+        let (lost_b, without) = fly_lost(wind, false);
+        assert_eq!(lost, lost_b, "the same starts");
+        eprintln!(
+            "wind {wind}: of {lost} lost starts, {with} stopped on a strip switching, {without} not"
+        );
+        // Most lost starts are too low for any strip; of those that are not, switching
+        // lands several times as many (measured: 150 against 12 of 2 060 lost starts in
+        // still air, with twice as many starts).
+        assert!(lost > 100, "wind {wind}: {lost} lost starts");
+        assert!(
+            with >= 3 * without.max(5) && with >= without + lost / 40,
+            "wind {wind}: {with} of {lost} switching, {without} not"
+        );
+    }
+}

@@ -41,6 +41,16 @@ pub struct ScriptedConfig {
     pub path_margin_m: f32,
     /// Path guidance: how far inside the map's edge the paths and orbits stay, m.
     pub path_edge_m: f32,
+    /// Path guidance, for an aircraft with a chosen landing site: when the path to its strip
+    /// is lost, fly to another strip of the same field that can still be reached
+    /// ([`super::path::other_strip`]). Written out only when off, so resolved scenarios
+    /// written before it existed read the same.
+    #[serde(skip_serializing_if = "is_on")]
+    pub switch_strips: bool,
+}
+
+fn is_on(b: &bool) -> bool {
+    *b
 }
 
 impl Default for ScriptedConfig {
@@ -56,6 +66,7 @@ impl Default for ScriptedConfig {
             path_final_m: 120.0,
             path_margin_m: 15.0,
             path_edge_m: 60.0,
+            switch_strips: true,
         }
     }
 }

@@ -444,39 +444,57 @@ fn final_heading(
     (h, side)
 }
 
+/// What [`fly_scripted`] reads and writes of an aircraft: its landing site and its map's
+/// catalogue when it has one.
+type FlyQuery<'a> = (
+    KinematicsQuery,
+    &'a AircraftType,
+    &'a mut ScriptedGlide,
+    &'a mut ControlInput,
+    Option<(&'a LandingSite, &'a crate::sites::Catalogue)>,
+);
+
 /// Writes the bank command of every active scripted aircraft (in parallel).
 pub fn fly_scripted(
     table: Res<AircraftTable>,
     clock: Res<crate::sim::SimClock>,
-    mut q: Query<
-        (
-            KinematicsQuery,
-            &AircraftType,
-            &mut ScriptedGlide,
-            &mut ControlInput,
-        ),
-        With<crate::aircraft::Active>,
-    >,
+    mut q: Query<FlyQuery, With<crate::aircraft::Active>>,
 ) {
     let table = &table.0;
-    q.par_iter_mut().for_each(|(k, ty, mut c, mut input)| {
-        let s = glider_state(k);
-        if s.phase != Phase::Flying {
-            return;
-        }
-        let p = &table[ty.0 as usize];
-        if let Some(mut g) = c.path {
-            input.bank = path::path_bank(&s, &mut g, p, &c.cfg, clock.dt);
-            if c.path != Some(g) {
-                c.path = Some(g);
+    q.par_iter_mut()
+        .for_each(|(k, ty, mut c, mut input, site)| {
+            let s = glider_state(k);
+            if s.phase != Phase::Flying {
+                return;
             }
-            return;
-        }
-        let (bank, mode, side) = scripted_bank(&s, &c, p);
-        input.bank = bank;
-        if c.mode != mode || c.side != side {
-            c.mode = mode;
-            c.side = side;
-        }
-    });
+            let p = &table[ty.0 as usize];
+            if let Some(mut g) = c.path {
+                input.bank = path::path_bank(&s, &mut g, p, &c.cfg, clock.dt);
+                // A lost path: another strip of the site's field, if one is reachable (the
+                // site, its field and the trial's goal stay as chosen).
+                if c.cfg.switch_strips
+                    && let Some((LandingSite(site), cat)) = site
+                    && let Some(mut other) = path::other_strip(
+                        &s,
+                        &g,
+                        cat.0.sites.iter().filter(|x| x.field == site.field),
+                        p,
+                        &c.cfg,
+                    )
+                {
+                    input.bank = path::path_bank(&s, &mut other, p, &c.cfg, clock.dt);
+                    g = other;
+                }
+                if c.path != Some(g) {
+                    c.path = Some(g);
+                }
+                return;
+            }
+            let (bank, mode, side) = scripted_bank(&s, &c, p);
+            input.bank = bank;
+            if c.mode != mode || c.side != side {
+                c.mode = mode;
+                c.side = side;
+            }
+        });
 }

@@ -315,6 +315,74 @@ pub fn path_bank(
     take(g, &c, PathMode::Burn, Some(prefix), prefix.bank)
 }
 
+/// Spare height below which the path to the strip being flown counts as lost, m.
+pub const LOST_M: f32 = -20.0;
+
+/// Another strip when the path to the one being flown is lost: its best path short of the
+/// margin by more than [`LOST_M`] (an aircraft beside or past the strip, too high to land
+/// straight in and too low for the loop round), not on the final. Of `strips` (the other
+/// strips of the same field, from the site catalogue), the one whose best path is on the
+/// map and reaches it (a path with room to correct first, then the most spare height), as
+/// a fresh guide; `None` when none reaches it, and the aircraft flies on as before. A pilot
+/// whose approach is lost picks another landing direction in the same field.
+pub fn other_strip<'a>(
+    s: &GliderState,
+    g: &PathGuide,
+    strips: impl Iterator<Item = &'a crate::sites::Site>,
+    p: &GlideParams,
+    cfg: &ScriptedConfig,
+) -> Option<PathGuide> {
+    if g.mode == PathMode::Final || g.commit.is_some() || g.spare_m >= LOST_M {
+        return None;
+    }
+    let mut best: Option<((bool, f32), PathGuide)> = None;
+    for st in strips {
+        let u = st.dir();
+        let vg = (p.airspeed + p.wind.dot(u)).max(1.0);
+        // Touching down further along the strip, with the roll still on it.
+        let room = st.length_m - roll_m(vg, p, st.kind.roll_friction()) - ROLL_SPARE_M;
+        for frac in TOUCHDOWN_FRACTIONS {
+            let d = frac * room;
+            if frac > 0.0 && d < 20.0 {
+                break;
+            }
+            let ng = PathGuide::new(
+                st.threshold() + u * d,
+                u,
+                st.length_m - d,
+                st.final_room_m + d,
+                st.kind.roll_friction(),
+                g.side,
+                g.extent,
+            );
+            if ng.threshold == g.threshold && ng.course == g.course {
+                continue;
+            }
+            let Some(c) = best_plan(s, &ng, p, cfg) else {
+                continue;
+            };
+            if !c.on_map || c.spare < 0.0 {
+                continue;
+            }
+            let key = (c.robust(), c.spare);
+            if best
+                .as_ref()
+                .is_none_or(|(k, _)| (key.0 && !k.0) || (key.0 == k.0 && key.1 > k.1))
+            {
+                best = Some((key, ng));
+            }
+        }
+    }
+    best.map(|b| b.1)
+}
+
+/// Where along a strip a lost aircraft may touch down, as fractions of the length the roll
+/// leaves ([`other_strip`]).
+const TOUCHDOWN_FRACTIONS: [f32; 4] = [0.0, 0.25, 0.5, 0.75];
+
+/// Length kept beyond the roll when touching down further along a strip, m.
+const ROLL_SPARE_M: f32 = 30.0;
+
 /// The best path after holding `bank` for `steps` steps from `s` (flown with the kernel);
 /// `None` when the manoeuvre leaves the air, the map or the margin first, or has no path.
 fn after(

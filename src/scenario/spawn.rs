@@ -12,8 +12,8 @@ use crate::health::{Health, SharedDestruction};
 use crate::seed::mix;
 use crate::sim::GroupNames;
 use crate::sites::{
-    Feasibility, LandingSite, Rechoose, Site, SiteCatalogue, catalogue, choose_or_longest,
-    goal_feasibility, goal_strips,
+    Catalogue, Feasibility, LandingSite, Rechoose, Site, SiteCatalogue, catalogue,
+    choose_or_longest, goal_feasibility, goal_strips,
 };
 use crate::terrain::{MapGrid, MapId, TerrainKind, generate, poi, spawn_map};
 use bevy_ecs::prelude::*;
@@ -313,7 +313,9 @@ pub fn spawn_scenario(world: &mut World, s: &Scenario) -> Result<Spawned, Scenar
         let spawned = world.spawn_batch(batch).collect::<Vec<Entity>>();
         for (&e, t) in spawned.iter().zip(group_trials) {
             if let Some(site) = t.site {
-                world.entity_mut(e).insert(LandingSite(site));
+                world
+                    .entity_mut(e)
+                    .insert((LandingSite(site), Catalogue(Arc::clone(&catalogues[gi]))));
                 if let Some(r) = &rechoose[gi] {
                     world.entity_mut(e).insert(r.clone());
                 }

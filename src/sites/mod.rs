@@ -348,6 +348,12 @@ pub struct Feasibility {
 #[derive(Component, Clone, Copy, Debug, PartialEq)]
 pub struct LandingSite(pub Site);
 
+/// The site catalogue of a `BestReachable` aircraft's map and type (the one its site was
+/// chosen from): controllers that lose the path to their strip look for another strip of
+/// the same field in it.
+#[derive(Component, Clone, Debug)]
+pub struct Catalogue(pub std::sync::Arc<SiteCatalogue>);
+
 /// How `BestReachable` ranks the reachable sites. The default is `Quality`: on
 /// `anywhere.ron` it lands more than `Weighted(200.0)` (the earlier default) and `Margin` for
 /// every controller, because most height to spare is also most height to lose.
