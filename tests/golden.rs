@@ -103,13 +103,13 @@ fn gym_gives_its_golden_results() {
 }
 
 #[test]
-fn forest_oob_shard_1_of_16_gives_its_golden_results() {
-    // 12 of the 189 cells: every controller (mbop and mbop_v2 twice), 9 conditions between
-    // them.
+fn forest_oob_shard_1_of_17_gives_its_golden_results() {
+    // 12 of the 192 cells: every controller (mcts, bc, mbop and bc_v2 twice), all 8
+    // conditions between them.
     check(
-        "forest_oob_shard_1_of_16",
+        "forest_oob_shard_1_of_17",
         "scenarios/forest_oob.ron",
-        &["--shard", "1/16"],
+        &["--shard", "1/17"],
     );
 }
 

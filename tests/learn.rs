@@ -137,6 +137,67 @@ fn the_dart_policy_flies_a_map_it_never_saw() {
 }
 
 #[test]
+fn the_v3_dart_policy_lands_on_unseen_maps_with_and_without_a_strip_through_the_goal() {
+    // models/dart3 reads observation v3 (v2 and the goal's strip) and learnt on terrain seeds
+    // 100000–100999, where every goal had a strip. The paper's cube is new to it, and so is
+    // forest_oob's forest_high: a forest-heavy map whose goal field holds no strip, where the
+    // observation's strip entries are blank (trained with `blank_strip`; without it 1 of 60
+    // landed there).
+    let dart3 = concat!(env!("CARGO_MANIFEST_DIR"), "/models/dart3");
+    let set = ModelSet::load(Path::new(dart3)).expect("shipped dart3 policy loads");
+    assert_eq!(set.policy.obs(), deadstick::observation::ObsVersion::V3);
+    let cube = scenario_with(&format!(
+        r#"GroupSpec(name: "bc", count: 100, start_seed: Some(424242), controller: Bc(BcConfig(model: "{dart3}")))"#
+    ));
+    let r = run_scenario(&cube, &RunOptions::default()).expect("run");
+    let bc = &r.summary[0];
+    assert_eq!((bc.n, bc.controller_failure), (100, 0));
+    eprintln!(
+        "v3 DART policy on the cube: {:.1}% of 100 starts",
+        100.0 * bc.success_rate
+    );
+    // Measured 98 of 100 (the v2 DART policy: 91), and 21 of 30 with no strip below.
+    assert!(
+        bc.success_rate >= 0.9,
+        "the v3 DART policy lands in the target field on {:.1}% of the cube's starts",
+        100.0 * bc.success_rate
+    );
+    let text = format!(
+        r#"Scenario(
+    name: "no_strip",
+    seed: 3,
+    maps: [MapSpec(name: "forest_b", seed: 2002, terrain: TerrainParams(
+        prior: FieldPrior(grass: 0.2, orchard: 0.15, crops: 0.15, forest: 0.5),
+        water_threshold: -0.3))],
+    goal: Poi,
+    groups: [GroupSpec(name: "bc", count: 30, start_seed: Some(424242),
+        controller: Bc(BcConfig(model: "{dart3}")),
+        start: StartSpec(centre_tiles: (160.0, 90.0, 63.0), half_xy_tiles: (25.0, 25.0),
+            depth_tiles: 3.0, heading_deg: Fixed(270.0)))],
+    limits: Limits(dt_s: 1.0, max_steps: 1200, z_max_m: 1024.0),
+)"#
+    );
+    let s = Scenario::from_str_named(&text, Path::new("no_strip.ron")).expect("valid scenario");
+    let r = run_scenario(&s, &RunOptions::default()).expect("run");
+    assert!(
+        r.aircraft
+            .iter()
+            .all(|a| a.feasibility.is_some_and(|f| f.margin_m.is_none())),
+        "no strip runs through the goal's field"
+    );
+    let bc = &r.summary[0];
+    eprintln!(
+        "v3 DART policy with no strip: {:.1}% of 30 starts",
+        100.0 * bc.success_rate
+    );
+    assert!(
+        bc.success_rate >= 0.6,
+        "the v3 DART policy lands in the target field on {:.1}% of starts whose goal has no strip",
+        100.0 * bc.success_rate
+    );
+}
+
+#[test]
 fn corrupt_truncated_and_mismatched_model_files_are_clear_errors() {
     let dir = tmp("corrupt");
     // Missing folder.

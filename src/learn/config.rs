@@ -63,6 +63,12 @@ pub struct TrainConfig {
     /// Use only the dataset's first episodes (its prefix: ablations of dataset size).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub max_episodes: Option<u64>,
+    /// Observation v3 only: this fraction of the policy's training rows is added again with
+    /// the strip entries blanked, as the observation gives them when the goal's field holds
+    /// no strip (default 0). A v3 dataset's goals all have a strip, so without it such a
+    /// goal lies outside everything the policy saw.
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub blank_strip: f32,
     /// Choose the policy's weights by closed-loop success on held-out starts instead of by
     /// `keep` ([`Select`]; default: none).
     #[serde(default, skip_serializing_if = "Option::is_none")]
@@ -172,6 +178,9 @@ impl LrSchedule {
 fn d_models() -> Vec<ModelKind> {
     ModelKind::ALL.to_vec()
 }
+fn is_zero(x: &f32) -> bool {
+    *x == 0.0
+}
 fn d_batch() -> usize {
     256
 }
@@ -218,6 +227,7 @@ impl TrainConfig {
             value_discount: None,
             max_episodes: None,
             keep: Keep::Auto,
+            blank_strip: 0.0,
             select: None,
             seed: 0,
         }
@@ -282,6 +292,9 @@ impl TrainConfig {
             && !(g > 0.0 && g <= 1.0)
         {
             return bad("value_discount", "must lie in (0, 1]");
+        }
+        if !(0.0..1.0).contains(&self.blank_strip) {
+            return bad("blank_strip", "must lie in [0, 1)");
         }
         if let Some(sel) = &self.select {
             if !self.models.contains(&ModelKind::Policy) {

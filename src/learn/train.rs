@@ -368,9 +368,15 @@ fn train_one(
     let state_path = out.join(format!("{stem}.state.json"));
     let last_path = out.join(format!("{stem}.last.safetensors"));
     let net_cfg = cfg.net_of(kind).clone();
-    let tr = &split.train[&kind];
-    let va = &split.val[&kind];
     let v = split.obs;
+    let blanked;
+    let tr = if kind == ModelKind::Policy && v == ObsVersion::V3 && cfg.blank_strip > 0.0 {
+        blanked = with_blank_strips(&split.train[&kind], cfg.blank_strip, cfg.seed);
+        &blanked
+    } else {
+        &split.train[&kind]
+    };
+    let va = &split.val[&kind];
     let (din, dout) = (kind.in_dim(v), kind.out_dim(v));
     let n_train = tr.x.len() / din;
     let n_val = va.x.len() / din;
@@ -567,6 +573,27 @@ fn train_one(
     Ok(state)
 }
 
+/// The policy's training rows of observation v3 and, after them, a copy of a `frac` share
+/// of them (drawn by a stream of `seed`) whose strip entries are blanked
+/// ([`crate::observation::v3::blank_strip`]), with the same labels.
+fn with_blank_strips(t: &Tuples, frac: f32, seed: u64) -> Tuples {
+    use crate::observation::{v2, v3};
+    let d = v3::DIM;
+    let n = t.x.len() / d;
+    let dy = t.y.len() / n.max(1);
+    let mut rng = rand_pcg::Pcg64Mcg::seed_from_u64(seed ^ 0x5751_b1a4);
+    let (mut x, mut y) = (t.x.clone(), t.y.clone());
+    for i in 0..n {
+        if rng.random::<f32>() < frac {
+            let start = x.len();
+            x.extend_from_within(i * d..(i + 1) * d);
+            v3::blank_strip(&mut x[start + v2::DIM..]);
+            y.extend_from_within(i * dy..(i + 1) * dy);
+        }
+    }
+    Tuples { x, y }
+}
+
 /// The standardised validation loss of predicting each action as the previous bank (the
 /// observation's previous-bank entry, rad), on the same scale as the policy's loss.
 fn keep_bank_loss(x: &[f32], y_std: &[f32], output: &Normaliser, scale: f32, v: ObsVersion) -> f32 {
@@ -717,4 +744,38 @@ pub fn random_net_of(
         config: serde_json::Value::Null,
     };
     super::Net::from_tensors(meta, &t.tensors(), Path::new("<random>"))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::observation::{v2, v3};
+
+    #[test]
+    fn blank_strip_copies_a_share_of_the_rows_with_the_strip_entries_of_no_strip() {
+        let n = 4000;
+        let d = v3::DIM;
+        let x: Vec<f32> = (0..n * d).map(|i| 1.0 + i as f32).collect();
+        let y: Vec<f32> = (0..n).map(|i| i as f32).collect();
+        let t = with_blank_strips(&Tuples { x, y }, 0.25, 3);
+        let rows = t.x.len() / d;
+        assert_eq!(t.y.len(), rows, "a label per row");
+        let copies = rows - n;
+        assert!((900..1100).contains(&copies), "{copies} copies of {n}");
+        let mut blank = [0f32; v3::STRIP];
+        v3::blank_strip(&mut blank);
+        for r in n..rows {
+            let row = &t.x[r * d..(r + 1) * d];
+            assert_eq!(
+                &row[v2::DIM..],
+                &blank,
+                "row {r}: the strip entries of no strip"
+            );
+            // The rest of the row and the label are those of the row it copies.
+            let src = t.y[r] as usize;
+            assert_eq!(&row[..v2::DIM], &t.x[src * d..src * d + v2::DIM]);
+        }
+        // The originals come first, unchanged.
+        assert!((0..n).all(|i| t.y[i] == i as f32 && t.x[i * d] == 1.0 + (i * d) as f32));
+    }
 }

@@ -63,7 +63,7 @@ pub fn observation(
     let mut o = [0f32; DIM];
     o[..v2::DIM].copy_from_slice(&v2::observation(ctx, x, y, z, theta, prev_bank));
     let t = &mut o[v2::DIM..];
-    t[7] = -MARGIN_CAP_M;
+    blank_strip(t);
     let Some(st) = ctx.strip else {
         return o;
     };
@@ -97,6 +97,13 @@ pub fn observation(
         r.margin_m.clamp(-MARGIN_CAP_M, MARGIN_CAP_M)
     });
     o
+}
+
+/// Writes the strip entries (`t`: the [`STRIP`] entries after v2) of a context with no
+/// strip: 0, and the margin −[`MARGIN_CAP_M`].
+pub fn blank_strip(t: &mut [f32]) {
+    t[..STRIP].fill(0.0);
+    t[STRIP - 1] = -MARGIN_CAP_M;
 }
 
 /// Finite bounds of every entry (see [`v2::bounds`]).
