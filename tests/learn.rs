@@ -146,6 +146,10 @@ fn the_v3_dart_policy_lands_on_unseen_maps_with_and_without_a_strip_through_the_
     let dart3 = concat!(env!("CARGO_MANIFEST_DIR"), "/models/dart3");
     let set = ModelSet::load(Path::new(dart3)).expect("shipped dart3 policy loads");
     assert_eq!(set.policy.obs(), deadstick::observation::ObsVersion::V3);
+    assert!(
+        set.mbop().is_ok(),
+        "the dart3 folder has dynamics and value"
+    );
     let cube = scenario_with(&format!(
         r#"GroupSpec(name: "bc", count: 100, start_seed: Some(424242), controller: Bc(BcConfig(model: "{dart3}")))"#
     ));
