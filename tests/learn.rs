@@ -66,6 +66,19 @@ fn fly_bc_and_mbop(
     (group("bc"), group("mbop"))
 }
 
+/// Flies `n` BC aircraft of the policy in `dir` from held-out starts of the paper's cube
+/// (the start stream of [`fly_bc_and_mbop`]'s BC group) and returns their summary; none may
+/// end as a controller failure.
+fn fly_bc_on_the_cube(dir: &str, n: u32) -> deadstick::results::GroupSummary {
+    let s = scenario_with(&format!(
+        r#"GroupSpec(name: "bc", count: {n}, start_seed: Some(424242), controller: Bc(BcConfig(model: "{dir}")))"#
+    ));
+    let r = run_scenario(&s, &RunOptions::default()).expect("run");
+    let bc = r.summary[0].clone();
+    assert_eq!((bc.n, bc.controller_failure), (n as usize, 0), "{dir}");
+    bc
+}
+
 #[test]
 fn shipped_models_load_and_bc_lands_in_the_target_field_on_nine_starts_in_ten() {
     let set = ModelSet::load(Path::new(SHIPPED)).expect("shipped models load");
@@ -120,12 +133,7 @@ fn the_dart_policy_flies_a_map_it_never_saw() {
     let set = ModelSet::load(Path::new(dart)).expect("shipped dart policy loads");
     assert_eq!(set.policy.obs(), deadstick::observation::ObsVersion::V2);
     assert!(set.mbop().is_err(), "a policy alone");
-    let s = scenario_with(&format!(
-        r#"GroupSpec(name: "bc", count: 100, start_seed: Some(424242), controller: Bc(BcConfig(model: "{dart}")))"#
-    ));
-    let r = run_scenario(&s, &RunOptions::default()).expect("run");
-    let bc = &r.summary[0];
-    assert_eq!((bc.n, bc.controller_failure), (100, 0));
+    let bc = &fly_bc_on_the_cube(dart, 100);
     eprintln!("DART policy: {:.1}% of 100 starts", 100.0 * bc.success_rate);
     // Measured 91 of 100 (the general policy: 95; the DART policy trained for 20 000 steps
     // on the previous teacher's data: 76).
@@ -150,12 +158,7 @@ fn the_v3_dart_policy_lands_on_unseen_maps_with_and_without_a_strip_through_the_
         set.mbop().is_ok(),
         "the dart3 folder has dynamics and value"
     );
-    let cube = scenario_with(&format!(
-        r#"GroupSpec(name: "bc", count: 100, start_seed: Some(424242), controller: Bc(BcConfig(model: "{dart3}")))"#
-    ));
-    let r = run_scenario(&cube, &RunOptions::default()).expect("run");
-    let bc = &r.summary[0];
-    assert_eq!((bc.n, bc.controller_failure), (100, 0));
+    let bc = &fly_bc_on_the_cube(dart3, 100);
     eprintln!(
         "v3 DART policy on the cube: {:.1}% of 100 starts",
         100.0 * bc.success_rate

@@ -337,24 +337,29 @@ pub fn other_strip<'a>(
     }
     let mut best: Option<((bool, f32), PathGuide)> = None;
     for st in strips {
-        let u = st.dir();
-        let vg = (p.airspeed + p.wind.dot(u)).max(1.0);
+        let base = PathGuide::new(
+            st.threshold(),
+            st.dir(),
+            st.length_m,
+            st.final_room_m,
+            st.kind.roll_friction(),
+            g.side,
+            g.extent,
+        );
         // Touching down further along the strip, with the roll still on it.
-        let room = st.length_m - roll_m(vg, p, st.kind.roll_friction()) - ROLL_SPARE_M;
+        let roll = roll_m(base.ground_speed(p), p, base.friction);
+        let room = base.length_m - roll - ROLL_SPARE_M;
         for frac in TOUCHDOWN_FRACTIONS {
             let d = frac * room;
             if frac > 0.0 && d < 20.0 {
                 break;
             }
-            let ng = PathGuide::new(
-                st.threshold() + u * d,
-                u,
-                st.length_m - d,
-                st.final_room_m + d,
-                st.kind.roll_friction(),
-                g.side,
-                g.extent,
-            );
+            let ng = PathGuide {
+                threshold: base.threshold + base.course * d,
+                length_m: base.length_m - d,
+                room_m: base.room_m + d,
+                ..base
+            };
             if ng.threshold == g.threshold && ng.course == g.course {
                 continue;
             }

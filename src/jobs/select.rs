@@ -46,7 +46,7 @@ impl ScenarioJudge {
             })?;
         s.groups.retain(|g| {
             matches!(g.controller, ControllerSpec::Bc(_))
-                && g.cell.as_ref().map(|c| c.controller.clone()) == first
+                && g.cell.as_ref().map(|c| &c.controller) == first.as_ref()
         });
         Ok(ScenarioJudge {
             scenario: s,

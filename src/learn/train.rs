@@ -78,13 +78,8 @@ impl TrainState {
     /// Under `select`: the judged checkpoint that became the model (the most successes, the
     /// later of a tie), as (step, successes, trials).
     pub fn selected(&self) -> Option<(u64, u64, u64)> {
-        self.judged
-            .iter()
-            .copied()
-            .fold(None, |best, j| match best {
-                Some(b) if b.1 > j.1 => Some(b),
-                _ => Some(j),
-            })
+        // `max_by_key` returns the last of equal maxima.
+        self.judged.iter().copied().max_by_key(|j| j.1)
     }
 }
 
@@ -363,8 +358,6 @@ fn train_one(
     mut judge: Option<&mut dyn Judge>,
 ) -> Result<TrainState, LearnError> {
     let stem = kind.stem();
-    // Under `select` the policy's checkpoints are flown; the others keep by `keep`.
-    let select = cfg.select.as_ref().filter(|_| judge.is_some());
     let state_path = out.join(format!("{stem}.state.json"));
     let last_path = out.join(format!("{stem}.last.safetensors"));
     let net_cfg = cfg.net_of(kind).clone();
@@ -496,23 +489,30 @@ fn train_one(
                 state.since_best += 1;
             }
             let step = state.step;
-            let meta = || ModelMeta {
-                format: 1,
-                observation_version: v.number(),
-                kind,
-                net: net_cfg.clone(),
-                input: input.clone(),
-                output: output.clone(),
-                action_scale: split.action_scale,
-                value_horizon: cfg.value_horizon,
-                dataset: split.dataset.clone(),
-                step,
-                val_loss: val,
-                config: config_json.clone(),
+            // The model file and its metadata, in `dir`.
+            let write_model = |dir: &Path| -> Result<(), LearnError> {
+                let m = ModelMeta {
+                    format: 1,
+                    observation_version: v.number(),
+                    kind,
+                    net: net_cfg.clone(),
+                    input: input.clone(),
+                    output: output.clone(),
+                    action_scale: split.action_scale,
+                    value_horizon: cfg.value_horizon,
+                    dataset: split.dataset.clone(),
+                    step,
+                    val_loss: val,
+                    config: config_json.clone(),
+                };
+                save_tensors(&tensors, Some(&m), &dir.join(format!("{stem}.safetensors")))?;
+                write_json(&dir.join(format!("{stem}.json")), &m)
             };
             state.done = state.step >= cfg.max_steps || state.since_best >= cfg.patience;
-            match (select, judge.as_deref_mut()) {
-                (Some(sel), Some(j)) => {
+            // Under `select` (a judge is given for the policy only) the policy's checkpoints
+            // are flown; the other models keep by `keep`.
+            match cfg.select.as_ref().zip(judge.as_deref_mut()) {
+                Some((sel, j)) => {
                     // Judged at its steps and at the run's end, early stops included, so a
                     // finished run always has a model.
                     if sel.judges(state.step, cfg.max_steps) || state.done {
@@ -521,19 +521,12 @@ fn train_one(
                             path: dir.clone(),
                             source,
                         })?;
-                        let m = meta();
-                        save_tensors(&tensors, Some(&m), &dir.join(format!("{stem}.safetensors")))?;
-                        write_json(&dir.join(format!("{stem}.json")), &m)?;
+                        write_model(&dir)?;
                         let (success, trials) = j.judge(&dir)?;
                         state.judged.push((state.step, success, trials));
                         let best = state.selected() == Some((state.step, success, trials));
                         if best {
-                            save_tensors(
-                                &tensors,
-                                Some(&m),
-                                &out.join(format!("{stem}.safetensors")),
-                            )?;
-                            write_json(&out.join(format!("{stem}.json")), &m)?;
+                            write_model(out)?;
                         }
                         events(TrainEvent::Judged {
                             step: state.step,
@@ -543,11 +536,9 @@ fn train_one(
                         });
                     }
                 }
-                _ => {
+                None => {
                     if better || cfg.keep.last(cfg.lr_schedule) {
-                        let m = meta();
-                        save_tensors(&tensors, Some(&m), &out.join(format!("{stem}.safetensors")))?;
-                        write_json(&out.join(format!("{stem}.json")), &m)?;
+                        write_model(out)?;
                     }
                 }
             }
