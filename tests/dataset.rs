@@ -461,24 +461,31 @@ fn smoothed_plans_are_the_demonstrations_when_they_still_land() {
     refused_naming(&dir, &bad, "dataset.smooth_steps");
 }
 
+/// `text` with its one occurrence of `from` replaced by `to`.
+fn swap(text: &str, from: &str, to: &str) -> String {
+    assert_eq!(text.matches(from).count(), 1, "{from}");
+    text.replace(from, to)
+}
+
+/// The fixture's worlds observed in v3, taught by the scripted controller with noise
+/// (σ = 5°) on its commands.
+fn noisy_scripted_v3() -> String {
+    swap(
+        &swap(
+            &swap(DS_WORLDS, "observation: 2,", "observation: 3,"),
+            "controller: Mcts(MctsConfig(steps: 300)),",
+            "controller: Scripted(ScriptedConfig()),",
+        ),
+        "        perturb_deg: 15.0,\n",
+        "        perturb_deg: 15.0,\n        teacher_noise_deg: 5.0,\n",
+    )
+}
+
 #[test]
 fn a_noisy_scripted_teacher_labels_its_clean_commands_and_v3_shows_the_strip_it_lands_on() {
     use deadstick::dataset::read_episode;
     let dir = tmp("teacher");
-    let swap = |text: &str, from: &str, to: &str| {
-        assert_eq!(text.matches(from).count(), 1, "{from}");
-        text.replace(from, to)
-    };
-    let scripted = swap(
-        &swap(DS_WORLDS, "observation: 2,", "observation: 3,"),
-        "controller: Mcts(MctsConfig(steps: 300)),",
-        "controller: Scripted(ScriptedConfig()),",
-    );
-    let text = swap(
-        &scripted,
-        "        perturb_deg: 15.0,\n",
-        "        perturb_deg: 15.0,\n        teacher_noise_deg: 5.0,\n",
-    );
+    let text = noisy_scripted_v3();
     let file = scenario(&dir, &text);
     let (a, b) = (dir.join("a"), dir.join("b"));
     run_on_1_and_2_threads(&file, &a, &b, 24);
@@ -547,4 +554,72 @@ fn a_noisy_scripted_teacher_labels_its_clean_commands_and_v3_shows_the_strip_it_
         "teacher_noise_deg: 5.0,\n        teacher_noise_rho: 1.0,\n",
     );
     refused_naming(&dir, &bad_rho, "dataset.teacher_noise_rho");
+}
+
+#[test]
+fn stripless_goals_keep_the_worlds_whose_field_holds_no_strip_with_blank_strip_entries() {
+    use deadstick::dataset::read_episode;
+    use deadstick::observation::v3;
+    let dir = tmp("stripless");
+    // The fixture's small fields (4 tiles a side and up) are often too short for any strip.
+    let v3_text = noisy_scripted_v3();
+    let kept = swap(
+        &v3_text,
+        "        teacher_noise_deg: 5.0,\n",
+        "        teacher_noise_deg: 5.0,\n        stripless_goals: true,\n",
+    );
+    let job = |root: &Path| -> serde_json::Value {
+        serde_json::from_str(
+            &std::fs::read_to_string(root.join("deadstick/ds-worlds-v0/job.json")).unwrap(),
+        )
+        .unwrap()
+    };
+    const NO_STRIP: &str = "no world: no strip through the goal holds the roll";
+    // Without the option, such goals have no world: the job counts them.
+    let plain = dir.join("plain");
+    let out = run_dataset(&scenario(&dir, &v3_text), &plain, 24, 2);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let refused = job(&plain)["failed"][NO_STRIP].as_u64().unwrap_or(0);
+    assert!(
+        refused > 0,
+        "the fixture has goals without a strip: {}",
+        job(&plain)
+    );
+    // With it, they are kept, the same on 1 and 2 threads, and their rows say "no strip".
+    let (a, b) = (dir.join("a"), dir.join("b"));
+    run_on_1_and_2_threads(&scenario(&dir, &kept), &a, &b, 64);
+    same_episodes(&a, &b, 64);
+    assert!(job(&a)["failed"].get(NO_STRIP).is_none(), "{}", job(&a));
+    let mut blank = [1.0f32; v3::STRIP];
+    v3::blank_strip(&mut blank);
+    let data = a.join("deadstick/ds-worlds-v0/data");
+    let mut stripless = 0;
+    for id in 0..64 {
+        let ep = read_episode(&data, id).expect("episode");
+        let strip = |t: usize| ep.obs(t)[80..80 + v3::STRIP].to_vec();
+        if strip(0) == blank {
+            // Every row of the episode: a strip that is not there does not appear later.
+            for t in 0..=ep.actions.len() {
+                assert_eq!(strip(t), blank, "episode {id}, row {t}");
+            }
+            stripless += 1;
+        } else {
+            assert!(strip(0)[6] > 0.0, "episode {id}: a strip with a length");
+        }
+    }
+    assert!(
+        stripless > 0,
+        "no episode with a stripless goal in the first 64"
+    );
+    // Only observation 3 describes a strip.
+    let v2_text = swap(
+        DS_WORLDS,
+        "        perturb_deg: 15.0,\n",
+        "        perturb_deg: 15.0,\n        stripless_goals: true,\n",
+    );
+    refused_naming(&dir, &v2_text, "dataset.stripless_goals");
 }

@@ -25,7 +25,9 @@
 //! states it flew to (`from_learner: true`). Episodes are written in attempt order (the
 //! plan's, then its perturbed replays, then the plans from its learner's states), until the
 //! requested number of episodes. Attempts for which no world can be drawn (no grass field
-//! large enough, no start on the map) and their reasons are counted in `job.json`. Attempts
+//! large enough, no start on the map, in observation v3 a goal field with no strip unless
+//! `stripless_goals` keeps them with blank strip entries) and their reasons are counted in
+//! `job.json`. Attempts
 //! run in fixed batches, so the kept episodes do not depend on the thread count. After every
 //! batch the whole episodes and `job.json` are on disk: an interrupted job resumes from the
 //! last batch in `job.json` (episodes written after it are written again, identically), so its
@@ -325,15 +327,18 @@ pub fn generate_dataset(
             worlds.map_or((0, 0.0), |w| (w.perturbed, w.perturb_deg.to_radians()));
         let keep_failures = worlds.is_some_and(|w| w.keep_failures);
         let learner = worlds.and_then(|w| w.learner.as_ref());
+        let stripless = worlds.is_some_and(|w| w.stripless_goals);
         let mut ok = Vec::new();
         let mut no_world = Vec::new();
         for d in drawn {
             match d {
-                // Observation v3 describes the goal's strip: a goal without one has no world.
+                // Observation v3 describes the goal's strip: a goal without one has no world,
+                // unless the distribution keeps such goals (blank strip entries).
                 Ok(mut d) if version.sees_strip() => {
                     d.strip = goal_site(&d.map.grid, d.goal.pos, d.goal.field, &d.params);
                     match d.strip {
                         Some(_) => ok.push(d),
+                        None if stripless => ok.push(d),
                         None => {
                             no_world.push((d.index, "no strip through the goal holds the roll"))
                         }

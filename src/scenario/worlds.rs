@@ -69,6 +69,12 @@ pub struct Worlds {
     /// dataset is then not offline: a policy flew in the loop). None: the paper's way.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub learner: Option<LearnerStates>,
+    /// Observation v3 only: keep the attempts whose goal field holds no strip that takes the
+    /// roll (default false: they have no world). Their observations' strip entries are
+    /// blank, as a controller sees them for such a goal, and the scripted teacher flies its
+    /// own approach to the goal instead of a strip's.
+    #[serde(default, skip_serializing_if = "is_false")]
+    pub stripless_goals: bool,
 }
 
 /// States a learned policy visits, as further starts of the planner (DAgger's aggregation
@@ -148,6 +154,9 @@ fn d_one() -> u32 {
 }
 fn d_sigma() -> f32 {
     10.0
+}
+fn is_false(v: &bool) -> bool {
+    !*v
 }
 fn is_zero_u32(v: &u32) -> bool {
     *v == 0
@@ -314,6 +323,15 @@ impl Worlds {
             return bad(
                 "smooth_steps",
                 format!("{} steps: at most 61", self.smooth_steps),
+            );
+        }
+        if self.stripless_goals && self.observation != 3 {
+            return bad(
+                "stripless_goals",
+                format!(
+                    "observation {} describes no strip; only observation 3 does",
+                    self.observation
+                ),
             );
         }
         if let Some(l) = &self.learner {
