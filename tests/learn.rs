@@ -205,6 +205,60 @@ fn the_v3_dart_policy_lands_on_unseen_maps_with_and_without_a_strip_through_the_
 }
 
 #[test]
+fn the_dagger_policy_stays_on_an_unseen_map_where_its_learner_left_it() {
+    // models/dagger3 is one DAgger round on models/dart3 (the scripted expert flew on from
+    // states models/dart3 flew to). On forest_oob's unseen_b (seed 6006, forest-heavy), where
+    // models/dart3 leaves the map from 11 of 60 starts, both fly the same 60 starts of the
+    // paper's cube.
+    let root = env!("CARGO_MANIFEST_DIR");
+    let group = |name: &str, model: &str| {
+        format!(
+            r#"GroupSpec(name: "{name}", count: 60, start_seed: Some(424242),
+        controller: Bc(BcConfig(model: "{root}/models/{model}")),
+        start: StartSpec(centre_tiles: (128.0, 128.0, 64.0), half_xy_tiles: (10.0, 10.0),
+            depth_tiles: 10.0, heading_deg: Uniform(0.0, 360.0)))"#
+        )
+    };
+    let text = format!(
+        r#"Scenario(
+    name: "unseen_b",
+    seed: 3,
+    maps: [MapSpec(name: "unseen_b", seed: 6006, terrain: TerrainParams(
+        prior: FieldPrior(grass: 0.25, orchard: 0.15, crops: 0.1, forest: 0.5)))],
+    goal: Poi,
+    groups: [{}, {}],
+    limits: Limits(dt_s: 1.0, max_steps: 1200, z_max_m: 1024.0),
+)"#,
+        group("dart3", "dart3"),
+        group("dagger3", "dagger3")
+    );
+    let s = Scenario::from_str_named(&text, Path::new("unseen_b.ron")).expect("valid scenario");
+    let r = run_scenario(&s, &RunOptions::default()).expect("run");
+    let (dart3, dagger3) = (&r.summary[0], &r.summary[1]);
+    eprintln!(
+        "unseen_b: dart3 {} landed, {} off the map; dagger3 {} landed, {} off the map",
+        dart3.success, dart3.out_of_bounds, dagger3.success, dagger3.out_of_bounds
+    );
+    for g in [dart3, dagger3] {
+        assert_eq!((g.n, g.controller_failure), (60, 0));
+    }
+    assert!(
+        dagger3.out_of_bounds < dart3.out_of_bounds && dagger3.success > dart3.success,
+        "the DAgger round keeps more flights on the map and in the field: {} / {} off the map, {} / {} landed",
+        dagger3.out_of_bounds,
+        dart3.out_of_bounds,
+        dagger3.success,
+        dart3.success
+    );
+    let bc = &fly_bc_on_the_cube(&format!("{root}/models/dagger3"), 100);
+    assert!(
+        bc.success_rate >= 0.9,
+        "the DAgger policy lands in the target field on {:.1}% of the cube's starts",
+        100.0 * bc.success_rate
+    );
+}
+
+#[test]
 fn corrupt_truncated_and_mismatched_model_files_are_clear_errors() {
     let dir = tmp("corrupt");
     // Missing folder.
