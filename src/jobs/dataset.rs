@@ -27,11 +27,11 @@
 //! requested number of episodes. Attempts for which no world can be drawn (no grass field
 //! large enough, no start on the map, in observation v3 a goal field with no strip unless
 //! `stripless_goals` keeps them with blank strip entries) and their reasons are counted in
-//! `job.json`. Attempts
-//! run in fixed batches, so the kept episodes do not depend on the thread count. After every
-//! batch the whole episodes and `job.json` are on disk: an interrupted job resumes from the
-//! last batch in `job.json` (episodes written after it are written again, identically), so its
-//! dataset and `job.json` end byte for byte as an uninterrupted job's.
+//! `job.json`. Attempts run in fixed batches, so the kept episodes do not depend on the
+//! thread count. After every batch the whole episodes and `job.json` are on disk: an
+//! interrupted job resumes from the last batch in `job.json` (episodes written after it are
+//! written again, identically), so its dataset and `job.json` end byte for byte as an
+//! uninterrupted job's.
 
 use crate::aircraft::{AircraftId, AircraftSpawn, AircraftTable, spawn_aircraft};
 use crate::app::{DeadstickPlugins, RunOptions};
