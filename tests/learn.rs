@@ -148,9 +148,7 @@ fn the_dart_policy_flies_a_map_it_never_saw() {
 fn the_v3_dart_policy_lands_on_unseen_maps_with_and_without_a_strip_through_the_goal() {
     // models/dart3 reads observation v3 (v2 and the goal's strip) and learnt on terrain seeds
     // 100000–100999, where every goal had a strip. The paper's cube is new to it, and so is
-    // forest_oob's forest_high: a forest-heavy map whose goal field holds no strip, where the
-    // observation's strip entries are blank (trained with `blank_strip`; without it 1 of 60
-    // landed there).
+    // forest_oob's forest_high, a forest-heavy map (below).
     let dart3 = concat!(env!("CARGO_MANIFEST_DIR"), "/models/dart3");
     let set = ModelSet::load(Path::new(dart3)).expect("shipped dart3 policy loads");
     assert_eq!(set.policy.obs(), deadstick::observation::ObsVersion::V3);
@@ -163,44 +161,69 @@ fn the_v3_dart_policy_lands_on_unseen_maps_with_and_without_a_strip_through_the_
         "v3 DART policy on the cube: {:.1}% of 100 starts",
         100.0 * bc.success_rate
     );
-    // Measured 98 of 100 (the v2 DART policy: 91), and 21 of 30 with no strip below.
+    // Measured 98 of 100 (the v2 DART policy: 91).
     assert!(
         bc.success_rate >= 0.9,
         "the v3 DART policy lands in the target field on {:.1}% of the cube's starts",
         100.0 * bc.success_rate
     );
-    let text = format!(
-        r#"Scenario(
-    name: "no_strip",
+    // forest_b's goal field: trees at its edge stand above the glide under every approach
+    // that starts on the map, so its strips have displaced thresholds; with `displace_m: 0`
+    // it holds none and the strip entries are blank.
+    let fly = |landing: &str| {
+        let text = format!(
+            r#"Scenario(
+    name: "forest_b",
     seed: 3,
     maps: [MapSpec(name: "forest_b", seed: 2002, terrain: TerrainParams(
         prior: FieldPrior(grass: 0.2, orchard: 0.15, crops: 0.15, forest: 0.5),
         water_threshold: -0.3))],
     goal: Poi,
+    {landing}
     groups: [GroupSpec(name: "bc", count: 30, start_seed: Some(424242),
         controller: Bc(BcConfig(model: "{dart3}")),
         start: StartSpec(centre_tiles: (160.0, 90.0, 63.0), half_xy_tiles: (25.0, 25.0),
             depth_tiles: 3.0, heading_deg: Fixed(270.0)))],
     limits: Limits(dt_s: 1.0, max_steps: 1200, z_max_m: 1024.0),
 )"#
-    );
-    let s = Scenario::from_str_named(&text, Path::new("no_strip.ron")).expect("valid scenario");
-    let r = run_scenario(&s, &RunOptions::default()).expect("run");
+        );
+        let s = Scenario::from_str_named(&text, Path::new("forest_b.ron")).expect("valid scenario");
+        run_scenario(&s, &RunOptions::default()).expect("run")
+    };
+    let displaced = fly("");
     assert!(
-        r.aircraft
+        displaced
+            .aircraft
+            .iter()
+            .all(|a| a.feasibility.is_some_and(|f| f.margin_m.is_some())),
+        "the goal's field holds a strip past the trees"
+    );
+    let blank = fly("landing: LandingSpec(sites: SiteOptions(displace_m: 0.0)),");
+    assert!(
+        blank
+            .aircraft
             .iter()
             .all(|a| a.feasibility.is_some_and(|f| f.margin_m.is_none())),
-        "no strip runs through the goal's field"
+        "without displaced thresholds no strip runs through the goal's field"
     );
-    let bc = &r.summary[0];
+    let (with, without) = (&displaced.summary[0], &blank.summary[0]);
     eprintln!(
-        "v3 DART policy with no strip: {:.1}% of 30 starts",
-        100.0 * bc.success_rate
+        "v3 DART policy on forest_b: {:.1}% of 30 starts with the displaced strip, {:.1}% with blank strip entries",
+        100.0 * with.success_rate,
+        100.0 * without.success_rate
+    );
+    // Measured 27 of 30 with the displaced strip and 21 of 30 with blank entries.
+    assert!(
+        with.success_rate >= 0.85 && with.success > without.success,
+        "the v3 DART policy lands in the field of the displaced strip from {:.1}% of starts \
+         ({:.1}% with blank strip entries)",
+        100.0 * with.success_rate,
+        100.0 * without.success_rate
     );
     assert!(
-        bc.success_rate >= 0.6,
+        without.success_rate >= 0.6,
         "the v3 DART policy lands in the target field on {:.1}% of starts whose goal has no strip",
-        100.0 * bc.success_rate
+        100.0 * without.success_rate
     );
 }
 
@@ -457,9 +480,10 @@ fn mbop_egocentric(v: deadstick::observation::ObsVersion) {
     let poi = deadstick::scenario::resolve_goal(&grid, &deadstick::scenario::GoalSpec::Poi)
         .expect("a PoI");
     let (goal, field) = (poi.pos, poi.field);
-    let strip = v
-        .sees_strip()
-        .then(|| deadstick::sites::goal_site(&grid, goal, field, &params).expect("a strip"));
+    let strip = v.sees_strip().then(|| {
+        deadstick::sites::goal_site(&grid, goal, field, &params, &Default::default())
+            .expect("a strip")
+    });
     let ctx = v2::Context::new(&grid, goal, field, &params).with_strip(strip);
     let p = MbopParams {
         n: 12,

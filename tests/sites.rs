@@ -102,6 +102,83 @@ fn every_strip_lies_on_clear_admissible_ground_and_holds_the_roll() {
     );
 }
 
+#[test]
+fn trees_before_a_field_displace_its_threshold_instead_of_dropping_its_strips() {
+    // forest_oob's forest_b: the goal field lies by the map's northern edge, so every approach
+    // from the north starts off the map, and every one from the south crosses the trees at
+    // the field's edge 30-110 m before the run, 16-25 m tall, above the glide line.
+    let t = TerrainParams {
+        tile_entities: false,
+        prior: deadstick::terrain::FieldPrior {
+            grass: 0.2,
+            orchard: 0.15,
+            crops: 0.15,
+            forest: 0.5,
+        },
+        water_threshold: -0.3,
+        ..Default::default()
+    };
+    let grid = MapGrid::new("forest_b", 2002, &t, generate(&t, 2002));
+    let goal =
+        deadstick::scenario::resolve_goal(&grid, &deadstick::scenario::GoalSpec::Poi).unwrap();
+    let p = GlideParams::default();
+    let o = SiteOptions::default();
+    let fixed = SiteOptions {
+        displace_m: 0.0,
+        ..Default::default()
+    };
+    let site = |o: &SiteOptions| deadstick::sites::goal_site(&grid, goal.pos, goal.field, &p, o);
+    assert_eq!(
+        site(&fixed),
+        None,
+        "no strip with the threshold at the run's end"
+    );
+    let st = site(&o).expect("a strip with a displaced threshold");
+    let (a, u) = (st.threshold(), st.dir());
+    assert!(st.length_m >= p.roll_distance() + o.roll_margin_m, "{st:?}");
+    // The threshold lies well inside the field: the run goes on behind it, and the tallest
+    // obstacle under the approach stands where the glide line has climbed above it.
+    let in_field = |q: Vec2| grid.field_at(q.x, q.y) == goal.field;
+    assert!(
+        in_field(a - u * 100.0),
+        "{st:?}: the run goes on before the threshold"
+    );
+    // The catalogue samples the approach every half tile, so between two samples the glide
+    // line may pass up to half a tile's worth of sink closer than the clearance.
+    let slack = 0.5 * grid.tile_m / p.glide_ratio();
+    let mut x = 4.0;
+    let mut tallest = 0.0f32;
+    while x < o.approach_m {
+        let h = grid.obstacle_height_at(a - u * x);
+        tallest = tallest.max(h);
+        assert!(
+            h == 0.0 || h + o.clearance_m <= x / p.glide_ratio() + slack,
+            "{st:?}: {h} m at -{x} m"
+        );
+        x += 4.0;
+    }
+    assert!(
+        tallest > 10.0,
+        "the approach passes over trees ({tallest} m)"
+    );
+    // Displacement only adds strips: every strip of the catalogue without it is in the one
+    // with it, unchanged, and the map gains some.
+    let (with, without) = (catalogue(&grid, &p, &o), catalogue(&grid, &p, &fixed));
+    assert!(without.sites.iter().all(|s| with.sites.contains(s)));
+    assert!(
+        with.sites.len() > without.sites.len(),
+        "{} against {}",
+        with.sites.len(),
+        without.sites.len()
+    );
+    // A displacement cap below what the trees need drops the strip again.
+    let short = SiteOptions {
+        displace_m: 50.0,
+        ..Default::default()
+    };
+    assert_eq!(site(&short), None);
+}
+
 /// A strip at the origin along +x, long enough for any roll here.
 fn strip() -> Site {
     Site {
@@ -796,6 +873,14 @@ fn bad_landing_input_is_refused_naming_the_field() {
                 scripted,
             ),
             ["landing.sites.width_m", "≥ 0"],
+        ),
+        (
+            "displacement",
+            best(
+                &format!("{goal} landing: LandingSpec(sites: SiteOptions(displace_m: inf)),"),
+                scripted,
+            ),
+            ["landing.sites.displace_m", "finite"],
         ),
         (
             "water",

@@ -77,6 +77,7 @@ pub struct LearnedPlugin;
 impl Plugin for LearnedPlugin {
     fn build(&self, app: &mut App) {
         app.init_resource::<ModelCache>();
+        app.init_resource::<crate::sites::CatalogueOptions>();
         app.add_observer(setup_bc);
         app.add_observer(setup_mbop);
         app.add_observer(forget_strip);
@@ -176,6 +177,7 @@ type BatchKey = (usize, Option<[u32; 6]>);
 pub fn fly_learned(
     clock: Res<SimClock>,
     table: Res<AircraftTable>,
+    sites: Res<crate::sites::CatalogueOptions>,
     maps: Query<(&MapId, &MapGrid)>,
     mut q: Query<LearnedQuery, (With<Active>, Without<ControllerFault>)>,
     mut commands: Commands,
@@ -245,7 +247,7 @@ pub fn fly_learned(
                         None => {
                             let st = match a.site {
                                 Some(LandingSite(site)) => Some(*site),
-                                None => goal_site(grid, a.goal.pos, a.goal.field, params),
+                                None => goal_site(grid, a.goal.pos, a.goal.field, params, &sites.0),
                             };
                             a.pilot.strip = Some(st);
                             st

@@ -335,7 +335,13 @@ pub fn generate_dataset(
                 // Observation v3 describes the goal's strip: a goal without one has no world,
                 // unless the distribution keeps such goals (blank strip entries).
                 Ok(mut d) if version.sees_strip() => {
-                    d.strip = goal_site(&d.map.grid, d.goal.pos, d.goal.field, &d.params);
+                    d.strip = goal_site(
+                        &d.map.grid,
+                        d.goal.pos,
+                        d.goal.field,
+                        &d.params,
+                        &s.landing.sites,
+                    );
                     match d.strip {
                         Some(_) => ok.push(d),
                         None if stripless => ok.push(d),
@@ -714,6 +720,7 @@ fn batch_world(s: &Scenario, threads: usize) -> App {
         },
         ReplayPlugin,
     ));
+    app.insert_resource(crate::sites::CatalogueOptions(s.landing.sites.clone()));
     app.finish();
     app.cleanup();
     app

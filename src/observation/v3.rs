@@ -137,8 +137,8 @@ mod tests {
         let g = crate::terrain::MapGrid::new("t", 7, &p, generate(&p, 7));
         let params = crate::aircraft::dynamics::GlideParams::default();
         let poi = crate::scenario::resolve_goal(&g, &crate::scenario::GoalSpec::Poi).unwrap();
-        let st =
-            crate::sites::goal_site(&g, poi.pos, poi.field, &params).expect("the PoI has a strip");
+        let st = crate::sites::goal_site(&g, poi.pos, poi.field, &params, &Default::default())
+            .expect("the PoI has a strip");
         let ctx = v2::Context::new(&g, poi.pos, poi.field, &params).with_strip(Some(st));
         let u = st.dir();
         // 1 000 m before the threshold on the centreline, flying the course, 400 m up.

@@ -344,6 +344,7 @@ pub fn spawn_scenario(world: &mut World, s: &Scenario) -> Result<Spawned, Scenar
     if !camera_maps.is_empty() {
         crate::vision::prepare_base_images(world, &camera_maps);
     }
+    world.insert_resource(crate::sites::CatalogueOptions(s.landing.sites.clone()));
     world.insert_resource(GroupNames(
         s.groups.iter().map(|g| g.name.clone()).collect(),
     ));

@@ -13,7 +13,10 @@
 //! * its length holds the still-air ground roll plus [`SiteOptions::roll_margin_m`];
 //! * nothing stands above the glide path under its approach: along
 //!   [`SiteOptions::approach_m`] before the touchdown point, every obstacle is at least
-//!   [`SiteOptions::clearance_m`] below the still-air glide line;
+//!   [`SiteOptions::clearance_m`] below the still-air glide line. Where trees by the field's
+//!   edge stand above it, the touchdown point is moved into the field (a displaced threshold,
+//!   as on a runway with obstacles before it) until the glide clears them, by up to
+//!   [`SiteOptions::displace_m`], and the strip is what is left of the run beyond it;
 //! * the approach starts on the map.
 //!
 //! Its quality in [0, 1] is the product of a surface weight (grass 1, sand 0.7, crops 0.5,
@@ -61,6 +64,9 @@ pub struct SiteOptions {
     /// centreline, as along the centreline itself. A strip that runs along a field's edge
     /// leaves no room for the few metres by which a landing misses the centreline.
     pub width_m: f32,
+    /// Longest displacement of the touchdown point into the field to clear obstacles under
+    /// the approach, m (0: a strip whose approach is blocked at the run's end is dropped).
+    pub displace_m: f32,
 }
 
 impl Default for SiteOptions {
@@ -74,6 +80,7 @@ impl Default for SiteOptions {
             clearance_m: 3.0,
             min_side_tiles: 3,
             width_m: 30.0,
+            displace_m: 400.0,
         }
     }
 }
@@ -98,6 +105,7 @@ impl SiteOptions {
             ("approach_m", self.approach_m),
             ("clearance_m", self.clearance_m),
             ("width_m", self.width_m),
+            ("displace_m", self.displace_m),
         ] {
             if !(v.is_finite() && v >= 0.0) {
                 return e(f, "must be a finite number ≥ 0");
@@ -215,6 +223,40 @@ fn clear_run(
     d
 }
 
+/// How far the touchdown point at `threshold` (course `u`) must move along the course for
+/// every obstacle along [`SiteOptions::approach_m`] before it to stand at least
+/// [`SiteOptions::clearance_m`] below the still-air glide line (`ratio` metres forward per
+/// metre of sink), sampled every half tile: `None` past [`SiteOptions::displace_m`]. An
+/// obstacle above the line moves the point just far enough to clear it, and the approach from
+/// there is checked again.
+fn displacement(
+    grid: &MapGrid,
+    threshold: Vec2,
+    u: Vec2,
+    ratio: f32,
+    o: &SiteOptions,
+) -> Option<f32> {
+    let mut d = 0.0f32;
+    'scan: loop {
+        let thr = threshold + u * d;
+        let mut x = 0.0;
+        while x < o.approach_m {
+            let h = grid.obstacle_height_at(thr - u * x);
+            if h > 0.0 && h + o.clearance_m > x / ratio {
+                // Just past the point where this obstacle meets the line, on a tenth of a
+                // metre so that it is not found again.
+                d += (h + o.clearance_m) * ratio - x + 0.1;
+                if d > o.displace_m {
+                    return None;
+                }
+                continue 'scan;
+            }
+            x += 0.5 * grid.tile_m;
+        }
+        return Some(d);
+    }
+}
+
 /// The strips through `centre` inside `field`, one per course of the fan that passes the checks
 /// of the module docs. `half_width_m` is the lateral room recorded on them.
 pub fn strips_through(
@@ -247,24 +289,18 @@ pub fn strips_through(
         if length < need {
             continue;
         }
-        let threshold = centre - u * (back - o.end_margin_m);
-        // The approach: on the map, and every obstacle under it below the glide line.
-        let start = threshold - u * o.approach_m;
-        if !grid.contains(start.x, start.y) {
+        // The approach: every obstacle under it below the glide line, the touchdown point
+        // displaced into the run as far as that takes, and its start on the map.
+        let Some(d) = displacement(grid, centre - u * (back - o.end_margin_m), u, ratio, o) else {
+            continue;
+        };
+        let length = length - d;
+        if length < need {
             continue;
         }
-        let mut clear = true;
-        let mut x = 0.0;
-        while x < o.approach_m {
-            let q = threshold - u * x;
-            let h = grid.obstacle_height_at(q);
-            if h > 0.0 && h + o.clearance_m > x / ratio {
-                clear = false;
-                break;
-            }
-            x += 0.5 * grid.tile_m;
-        }
-        if !clear {
+        let threshold = centre - u * (back - o.end_margin_m - d);
+        let start = threshold - u * o.approach_m;
+        if !grid.contains(start.x, start.y) {
             continue;
         }
         // Room for a final: along −u from the threshold to 150 m inside the map's edge.
@@ -506,13 +542,19 @@ pub fn goal_strips(
 
 /// The strip an aircraft flying to a fixed goal (`pos` in `field`) lands on when it needs one
 /// (observation v3 and its scripted teacher): of the goal's own strips ([`goal_strips`] with
-/// the default options), the one with the most length to spare beyond the ground roll in this
-/// wind, the first of the fan on a tie. A function of the map, the goal and the aircraft
-/// (wind included) only, so a dataset and the controllers that fly its models agree on it.
-/// `None` when no strip through the goal holds the roll.
-pub fn goal_site(grid: &MapGrid, pos: Vec2, field: u32, p: &GlideParams) -> Option<Site> {
+/// the scenario's catalogue options `so`), the one with the most length to spare beyond the
+/// ground roll in this wind, the first of the fan on a tie. A function of the map, the goal,
+/// the options and the aircraft (wind included) only, so a dataset and the controllers that
+/// fly its models agree on it. `None` when no strip through the goal holds the roll.
+pub fn goal_site(
+    grid: &MapGrid,
+    pos: Vec2,
+    field: u32,
+    p: &GlideParams,
+    so: &SiteOptions,
+) -> Option<Site> {
     let mut best: Option<(f32, Site)> = None;
-    for st in goal_strips(grid, pos, field, p, &SiteOptions::default()) {
+    for st in goal_strips(grid, pos, field, p, so) {
         let u = st.dir();
         let slack =
             st.length_m - reach::roll_m(p.airspeed + p.wind.dot(u), p, st.kind.roll_friction());
@@ -602,12 +644,19 @@ pub struct SitesPlugin;
 impl bevy_app::Plugin for SitesPlugin {
     fn build(&self, app: &mut bevy_app::App) {
         app.init_resource::<SiteChanges>();
+        app.init_resource::<CatalogueOptions>();
         app.add_systems(
             crate::sim::SimSchedule,
             rechoose_sites.in_set(crate::sim::SimSystems::Observe),
         );
     }
 }
+
+/// The scenario's catalogue options (`landing.sites`), inserted at spawn: the systems that
+/// look a fixed goal's strip up ([`goal_site`]) build it as the scenario's catalogue and
+/// feasibility do.
+#[derive(Resource, Clone, Debug, Default, PartialEq)]
+pub struct CatalogueOptions(pub SiteOptions);
 
 /// The sites chosen again in flight this step: (aircraft, its new site), in the order they
 /// were chosen; [`rechoose_sites`] fills it anew every step (the Rerun recording draws them).

@@ -273,7 +273,15 @@ impl VecEnv {
                 let strip = opts
                     .observation
                     .sees_strip()
-                    .then(|| crate::sites::goal_site(&grid, goal.pos, goal.field, &params))
+                    .then(|| {
+                        crate::sites::goal_site(
+                            &grid,
+                            goal.pos,
+                            goal.field,
+                            &params,
+                            &s.landing.sites,
+                        )
+                    })
                     .flatten();
                 (goal, strip, None)
             }
