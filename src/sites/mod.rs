@@ -226,14 +226,16 @@ fn clear_run(
 /// How far the touchdown point at `threshold` (course `u`) must move along the course for
 /// every obstacle along [`SiteOptions::approach_m`] before it to stand at least
 /// [`SiteOptions::clearance_m`] below the still-air glide line (`ratio` metres forward per
-/// metre of sink), sampled every half tile: `None` past [`SiteOptions::displace_m`]. An
-/// obstacle above the line moves the point just far enough to clear it, and the approach from
-/// there is checked again.
+/// metre of sink), sampled every half tile: `None` past `most` (at most
+/// [`SiteOptions::displace_m`], and no further than the run leaves the roll). An obstacle
+/// above the line moves the point just far enough to clear it, and the approach from there is
+/// checked again.
 fn displacement(
     grid: &MapGrid,
     threshold: Vec2,
     u: Vec2,
     ratio: f32,
+    most: f32,
     o: &SiteOptions,
 ) -> Option<f32> {
     let mut d = 0.0f32;
@@ -246,7 +248,7 @@ fn displacement(
                 // Just past the point where this obstacle meets the line, on a tenth of a
                 // metre so that it is not found again.
                 d += (h + o.clearance_m) * ratio - x + 0.1;
-                if d > o.displace_m {
+                if d > most {
                     return None;
                 }
                 continue 'scan;
@@ -291,13 +293,12 @@ pub fn strips_through(
         }
         // The approach: every obstacle under it below the glide line, the touchdown point
         // displaced into the run as far as that takes, and its start on the map.
-        let Some(d) = displacement(grid, centre - u * (back - o.end_margin_m), u, ratio, o) else {
+        let most = o.displace_m.min(length - need);
+        let thr = centre - u * (back - o.end_margin_m);
+        let Some(d) = displacement(grid, thr, u, ratio, most, o) else {
             continue;
         };
         let length = length - d;
-        if length < need {
-            continue;
-        }
         let threshold = centre - u * (back - o.end_margin_m - d);
         let start = threshold - u * o.approach_m;
         if !grid.contains(start.x, start.y) {
