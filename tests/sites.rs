@@ -136,13 +136,38 @@ fn trees_before_a_field_displace_its_threshold_instead_of_dropping_its_strips() 
     let st = site(&o).expect("a strip with a displaced threshold");
     let (a, u) = (st.threshold(), st.dir());
     assert!(st.length_m >= p.roll_distance() + o.roll_margin_m, "{st:?}");
-    // The threshold lies well inside the field: the run goes on behind it, and the tallest
-    // obstacle under the approach stands where the glide line has climbed above it.
-    let in_field = |q: Vec2| grid.field_at(q.x, q.y) == goal.field;
+    // The same course's strip with no approach check (`approach_m: 0`) starts at the run's
+    // end margin: the displaced one starts d metres further on and is d metres shorter.
+    let course = |o: &SiteOptions| {
+        deadstick::sites::goal_strips(&grid, goal.pos, goal.field, &p, o)
+            .into_iter()
+            .find(|s| s.course == st.course)
+    };
+    let open = course(&SiteOptions {
+        approach_m: 0.0,
+        ..Default::default()
+    })
+    .expect("the run itself holds the roll");
+    let d = (a - open.threshold()).dot(u);
+    assert!(d > 20.0, "{st:?}: displaced by {d} m");
     assert!(
-        in_field(a - u * 100.0),
-        "{st:?}: the run goes on before the threshold"
+        (open.threshold() + u * d - a).length() < 0.01,
+        "{st:?} {open:?}"
     );
+    assert!(
+        (open.length_m - d - st.length_m).abs() < 0.01,
+        "{st:?} {open:?}"
+    );
+    // A cap a metre short of that displacement drops the strip of this course; the cap itself
+    // keeps it.
+    let capped = |m: f32| {
+        course(&SiteOptions {
+            displace_m: m,
+            ..Default::default()
+        })
+    };
+    assert_eq!(capped(d - 1.0), None);
+    assert_eq!(capped(d + 0.01), Some(st));
     // The catalogue samples the approach every half tile, so between two samples the glide
     // line may pass up to half a tile's worth of sink closer than the clearance.
     let slack = 0.5 * grid.tile_m / p.glide_ratio();
@@ -171,12 +196,6 @@ fn trees_before_a_field_displace_its_threshold_instead_of_dropping_its_strips() 
         with.sites.len(),
         without.sites.len()
     );
-    // A displacement cap below what the trees need drops the strip again.
-    let short = SiteOptions {
-        displace_m: 50.0,
-        ..Default::default()
-    };
-    assert_eq!(site(&short), None);
 }
 
 /// A strip at the origin along +x, long enough for any roll here.

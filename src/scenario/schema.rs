@@ -81,7 +81,8 @@ impl GoalSpec {
 }
 
 /// A scenario's landing-site settings: how each map's catalogue is built and how reachability
-/// is judged, for `BestReachable` goals and for the feasibility every trial records.
+/// is judged, for `BestReachable` goals, for the feasibility every trial records, and for the
+/// strip observation v3 describes at a fixed goal ([`crate::sites::goal_site`]).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize, Default)]
 #[serde(deny_unknown_fields, default)]
 pub struct LandingSpec {

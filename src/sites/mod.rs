@@ -13,10 +13,11 @@
 //! * its length holds the still-air ground roll plus [`SiteOptions::roll_margin_m`];
 //! * nothing stands above the glide path under its approach: along
 //!   [`SiteOptions::approach_m`] before the touchdown point, every obstacle is at least
-//!   [`SiteOptions::clearance_m`] below the still-air glide line. Where trees by the field's
-//!   edge stand above it, the touchdown point is moved into the field (a displaced threshold,
-//!   as on a runway with obstacles before it) until the glide clears them, by up to
-//!   [`SiteOptions::displace_m`], and the strip is what is left of the run beyond it;
+//!   [`SiteOptions::clearance_m`] below the still-air glide line. Where obstacles by the
+//!   field's edge stand above it, the touchdown point is moved into the field (a displaced
+//!   threshold, as on a runway with obstacles before it) until the glide clears them, to
+//!   within the half-tile sampling of the approach, by up to [`SiteOptions::displace_m`], and
+//!   the strip is what is left of the run beyond it;
 //! * the approach starts on the map.
 //!
 //! Its quality in [0, 1] is the product of a surface weight (grass 1, sand 0.7, crops 0.5,
@@ -228,8 +229,10 @@ fn clear_run(
 /// [`SiteOptions::clearance_m`] below the still-air glide line (`ratio` metres forward per
 /// metre of sink), sampled every half tile: `None` past `most` (at most
 /// [`SiteOptions::displace_m`], and no further than the run leaves the roll). An obstacle
-/// above the line moves the point just far enough to clear it, and the approach from there is
-/// checked again.
+/// found above the line moves the point just far enough for that sample to clear it, and the
+/// approach from there is checked again; the samples move with the point, so an obstacle can
+/// be found again a little nearer, and the point may end up to half a tile further in than
+/// the least displacement that clears.
 fn displacement(
     grid: &MapGrid,
     threshold: Vec2,
@@ -245,8 +248,8 @@ fn displacement(
         while x < o.approach_m {
             let h = grid.obstacle_height_at(thr - u * x);
             if h > 0.0 && h + o.clearance_m > x / ratio {
-                // Just past the point where this obstacle meets the line, on a tenth of a
-                // metre so that it is not found again.
+                // Just past where this sample meets the line: d grows by at least a tenth of
+                // a metre a hit, so the scan ends.
                 d += (h + o.clearance_m) * ratio - x + 0.1;
                 if d > most {
                     return None;
@@ -299,6 +302,10 @@ pub fn strips_through(
             continue;
         };
         let length = length - d;
+        if length < need {
+            // Only by a rounding unit past `most`.
+            continue;
+        }
         let threshold = centre - u * (back - o.end_margin_m - d);
         let start = threshold - u * o.approach_m;
         if !grid.contains(start.x, start.y) {
@@ -653,9 +660,10 @@ impl bevy_app::Plugin for SitesPlugin {
     }
 }
 
-/// The scenario's catalogue options (`landing.sites`), inserted at spawn: the systems that
-/// look a fixed goal's strip up ([`goal_site`]) build it as the scenario's catalogue and
-/// feasibility do.
+/// The scenario's catalogue options (`landing.sites`), inserted at spawn (and by the dataset
+/// job into the worlds it flies its batches in): the systems that look a fixed goal's strip
+/// up ([`goal_site`]) build it as the scenario's catalogue and feasibility do. Without it
+/// (a world built by hand), the default options.
 #[derive(Resource, Clone, Debug, Default, PartialEq)]
 pub struct CatalogueOptions(pub SiteOptions);
 
