@@ -170,14 +170,13 @@ fn the_v3_dart_policy_lands_on_unseen_maps_with_and_without_a_strip_through_the_
     // forest_b's goal field: trees at its edge stand above the glide under every approach
     // that starts on the map, so its strips have displaced thresholds; with `displace_m: 0`
     // it holds none and the strip entries are blank.
+    let map = common::FOREST_B;
     let fly = |landing: &str| {
         let text = format!(
             r#"Scenario(
     name: "forest_b",
     seed: 3,
-    maps: [MapSpec(name: "forest_b", seed: 2002, terrain: TerrainParams(
-        prior: FieldPrior(grass: 0.2, orchard: 0.15, crops: 0.15, forest: 0.5),
-        water_threshold: -0.3))],
+    maps: [{map}],
     goal: Poi,
     {landing}
     groups: [GroupSpec(name: "bc", count: 30, start_seed: Some(424242),

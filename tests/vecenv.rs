@@ -1,5 +1,7 @@
 //! The vector environment (`deadstick::vecenv`): the engine's own step driven from outside,
 //! with Gymnasium's auto-reset, per-episode step limits and seeded starts.
+mod common;
+
 use deadstick::app::{RunOptions, run_scenario};
 use deadstick::episode::Outcome;
 use deadstick::observation::OBS_DIM;
@@ -400,4 +402,58 @@ fn best_reachable_goals_are_chosen_per_environment_at_every_start() {
     }
     let second = check(&e3, &e1, &o3, &o1);
     assert_ne!(first, second);
+}
+
+#[test]
+fn a_fixed_goals_strip_follows_the_scenarios_catalogue_options() {
+    use deadstick::observation::ObsVersion;
+    // forest_oob's forest_b: every approach to the goal field that starts on the map crosses
+    // trees, so its strip exists only with the catalogue's displaced thresholds (the default)
+    // and not with `displace_m: 0`; the environment's v3 strip follows the scenario's choice.
+    let map = common::FOREST_B;
+    let text = |landing: &str| {
+        format!(
+            r#"Scenario(
+    name: "env",
+    seed: 3,
+    maps: [{map}],
+    goal: Poi,
+    {landing}
+    groups: [GroupSpec(name: "circle", count: 2, controller: Constant(10.0))],
+    limits: Limits(dt_s: 1.0, max_steps: 400, z_max_m: 1024.0),
+)"#
+        )
+    };
+    let strip = |landing: &str| {
+        let s = Scenario::from_str_named(&text(landing), Path::new("env.ron")).expect("scenario");
+        let o = EnvOptions {
+            observation: ObsVersion::V3,
+            ..opts(AutoReset::NextStep, Some(5))
+        };
+        let env = VecEnv::new(&s, 2, 11, o).expect("env");
+        let m = &s.maps[0];
+        let grid = deadstick::terrain::MapGrid::new(
+            &m.name,
+            m.seed,
+            &m.terrain,
+            deadstick::terrain::generate(&m.terrain, m.seed),
+        );
+        let goal = deadstick::scenario::resolve_goal(&grid, &s.goal).expect("goal");
+        let want = deadstick::sites::goal_site(
+            &grid,
+            goal.pos,
+            goal.field,
+            &s.groups[0].aircraft.params(),
+            &s.landing.sites,
+        );
+        assert_eq!(env.site(0), want);
+        assert_eq!(env.site(1), want);
+        want
+    };
+    assert!(strip("").is_some(), "a displaced strip by default");
+    assert_eq!(
+        strip("landing: LandingSpec(sites: SiteOptions(displace_m: 0.0)),"),
+        None,
+        "no strip when the scenario keeps thresholds at the runs' ends"
+    );
 }

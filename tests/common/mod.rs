@@ -13,6 +13,13 @@ use std::ffi::OsStr;
 use std::ops::Deref;
 use std::path::{Path, PathBuf};
 
+/// forest_oob's forest_b map as a scenario's `MapSpec` (RON): a forest-heavy map whose goal
+/// field's every approach that starts on the map crosses trees, so its strips have displaced
+/// thresholds.
+pub const FOREST_B: &str = "MapSpec(name: \"forest_b\", seed: 2002, terrain: TerrainParams(
+        prior: FieldPrior(grass: 0.2, orchard: 0.15, crops: 0.15, forest: 0.5),
+        water_threshold: -0.3))";
+
 /// A headless engine app (single thread) with a step limit.
 pub fn test_app(max_steps: u64) -> App {
     let mut app = App::new();
