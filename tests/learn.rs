@@ -189,20 +189,21 @@ fn the_v3_dart_policy_lands_on_unseen_maps_with_and_without_a_strip_through_the_
         let s = Scenario::from_str_named(&text, Path::new("forest_b.ron")).expect("valid scenario");
         run_scenario(&s, &RunOptions::default()).expect("run")
     };
+    // Every aircraft's feasibility record has a margin for the goal's strip, or every one
+    // has none.
+    let all_with_strip = |r: &deadstick::results::RunReport, strip: bool| {
+        r.aircraft
+            .iter()
+            .all(|a| a.feasibility.is_some_and(|f| f.margin_m.is_some() == strip))
+    };
     let displaced = fly("");
     assert!(
-        displaced
-            .aircraft
-            .iter()
-            .all(|a| a.feasibility.is_some_and(|f| f.margin_m.is_some())),
+        all_with_strip(&displaced, true),
         "the goal's field holds a strip past the trees"
     );
     let blank = fly("landing: LandingSpec(sites: SiteOptions(displace_m: 0.0)),");
     assert!(
-        blank
-            .aircraft
-            .iter()
-            .all(|a| a.feasibility.is_some_and(|f| f.margin_m.is_none())),
+        all_with_strip(&blank, false),
         "without displaced thresholds no strip runs through the goal's field"
     );
     let (with, without) = (&displaced.summary[0], &blank.summary[0]);

@@ -107,18 +107,12 @@ fn trees_before_a_field_displace_its_threshold_instead_of_dropping_its_strips() 
     // forest_oob's forest_b: the goal field lies by the map's northern edge, so every approach
     // from the north starts off the map, and every one from the south crosses the trees at
     // the field's edge 30-110 m before the run, 16-25 m tall, above the glide line.
+    let spec: deadstick::scenario::MapSpec = ron::from_str(common::FOREST_B).expect("forest_b");
     let t = TerrainParams {
         tile_entities: false,
-        prior: deadstick::terrain::FieldPrior {
-            grass: 0.2,
-            orchard: 0.15,
-            crops: 0.15,
-            forest: 0.5,
-        },
-        water_threshold: -0.3,
-        ..Default::default()
+        ..spec.terrain
     };
-    let grid = MapGrid::new("forest_b", 2002, &t, generate(&t, 2002));
+    let grid = MapGrid::new(&spec.name, spec.seed, &t, generate(&t, spec.seed));
     let goal =
         deadstick::scenario::resolve_goal(&grid, &deadstick::scenario::GoalSpec::Poi).unwrap();
     let p = GlideParams::default();
