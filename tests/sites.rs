@@ -1056,3 +1056,152 @@ fn an_aircraft_that_loses_its_strip_lands_on_another_of_the_field() {
         );
     }
 }
+
+/// Landing ahead (`plugins/scripted/ahead.rs`) on a hand-made all-grass field with a row of
+/// 15 m forest trees across the straight glide of an aircraft 35 m up: flown straight on, the
+/// glide crosses them below their tops; the bank landing ahead chooses (anew at every kernel
+/// step) takes it round them, every step and the roll pass above every obstacle tile they
+/// cross (walked here tile by tile, the collision rule), and it stops on the field's grass beyond them.
+#[test]
+fn landing_ahead_goes_round_trees_on_the_straight_glide() {
+    use deadstick::aircraft::dynamics::{Phase, step};
+    use deadstick::collision::traverse_cells;
+    use deadstick::plugins::scripted::ahead::land_ahead;
+    use deadstick::terrain::ObstacleKind;
+    let trees: Vec<_> = (30..34)
+        .map(|y| (20, y, ObstacleKind::ForestTree, 15.0))
+        .collect();
+    let grid = common::flat_map(64, TerrainKind::Grass, &trees);
+    let p = GlideParams::default();
+    let goal = Vec2::new(700.0, 512.0);
+    let start = GliderState::new(Vec3::new(100.0, 512.0, 35.0), 0.0);
+    // The lowest height above its obstacle at which a step from `a` to `b` crosses a tile
+    // (negative: into a tree).
+    let clearance = |a: Vec3, b: Vec3| {
+        let mut low = f32::INFINITY;
+        traverse_cells(&grid, a.truncate(), b.truncate(), |cell, t| {
+            let h = grid.cell_obstacle_height(cell);
+            if h > 0.0 {
+                low = low.min(a.z + (b.z - a.z) * t - h);
+            }
+        });
+        low
+    };
+    let mut s = start;
+    let mut straight_low = f32::INFINITY;
+    while s.phase == Phase::Flying {
+        let n = step(&s, 0.0, &p, 1.0, 1.0);
+        straight_low = straight_low.min(clearance(s.pos, n.pos));
+        s = n;
+    }
+    assert!(
+        straight_low < 0.0,
+        "straight on clears the trees by {straight_low} m"
+    );
+    let mut s = start;
+    let mut banks = Vec::new();
+    while s.phase != Phase::Stopped {
+        let bank = if s.phase == Phase::Flying {
+            land_ahead(&s, &p, &grid, goal, 0, 1.0).expect("a clear landing ahead")
+        } else {
+            0.0
+        };
+        banks.push(bank);
+        let n = step(&s, bank, &p, 1.0, 1.0);
+        let low = clearance(s.pos, n.pos);
+        assert!(low >= 0.0, "step {}: {low} m above a tree", banks.len());
+        s = n;
+        assert!(banks.len() < 200, "no stop");
+    }
+    assert!(banks[0] != 0.0, "the first bank is level");
+    let stop = s.pos.truncate();
+    assert!(grid.contains(stop.x, stop.y), "{stop}");
+    assert_eq!(
+        grid.data.kinds[grid.cell_clamped(stop.x, stop.y)],
+        TerrainKind::Grass as u8
+    );
+    // Round the row (x 320–336 m), towards the goal.
+    assert!(stop.x > 336.0, "{stop}");
+}
+
+/// Low starts anywhere over the paper's map (64–208 m up, any heading, `BestReachable`), in
+/// still air and in a 8 m/s wind, flown by the scripted controller with and without landing
+/// ahead when its path is lost (`ScriptedConfig::land_ahead`), on the same starts.
+#[test]
+fn a_scripted_aircraft_whose_path_is_lost_lands_ahead_in_the_field() {
+    let cond = |name: &str, wind: &str| {
+        format!(
+            r#"Condition(
+                name: "{name}",
+                start: Some(StartSpec(
+                    centre_tiles: (128.0, 128.0, 13.0),
+                    half_xy_tiles: (118.0, 118.0),
+                    depth_tiles: 9.0,
+                    heading_deg: Uniform(0.0, 360.0),
+                )),
+                {wind}
+            ),"#
+        )
+    };
+    let text = format!(
+        r#"Scenario(
+    name: "land_ahead",
+    seed: 5,
+    goal: BestReachable(),
+    evaluation: Some(Evaluation(
+        conditions: [{}{}],
+        controllers: [
+            EvalController(name: "ahead", controller: Scripted(ScriptedConfig())),
+            EvalController(
+                name: "no_ahead",
+                controller: Scripted(ScriptedConfig(land_ahead: false)),
+            ),
+        ],
+        seeds: 1,
+        per_cell: 300,
+    )),
+)"#,
+        cond("low", ""),
+        cond(
+            "low_wind",
+            "aircraft: Some(AircraftSpec(wind_mps: (0.0, 8.0))),"
+        ),
+    );
+    let (r, _, _) = run_ok("land_ahead", &text);
+    let aircraft = r["aircraft"].as_array().expect("aircraft");
+    assert_eq!(aircraft.len(), 1200);
+    let cell = |cond: &str, ctl: &str| -> Vec<&serde_json::Value> {
+        let g = format!("{cond}/{ctl}/0");
+        let mut v: Vec<_> = aircraft.iter().filter(|a| a["group"] == g).collect();
+        v.sort_by_key(|a| a["index"].as_u64());
+        v
+    };
+    let (mut gained, mut lost) = (0, 0);
+    for cond in ["low", "low_wind"] {
+        let (on, off) = (cell(cond, "ahead"), cell(cond, "no_ahead"));
+        assert_eq!(on.len(), 300);
+        assert_eq!(off.len(), 300);
+        let mut wins = [0usize; 2];
+        for (a, b) in on.iter().zip(&off) {
+            assert_eq!(a["start"], b["start"]);
+            assert_eq!(a["feasibility"], b["feasibility"]);
+            let (sa, sb) = (a["success"] == true, b["success"] == true);
+            wins[0] += sa as usize;
+            wins[1] += sb as usize;
+            gained += (sa && !sb) as usize;
+            lost += (!sa && sb) as usize;
+        }
+        assert!(
+            wins[0] > wins[1],
+            "{cond}: {} landed ahead, {} not",
+            wins[0],
+            wins[1]
+        );
+    }
+    // Measured: 47 starts gained, none lost (of 600; 28 of them feasible), and on
+    // anywhere.ron's 2 000-start copy 92 gained, none lost.
+    assert!(
+        gained >= 25 && lost * 10 <= gained,
+        "{gained} starts gained by landing ahead, {lost} lost"
+    );
+}

@@ -47,6 +47,11 @@ pub struct ScriptedConfig {
     /// written before it existed read the same.
     #[serde(skip_serializing_if = "is_on")]
     pub switch_strips: bool,
+    /// Path guidance: when the path to the strip is lost and no other strip can be reached,
+    /// land ahead in the target field: the constant-bank hold whose straight glide stops
+    /// clear in the field ([`super::ahead::land_ahead`]). Written out only when off.
+    #[serde(skip_serializing_if = "is_on")]
+    pub land_ahead: bool,
 }
 
 fn is_on(b: &bool) -> bool {
@@ -67,6 +72,7 @@ impl Default for ScriptedConfig {
             path_margin_m: 15.0,
             path_edge_m: 60.0,
             switch_strips: true,
+            land_ahead: true,
         }
     }
 }

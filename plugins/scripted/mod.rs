@@ -13,7 +13,9 @@
 //! wind: each step it re-plans the shortest Dubins path to a final on the strip's course (the
 //! model that judges a landing site reachable) and manages energy by the final's length, by
 //! turning away and by orbits. An aircraft with a chosen landing site (`BestReachable`,
-//! [`crate::sites::LandingSite`]) lands on that site's strip instead of the plan's.
+//! [`crate::sites::LandingSite`]) lands on that site's strip instead of the plan's. When its
+//! path is lost it tries the field's other strips, then lands ahead in the field, clear of
+//! obstacles ([`ahead`]: constant-bank holds judged by the planner's end check).
 //!
 //! **The traffic pattern** (`Pattern`, [`scripted_bank`]) is the still-air pattern with
 //! continuous energy management:
@@ -36,6 +38,7 @@
 //! The settings are [`ScriptedConfig`] (`config.rs`, with their checks); an aircraft that gets
 //! one is set up by this plugin's observer.
 
+pub mod ahead;
 pub mod config;
 pub mod path;
 
@@ -91,6 +94,9 @@ pub struct ScriptedGlide {
     pub side: f32,
     /// Path guidance ([`path`]), when it flies this aircraft instead of the pattern.
     pub path: Option<PathGuide>,
+    /// Whether path guidance lost its strip and lands ahead in the field ([`ahead`]); once
+    /// set, it stays.
+    pub ahead: bool,
 }
 
 /// Registers the set-up observer and [`fly_scripted`] in `SimSystems::Control`.
@@ -209,6 +215,7 @@ fn plan_scripted(
         mode: Mode::Enter,
         side,
         path,
+        ahead: false,
     });
 }
 
@@ -451,6 +458,8 @@ type FlyQuery<'a> = (
     &'a AircraftType,
     &'a mut ScriptedGlide,
     &'a mut ControlInput,
+    &'a MapId,
+    &'a Goal,
     Option<(&'a LandingSite, &'a crate::sites::Catalogue)>,
 );
 
@@ -459,10 +468,11 @@ pub fn fly_scripted(
     table: Res<AircraftTable>,
     clock: Res<crate::sim::SimClock>,
     mut q: Query<FlyQuery, With<crate::aircraft::Active>>,
+    maps: Query<(&MapId, &MapGrid)>,
 ) {
     let table = &table.0;
     q.par_iter_mut()
-        .for_each(|(k, ty, mut c, mut input, site)| {
+        .for_each(|(k, ty, mut c, mut input, map, goal, site)| {
             let s = glider_state(k);
             if s.phase != Phase::Flying {
                 return;
@@ -484,6 +494,18 @@ pub fn fly_scripted(
                 {
                     input.bank = path::path_bank(&s, &mut other, p, &c.cfg, clock.dt);
                     g = other;
+                }
+                // Still lost: land ahead in the field, if a hold there ends clear.
+                if c.cfg.land_ahead
+                    && (c.ahead || (g.mode != PathMode::Final && g.spare_m < path::LOST_M))
+                    && let Some((_, grid)) = maps.iter().find(|(m, _)| *m == map)
+                    && let Some(bank) =
+                        ahead::land_ahead(&s, p, grid, goal.pos, goal.field, clock.dt)
+                {
+                    input.bank = bank;
+                    if !c.ahead {
+                        c.ahead = true;
+                    }
                 }
                 if c.path != Some(g) {
                     c.path = Some(g);

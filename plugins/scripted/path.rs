@@ -55,10 +55,16 @@
 //! then starts along the strip. A little excess is taken by landing long on half the strip's
 //! slack; the rest is burnt with S-turns that stop 300 m short of the threshold.
 //!
+//! **Lost.** A path more than [`LOST_M`] short is lost: the controller tries the other
+//! strips of the site's field ([`other_strip`]), then lands ahead in the field
+//! ([`super::ahead`]).
+//!
 //! What it leaves out: obstacles and water along the way (the catalogue clears only each
-//! strip's approach). On `anywhere.ron`'s 2 000-start copy most of its failures are still
-//! paths lost near the strip (an aircraft beside or past it, too high to land straight on and
-//! too low for the loop round), then long landings off short strips.
+//! strip's approach; landing ahead sees them, once the path is lost). On `anywhere.ron`'s
+//! 2 000-start copy, landing ahead took the paths lost near the strip (an aircraft beside or
+//! past it, too high to land straight on and too low for the loop round) from the first of
+//! its failures to a few; what is left is mostly landings outside the field and trees and
+//! water on the way.
 
 use super::{ScriptedConfig, steer, wrap};
 use crate::aircraft::dynamics::{GlideParams, GliderState, Phase, step};

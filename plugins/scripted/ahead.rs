@@ -1,0 +1,85 @@
+//! Landing ahead: what path guidance does when its strip is lost.
+//!
+//! A pilot who can no longer make the runway lands on what lies ahead. Path guidance flies a
+//! Dubins path to a final on its strip's course; when that path is lost (its spare height
+//! short of the margin by more than [`super::path::LOST_M`]: an aircraft beside or past the
+//! strip, too low for the loop round) and no other strip of the field can be reached
+//! ([`super::path::other_strip`]), [`land_ahead`] searches the constant-bank holds (level,
+//! a quarter, half or full bank either way, for 0 to [`HOLD_STEPS`] steps, flown with the
+//! kernel), each followed by a straight glide to the ground and the roll. A hold counts when
+//! every step of it passes above the obstacles and the glide that follows touches down and
+//! stops in the target field, clear: the planner's own end check
+//! ([`crate::plugins::mcts::state_cost`]: the roll on obstacle-free grass of the field, the
+//! final glide above every obstacle it crosses). Of those, the one whose stop lies nearest the
+//! goal is flown, and the search runs again at every step. The field, not the strip, is what a
+//! trial is judged by, so a landing across the field is a landing.
+//!
+//! What it leaves out: a hold that turns back (more than the 40 steps, about a third of an
+//! orbit at full bank); and paths short of the margin by less than [`super::path::LOST_M`],
+//! which path guidance still flies.
+
+use crate::aircraft::dynamics::{GlideParams, GliderState, Phase, step};
+use crate::plugins::mcts::planner::step_clear;
+use crate::plugins::mcts::{PlanProblem, state_cost};
+use crate::terrain::MapGrid;
+use glam::Vec2;
+
+/// The banks of the holds searched, as fractions of the bank limit (a level hold ends where
+/// the straight glide from its start does, which is searched first; the first of equal stops
+/// wins).
+const BANKS: [f32; 6] = [0.25, -0.25, 0.5, -0.5, 1.0, -1.0];
+
+/// The longest hold searched, steps.
+pub const HOLD_STEPS: u32 = 40;
+
+/// The bank that lands the aircraft in state `s` in the target field `field` (its goal at
+/// `goal`) on map `grid`, with steps of `dt` s: the first of the best hold's steps (see the
+/// module docs); `None` when no hold ends in a clear stop in the field.
+pub fn land_ahead(
+    s: &GliderState,
+    p: &GlideParams,
+    grid: &MapGrid,
+    goal: Vec2,
+    field: u32,
+    dt: f32,
+) -> Option<f32> {
+    if s.phase != Phase::Flying {
+        return None;
+    }
+    let prob = PlanProblem {
+        start: *s,
+        params: p,
+        grid,
+        goal,
+        field,
+        z_max: f32::INFINITY,
+        dt,
+    };
+    let ends = |st: &GliderState| {
+        let (cost, _, ok) = state_cost(&prob, st.pos.x, st.pos.y, st.pos.z, st.dir.x, st.dir.y);
+        ok.then_some(cost)
+    };
+    // Straight on from here: the level hold of no steps.
+    let mut best: Option<(f32, f32)> = ends(s).map(|c| (c, 0.0));
+    for frac in BANKS {
+        let bank = frac * p.bank_limit;
+        let mut st = *s;
+        for _ in 0..HOLD_STEPS {
+            let next = step(&st, bank, p, 1.0, dt);
+            if next.phase != Phase::Flying
+                || !step_clear(
+                    grid, st.pos.x, st.pos.y, st.pos.z, next.pos.x, next.pos.y, next.pos.z,
+                )
+            {
+                break;
+            }
+            st = next;
+            if let Some(c) = ends(&st)
+                && best.is_none_or(|(b, _)| c < b)
+            {
+                best = Some((c, bank));
+            }
+        }
+    }
+    best.map(|(_, bank)| bank)
+}
