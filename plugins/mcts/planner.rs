@@ -21,7 +21,8 @@
 //! then the ground roll), plus a penalty ([`off_field_penalty`], more than any distance on the
 //! map) unless that glide ends *clear* in the target field: touchdown and stop on its grass,
 //! every tile of the ground roll grass of the field with no obstacle, and no obstacle under
-//! the final glide taller than the aircraft is high there ([`end_clear`]). So every clear stop
+//! the final glide taller than the aircraft is high there
+//! ([`crate::collision::glide::end_clear`]). So every clear stop
 //! in the field ranks before every other stop, and the planner sees the trees that line a
 //! field (a plain 300 m penalty let an off-field stop beat an in-field one in fields wider
 //! than 300 m, and a final glide into the trees look like a landing). Vertices are drawn with weight
@@ -34,6 +35,7 @@ use super::config::MctsConfig;
 use super::rollout::{Batch, Kernel};
 use super::tree::{self, PrefixSums, Vertex};
 use crate::aircraft::dynamics::{clamp_bank, fly};
+use crate::collision::glide::{end_clear, glide_stop, glide_track, step_clear};
 use crate::prelude::*;
 use rand::{Rng, RngExt};
 use rand_distr::{Distribution, StandardNormal};
@@ -133,16 +135,16 @@ pub struct Plan {
     pub rollout_steps: u64,
 }
 
+/// Whether point `q` is on the map, on grass of the target field.
 #[inline(always)]
 fn in_field(p: &PlanProblem, q: Vec2) -> bool {
-    p.grid.contains(q.x, q.y) && in_field_cell(p, p.grid.cell_clamped(q.x, q.y))
+    crate::collision::glide::in_field(p.grid, p.field, q)
 }
 
 /// Whether tile `cell` is grass of the target field.
 #[inline(always)]
 fn in_field_cell(p: &PlanProblem, cell: usize) -> bool {
-    let d = &p.grid.data;
-    d.fields[cell] == p.field && d.kinds[cell] == TerrainKind::Grass as u8
+    crate::collision::glide::field_grass(p.grid, p.field, cell)
 }
 
 /// Cost of a state (see the module docs) and its straight-glide stopping point.
@@ -163,150 +165,6 @@ pub fn field_radius(p: &PlanProblem) -> f32 {
         }
     }
     r2.sqrt() + g.tile_m * std::f32::consts::FRAC_1_SQRT_2
-}
-
-/// Where the straight glide from a state ends: the distances from the goal to the stopping
-/// point and to the touchdown, and the two points. The one formula for the scalar and the
-/// lockstep roll-outs, so both round alike.
-///
-/// The aircraft moves at its airspeed along its heading plus the wind, as the kernel steps
-/// it: the touchdown lies `z / sink` seconds along that ground track, so a crosswind drifts
-/// it sideways (the wind across the heading times the time to the ground); the roll then
-/// runs along the heading at the along-heading ground speed, as the simulation rolls it.
-/// (Drawing the touchdown along the heading alone put it up to 500 m from where the
-/// simulation lands in a 9 m/s crosswind.)
-#[inline(always)]
-#[allow(clippy::too_many_arguments)]
-pub(crate) fn glide_stop(
-    prm: &GlideParams,
-    goal: Vec2,
-    x: f32,
-    y: f32,
-    z: f32,
-    cx: f32,
-    sy: f32,
-) -> (f32, f32, Vec2, Vec2) {
-    let along = prm.wind.x * cx + prm.wind.y * sy;
-    // Positive: a scenario's wind is slower than the airspeed (validated at load).
-    let ground_speed = prm.airspeed + along;
-    let glide = z.max(0.0) * ground_speed / prm.sink_rate;
-    let time = z.max(0.0) / prm.sink_rate;
-    let dir = Vec2::new(cx, sy);
-    // The wind across the heading (exactly zero in still air, so still-air plans keep
-    // their bits).
-    let drift = (prm.wind - dir * along) * time;
-    let touchdown = Vec2::new(x, y) + dir * glide + drift;
-    let stop = touchdown + dir * (ground_speed * ground_speed / (2.0 * prm.roll_decel));
-    (
-        stop.distance(goal),
-        touchdown.distance(goal),
-        touchdown,
-        stop,
-    )
-}
-
-/// Whether the end of a straight glide is clear, by the collision pass's own rule
-/// ([`crate::collision::check_segment`]): every tile the ground roll from `touchdown` to
-/// `stop` crosses is grass of the target field (`in_field(cell)`) with no obstacle, and
-/// every tile the final glide crosses is left above its obstacle. The glide comes along the
-/// ground track `track` (a unit vector): at `s` metres before the touchdown it is `s / ratio`
-/// high, `ratio` being ground metres per metre of height, and it is walked tile by tile
-/// from where it is above the tallest obstacle to the touchdown. The one check of the scalar
-/// and the lockstep roll-outs.
-#[inline(always)]
-pub(crate) fn end_clear(
-    grid: &MapGrid,
-    touchdown: Vec2,
-    stop: Vec2,
-    track: Vec2,
-    ratio: f32,
-    in_field: impl Fn(usize) -> bool,
-) -> bool {
-    let obstacle = |cell: usize| grid.cell_obstacle_height(cell);
-    let len = touchdown.distance(stop);
-    // The map's clearance bounds at the touchdown (`MapGrid::clearance_at`). Inside a disc
-    // free of non-grass and obstacles the roll needs no walk; inside an obstacle-free disc
-    // as wide as the low part of the glide, the approach needs none.
-    let clear = grid.clearance_at(touchdown);
-    if clear.0 < len {
-        let mut ok = true;
-        crate::collision::traverse_cells(grid, touchdown, stop, |cell, _| {
-            ok &= in_field(cell) && obstacle(cell) == 0.0;
-        });
-        if !ok {
-            return false;
-        }
-    }
-    let reach = grid.data.max_obstacle_height * ratio;
-    if clear.1 >= reach {
-        return true;
-    }
-    // A glide with no roll (zero ground speed) has no approach to check but its touchdown
-    // tile.
-    if !(len > 0.0 && ratio.is_finite()) {
-        return grid.obstacle_height_at(touchdown) == 0.0;
-    }
-    // The approach, walked from where it is above the tallest obstacle down to the
-    // touchdown: a tile is left at segment parameter t, (1 − t) · high above the ground.
-    let from = touchdown - track * reach.min(4096.0 * grid.tile_m);
-    let high = touchdown.distance(from) / ratio;
-    let mut ok = true;
-    crate::collision::traverse_cells(grid, from, touchdown, |cell, t| {
-        ok &= high * (1.0 - t) >= obstacle(cell);
-    });
-    ok
-}
-
-/// Whether one glide step from (x0, y0, z0) to (x, y, z) passes above the obstacles, by the
-/// collision pass's own rule ([`crate::collision::check_segment`]): every tile the step
-/// crosses is left above the height of its obstacle. (Points sampled along the step let a
-/// plan clip the corner of a tree's tile, or leave the tile lower than at the sample, and
-/// crash where it predicted a landing.) A roll-out that fails it is dead: its vertices can
-/// be neither drawn nor the plan's end, so a plan never flies through a tree on its way
-/// down (the final glide's is [`end_clear`]). The one check of the scalar and the lockstep
-/// roll-outs.
-#[inline(always)]
-pub(crate) fn step_clear(
-    grid: &MapGrid,
-    x0: f32,
-    y0: f32,
-    z0: f32,
-    x: f32,
-    y: f32,
-    z: f32,
-) -> bool {
-    let top = grid.data.max_obstacle_height;
-    if z > top && z0 > top {
-        return true;
-    }
-    // No obstacle tile within the step's length of its start (the map's clearance bound):
-    // no tile it crosses holds one, and the walk is not needed.
-    let (dx, dy) = (x - x0, y - y0);
-    let reach = grid.clearance_at(Vec2::new(x0, y0)).1;
-    if reach * reach > dx * dx + dy * dy {
-        return true;
-    }
-    let mut ok = true;
-    crate::collision::traverse_cells(grid, Vec2::new(x0, y0), Vec2::new(x, y), |cell, t| {
-        ok &= z0 + (z - z0) * t >= grid.cell_obstacle_height(cell);
-    });
-    ok
-}
-
-/// The ground track of a straight glide on heading (cx, sy) (a unit vector; the heading
-/// where the wind stops the aircraft over the ground) and its ground metres per metre of
-/// height.
-#[inline(always)]
-pub(crate) fn glide_track(prm: &GlideParams, cx: f32, sy: f32) -> (Vec2, f32) {
-    let dir = Vec2::new(cx, sy);
-    if prm.wind == Vec2::ZERO {
-        // Still air: the heading and V / Ż exactly.
-        return (dir, prm.airspeed / prm.sink_rate);
-    }
-    let ground = dir * prm.airspeed + prm.wind;
-    let speed = ground.length();
-    let track = if speed > 0.0 { ground / speed } else { dir };
-    (track, speed / prm.sink_rate)
 }
 
 /// [`state_cost`] that skips the field look-ups for points farther than `radius` from the goal

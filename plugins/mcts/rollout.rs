@@ -15,7 +15,7 @@
 //!   before any bank is drawn — provided the roll-out cannot leave the map sideways, which
 //!   [`Kernel::clear_of_edges`] guarantees for starts farther than a horizon's flight from every
 //!   edge. The normals are drawn in the one-at-a-time order and laid out by step and lane.
-//! * **Arithmetic.** Each lane calls the same [`fly_small`] and [`super::glide_stop`] as the
+//! * **Arithmetic.** Each lane calls the same [`fly_small`] and [`crate::collision::glide::glide_stop`] as the
 //!   scalar roll-out (the dispatch in `fly` always takes `fly_small` when the bank limit keeps
 //!   the turn per step within 0.5 rad, which [`Kernel::new`] checks). Rust never fuses or
 //!   reorders floating-point operations, so vectorised lanes round exactly like scalars. (The
@@ -26,13 +26,12 @@
 //!
 //! The cost's field look-ups read a per-plan mask of the target field's tiles, a gather in
 //! the lanes where the scalar cost branches. The obstacle check of a step
-//! ([`step_clear`]) runs after each step's lanes, as a scalar pass.
+//! ([`crate::collision::glide::step_clear`]) runs after each step's lanes, as a scalar pass.
 
-use super::planner::{
-    PlanProblem, explore_cost, fast_exp, glide_stop, off_field_penalty, step_clear,
-};
+use super::planner::{PlanProblem, explore_cost, fast_exp, off_field_penalty};
 use super::tree::Vertex;
 use crate::aircraft::dynamics::{clamp_bank, fly_small};
+use crate::collision::glide::{glide_stop, step_clear};
 use crate::prelude::*;
 
 /// Lanes of a batch are allocated in multiples of this (the widest chunk [`Batch::roll`] takes).

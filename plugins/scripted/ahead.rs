@@ -8,9 +8,9 @@
 //! a quarter, half or full bank either way, for 0 to [`HOLD_STEPS`] steps, flown with the
 //! kernel), each followed by a straight glide to the ground and the roll. A hold counts when
 //! every step of it passes above the obstacles and the glide that follows touches down and
-//! stops in the target field, clear: the planner's own end check
-//! ([`crate::plugins::mcts::state_cost`]: the roll on obstacle-free grass of the field, the
-//! final glide above every obstacle it crosses). Of those, the one whose stop lies nearest the
+//! stops in the target field, clear: the end check the IS-MCTS planner's cost uses
+//! ([`crate::collision::glide::clear_stop`]: the roll on obstacle-free grass of the field,
+//! the final glide above every obstacle it crosses). Of those, the one whose stop lies nearest the
 //! goal is flown, and the search runs again at every step. The field, not the strip, is what a
 //! trial is judged by, so a landing across the field is a landing.
 //!
@@ -19,8 +19,7 @@
 //! which path guidance still flies.
 
 use crate::aircraft::dynamics::{GlideParams, GliderState, Phase, step};
-use crate::plugins::mcts::planner::step_clear;
-use crate::plugins::mcts::{PlanProblem, state_cost};
+use crate::collision::glide::{clear_stop, step_clear};
 use crate::terrain::MapGrid;
 use glam::Vec2;
 
@@ -46,18 +45,10 @@ pub fn land_ahead(
     if s.phase != Phase::Flying {
         return None;
     }
-    let prob = PlanProblem {
-        start: *s,
-        params: p,
-        grid,
-        goal,
-        field,
-        z_max: f32::INFINITY,
-        dt,
-    };
     let ends = |st: &GliderState| {
-        let (cost, _, ok) = state_cost(&prob, st.pos.x, st.pos.y, st.pos.z, st.dir.x, st.dir.y);
-        ok.then_some(cost)
+        clear_stop(
+            p, grid, goal, field, st.pos.x, st.pos.y, st.pos.z, st.dir.x, st.dir.y,
+        )
     };
     // Straight on from here: the level hold of no steps.
     let mut best: Option<(f32, f32)> = ends(s).map(|c| (c, 0.0));

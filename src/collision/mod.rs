@@ -7,6 +7,8 @@
 //! hit when the aircraft is on the ground (touchdown or roll) in a water tile. Each hit is a
 //! [`Collided`] message for the damage system. Flying over water or obstacles is fine.
 
+pub mod glide;
+
 use crate::aircraft::dynamics::Phase;
 use crate::aircraft::{Active, GlideAux, PosX, PosY, PosZ, StepFlags, StepSummary};
 use crate::sim::SimSystems;
