@@ -1198,8 +1198,8 @@ fn a_scripted_aircraft_whose_path_is_lost_lands_ahead_in_the_field() {
             wins[1]
         );
     }
-    // Measured: 47 starts gained, none lost (of 600; 28 of them feasible), and on
-    // anywhere.ron's 2 000-start copy 92 gained, none lost.
+    // Measured: 62 starts gained, none lost (of 600), and on anywhere.ron's 2 000-start
+    // copy 118 gained (79 of them feasible), none lost.
     assert!(
         gained >= 25 && lost * 10 <= gained,
         "{gained} starts gained by landing ahead, {lost} lost"

@@ -1,10 +1,15 @@
 //! Landing ahead: what path guidance does when its strip is lost.
 //!
 //! A pilot who can no longer make the runway lands on what lies ahead. Path guidance flies a
-//! Dubins path to a final on its strip's course; when that path is lost (its spare height
-//! short of the margin by more than [`super::path::LOST_M`]: an aircraft beside or past the
-//! strip, too low for the loop round) and no other strip of the field can be reached
-//! ([`super::path::other_strip`]), [`land_ahead`] searches the constant-bank holds (level,
+//! Dubins path to a final on its strip's course. Two things start landing ahead:
+//! * the path is lost (its spare height short of the margin by more than
+//!   [`super::path::LOST_M`]: an aircraft beside or past the strip, too low for the loop
+//!   round) and no other strip of the field can be reached ([`super::path::other_strip`]);
+//! * on the final, the straight glide from the aircraft would not stop clear in the field
+//!   ([`straight_ends_clear`]): a long landing that would roll off a short strip's end, or a
+//!   glide into an obstacle.
+//!
+//! Then [`land_ahead`] searches the constant-bank holds (level,
 //! a quarter, half or full bank either way, for 0 to [`HOLD_STEPS`] steps, flown with the
 //! kernel), each followed by a straight glide to the ground and the roll. A hold counts when
 //! every step of it passes above the obstacles and the glide that follows touches down and
@@ -14,9 +19,9 @@
 //! goal is flown, and the search runs again at every step. The field, not the strip, is what a
 //! trial is judged by, so a landing across the field is a landing.
 //!
-//! What it leaves out: a hold that turns back (more than the 40 steps, about a third of an
-//! orbit at full bank); and paths short of the margin by less than [`super::path::LOST_M`],
-//! which path guidance still flies.
+//! Once started it stays on. What it leaves out: a hold that turns back (more than the 40
+//! steps, about a third of an orbit at full bank); and paths short of the margin by less than
+//! [`super::path::LOST_M`], which path guidance still flies.
 
 use crate::aircraft::dynamics::{GlideParams, GliderState, Phase, step};
 use crate::collision::glide::{clear_stop, step_clear};
@@ -73,4 +78,18 @@ pub fn land_ahead(
         }
     }
     best.map(|(_, bank)| bank)
+}
+
+/// Whether the straight glide from `s` ends clear in the target field (see [`land_ahead`]).
+pub fn straight_ends_clear(
+    s: &GliderState,
+    p: &GlideParams,
+    grid: &MapGrid,
+    goal: Vec2,
+    field: u32,
+) -> bool {
+    clear_stop(
+        p, grid, goal, field, s.pos.x, s.pos.y, s.pos.z, s.dir.x, s.dir.y,
+    )
+    .is_some()
 }

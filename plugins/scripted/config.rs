@@ -48,8 +48,9 @@ pub struct ScriptedConfig {
     #[serde(skip_serializing_if = "is_on")]
     pub switch_strips: bool,
     /// Path guidance: when the path to the strip is lost and no other strip can be reached,
-    /// land ahead in the target field: the constant-bank hold whose straight glide stops
-    /// clear in the field ([`super::ahead::land_ahead`]). Written out only when off.
+    /// or on the final when the straight glide would not stop clear in the field, land ahead
+    /// in the target field: the constant-bank hold whose straight glide stops clear in the
+    /// field ([`super::ahead::land_ahead`]). Written out only when off.
     #[serde(skip_serializing_if = "is_on")]
     pub land_ahead: bool,
 }

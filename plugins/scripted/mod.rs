@@ -15,7 +15,8 @@
 //! turning away and by orbits. An aircraft with a chosen landing site (`BestReachable`,
 //! [`crate::sites::LandingSite`]) lands on that site's strip instead of the plan's. When its
 //! path is lost it tries the field's other strips, then lands ahead in the field, clear of
-//! obstacles ([`ahead`]: constant-bank holds judged by the planner's end check).
+//! obstacles ([`ahead`]: constant-bank holds judged by the planner's end check); so does a
+//! final whose straight glide would not stop clear in the field.
 //!
 //! **The traffic pattern** (`Pattern`, [`scripted_bank`]) is the still-air pattern with
 //! continuous energy management:
@@ -495,10 +496,16 @@ pub fn fly_scripted(
                     input.bank = path::path_bank(&s, &mut other, p, &c.cfg, clock.dt);
                     g = other;
                 }
-                // Still lost: land ahead in the field, if a hold there ends clear.
+                // Land ahead in the field, if a hold there ends clear: when the path is
+                // still lost, or on the final when the straight glide from here would not
+                // stop clear in the field (a long landing off a short strip's end, a roll
+                // into an obstacle). Once landing ahead, it stays so.
                 if c.cfg.land_ahead
-                    && (c.ahead || (g.mode != PathMode::Final && g.spare_m < path::LOST_M))
                     && let Some((_, grid)) = maps.iter().find(|(m, _)| *m == map)
+                    && (c.ahead
+                        || (g.mode != PathMode::Final && g.spare_m < path::LOST_M)
+                        || (g.mode == PathMode::Final
+                            && !ahead::straight_ends_clear(&s, p, grid, goal.pos, goal.field)))
                     && let Some(bank) =
                         ahead::land_ahead(&s, p, grid, goal.pos, goal.field, clock.dt)
                 {
