@@ -1124,6 +1124,14 @@ fn landing_ahead_goes_round_trees_on_the_straight_glide() {
     assert!(stop.x > 336.0, "{stop}");
 }
 
+/// The scripted controller with and without landing ahead, as an evaluation's controllers.
+const AHEAD_CONTROLLERS: &str = r#"
+            EvalController(name: "ahead", controller: Scripted(ScriptedConfig())),
+            EvalController(
+                name: "no_ahead",
+                controller: Scripted(ScriptedConfig(land_ahead: false)),
+            ),"#;
+
 /// Low starts anywhere over the paper's map (64–208 m up, any heading, `BestReachable`), in
 /// still air and in a 8 m/s wind, flown by the scripted controller with and without landing
 /// ahead when its path is lost (`ScriptedConfig::land_ahead`), on the same starts.
@@ -1150,13 +1158,7 @@ fn a_scripted_aircraft_whose_path_is_lost_lands_ahead_in_the_field() {
     goal: BestReachable(),
     evaluation: Some(Evaluation(
         conditions: [{}{}],
-        controllers: [
-            EvalController(name: "ahead", controller: Scripted(ScriptedConfig())),
-            EvalController(
-                name: "no_ahead",
-                controller: Scripted(ScriptedConfig(land_ahead: false)),
-            ),
-        ],
+        controllers: [{AHEAD_CONTROLLERS}],
         seeds: 1,
         per_cell: 300,
     )),
@@ -1201,7 +1203,71 @@ fn a_scripted_aircraft_whose_path_is_lost_lands_ahead_in_the_field() {
     // Measured: 62 starts gained, none lost (of 600), and on anywhere.ron's 2 000-start
     // copy 118 gained (79 of them feasible), none lost.
     assert!(
-        gained >= 25 && lost * 10 <= gained,
+        gained >= 25 && lost <= 1,
         "{gained} starts gained by landing ahead, {lost} lost"
     );
+}
+
+/// The final's trigger of landing ahead: forest_oob's other_field (the paper's map and cube,
+/// the goal in another grass field whose clear run through it, 388 m, barely holds the roll).
+/// Without landing ahead the scripted controller's finals that carry too much height roll
+/// off the strip's end; with it, a final whose straight glide would not stop clear in the
+/// field turns into the field instead.
+#[test]
+fn a_final_that_would_roll_off_a_short_strip_lands_ahead_in_the_field() {
+    let text = format!(
+        r#"Scenario(
+    name: "final_ahead",
+    seed: 42,
+    goal: Tile(150, 200),
+    evaluation: Some(Evaluation(
+        conditions: [Condition(name: "other_field")],
+        controllers: [{AHEAD_CONTROLLERS}],
+        seeds: 3,
+        per_cell: 20,
+    )),
+)"#
+    );
+    let (r, _, _) = run_ok("final_ahead", &text);
+    let aircraft = r["aircraft"].as_array().expect("aircraft");
+    assert_eq!(aircraft.len(), 120);
+    let of = |ctl: &str| -> Vec<&serde_json::Value> {
+        // Groups are "condition/controller/seed".
+        let seed = |a: &serde_json::Value| {
+            let g = a["group"].as_str().expect("group");
+            g.rsplit('/').next().map(String::from)
+        };
+        let mut v: Vec<_> = aircraft
+            .iter()
+            .filter(|a| a["group"].as_str().and_then(|g| g.split('/').nth(1)) == Some(ctl))
+            .collect();
+        v.sort_by_key(|a| (seed(a), a["index"].as_u64()));
+        v
+    };
+    let (on, off) = (of("ahead"), of("no_ahead"));
+    assert_eq!((on.len(), off.len()), (60, 60));
+    let mut overshoots = 0;
+    let (mut won, mut lost) = (0, 0);
+    for (a, b) in on.iter().zip(&off) {
+        assert_eq!(a["start"], b["start"]);
+        let (sa, sb) = (a["success"] == true, b["success"] == true);
+        won += (sa && !sb) as usize;
+        lost += (!sa && sb) as usize;
+        // Without it: landed, but stopped outside the field.
+        overshoots += (!sb && b["outcome"] == "landed") as usize;
+    }
+    eprintln!("{won} won, {lost} lost; {overshoots} landings outside the field without it");
+    assert!(
+        overshoots >= 3,
+        "{overshoots} landings outside the field without it"
+    );
+    // Measured: 6 landings outside the field without it, all 6 won, none lost.
+    assert!(won >= 3 && lost == 0, "{won} won, {lost} lost");
+    let landed = on.iter().filter(|a| a["success"] == true).count();
+    assert!(landed >= 58, "{landed} of 60 land with it");
+    // The resolved scenario writes the key only when it is off.
+    let resolved = r["scenario"].to_string();
+    let keys = resolved.matches("\"land_ahead\"").count();
+    assert!(keys > 0, "{resolved}");
+    assert_eq!(resolved.matches("\"land_ahead\":false").count(), keys);
 }

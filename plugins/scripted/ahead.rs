@@ -19,9 +19,12 @@
 //! goal is flown, and the search runs again at every step. The field, not the strip, is what a
 //! trial is judged by, so a landing across the field is a landing.
 //!
-//! Once started it stays on. What it leaves out: a hold that turns back (more than the 40
-//! steps, about a third of an orbit at full bank); and paths short of the margin by less than
-//! [`super::path::LOST_M`], which path guidance still flies.
+//! Once started it stays on; at a step where no hold ends clear, path guidance's own bank is
+//! flown. A hold never leaves the map (the trial would end out of bounds). What it leaves
+//! out: holds longer than [`HOLD_STEPS`] (at full bank and 1 s steps, two thirds of an
+//! orbit); and paths short of the margin by less than [`super::path::LOST_M`], which path
+//! guidance still flies. Its cost, at most 240 kernel steps and as many end checks a
+//! decision, is below one decision of path guidance (about 50 path plans).
 
 use crate::aircraft::dynamics::{GlideParams, GliderState, Phase, step};
 use crate::collision::glide::{clear_stop, step_clear};
@@ -63,6 +66,7 @@ pub fn land_ahead(
         for _ in 0..HOLD_STEPS {
             let next = step(&st, bank, p, 1.0, dt);
             if next.phase != Phase::Flying
+                || !grid.contains(next.pos.x, next.pos.y)
                 || !step_clear(
                     grid, st.pos.x, st.pos.y, st.pos.z, next.pos.x, next.pos.y, next.pos.z,
                 )

@@ -49,8 +49,9 @@ pub struct ScriptedConfig {
     pub switch_strips: bool,
     /// Path guidance: when the path to the strip is lost and no other strip can be reached,
     /// or on the final when the straight glide would not stop clear in the field, land ahead
-    /// in the target field: the constant-bank hold whose straight glide stops clear in the
-    /// field ([`super::ahead::land_ahead`]). Written out only when off.
+    /// in the target field: of the constant-bank holds whose straight glide stops clear in
+    /// the field, the one that stops nearest the goal ([`super::ahead::land_ahead`]).
+    /// Written out only when off.
     #[serde(skip_serializing_if = "is_on")]
     pub land_ahead: bool,
 }

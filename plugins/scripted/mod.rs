@@ -95,8 +95,9 @@ pub struct ScriptedGlide {
     pub side: f32,
     /// Path guidance ([`path`]), when it flies this aircraft instead of the pattern.
     pub path: Option<PathGuide>,
-    /// Whether path guidance lost its strip and lands ahead in the field ([`ahead`]); once
-    /// set, it stays.
+    /// Whether path guidance lands ahead in the field ([`ahead`]: its path was lost, or its
+    /// final would not stop clear in the field); once set, it stays (a step where no hold
+    /// ends clear flies path guidance's bank).
     pub ahead: bool,
 }
 

@@ -60,7 +60,7 @@
 //! ([`super::ahead`]).
 //!
 //! What it leaves out: obstacles and water along the way (the catalogue clears only each
-//! strip's approach; landing ahead sees them, once the path is lost). On `anywhere.ron`'s
+//! strip's approach; landing ahead sees them, once the path is lost or on the final). On `anywhere.ron`'s
 //! 2 000-start copy, landing ahead took the paths lost near the strip (an aircraft beside or
 //! past it, too high to land straight on and too low for the loop round) from the first of
 //! its failures to a few; what is left is mostly landings outside the field and trees and
