@@ -35,7 +35,7 @@ use super::config::MctsConfig;
 use super::rollout::{Batch, Kernel};
 use super::tree::{self, PrefixSums, Vertex};
 use crate::aircraft::dynamics::{clamp_bank, fly};
-use crate::collision::glide::{end_clear, glide_stop, glide_track, step_clear};
+use crate::collision::glide::{glide_end, step_clear};
 use crate::prelude::*;
 use rand::{Rng, RngExt};
 use rand_distr::{Distribution, StandardNormal};
@@ -135,18 +135,6 @@ pub struct Plan {
     pub rollout_steps: u64,
 }
 
-/// Whether point `q` is on the map, on grass of the target field.
-#[inline(always)]
-fn in_field(p: &PlanProblem, q: Vec2) -> bool {
-    crate::collision::glide::in_field(p.grid, p.field, q)
-}
-
-/// Whether tile `cell` is grass of the target field.
-#[inline(always)]
-fn in_field_cell(p: &PlanProblem, cell: usize) -> bool {
-    crate::collision::glide::field_grass(p.grid, p.field, cell)
-}
-
 /// Cost of a state (see the module docs) and its straight-glide stopping point.
 #[inline(always)]
 pub fn state_cost(p: &PlanProblem, x: f32, y: f32, z: f32, cx: f32, sy: f32) -> (f32, Vec2, bool) {
@@ -170,7 +158,7 @@ pub fn field_radius(p: &PlanProblem) -> f32 {
 /// [`state_cost`] that skips the field look-ups for points farther than `radius` from the goal
 /// (they cannot be in the field), with the same result. Without `clear`, the end of the glide
 /// is only required to touch down and stop in the field (the search's cost; the tile walk of
-/// [`end_clear`] is left to the choice of the plan's end, [`clear_best`]).
+/// [`crate::collision::glide::end_clear`] is left to the choice of the plan's end, [`clear_best`]).
 #[inline(always)]
 #[allow(clippy::too_many_arguments)]
 fn state_cost_within(
@@ -183,17 +171,9 @@ fn state_cost_within(
     cx: f32,
     sy: f32,
 ) -> (f32, Vec2, bool) {
-    let (d, d_touchdown, touchdown, stop) = glide_stop(p.params, p.goal, x, y, z, cx, sy);
-    let ok = d <= radius
-        && d_touchdown <= radius
-        && in_field(p, stop)
-        && in_field(p, touchdown)
-        && (!clear || {
-            let (track, ratio) = glide_track(p.params, cx, sy);
-            end_clear(p.grid, touchdown, stop, track, ratio, |c| {
-                in_field_cell(p, c)
-            })
-        });
+    let (d, stop, ok) = glide_end(
+        p.params, p.grid, p.goal, p.field, radius, clear, x, y, z, cx, sy,
+    );
     let cost = d + if ok { 0.0 } else { off_field_penalty(p.grid) };
     (cost, stop, ok)
 }
@@ -280,7 +260,7 @@ struct Growth<'a> {
 
 /// Keeps the candidates for the plan's end as vertices are appended: a vertex that touches
 /// down and stops in the field (cost below the penalty) and is cheaper than the best clear one
-/// so far is checked with the tile walk ([`state_cost`] with [`end_clear`]); the cheapest
+/// so far is checked with the tile walk ([`state_cost`] with [`crate::collision::glide::end_clear`]); the cheapest
 /// vertex outside the field is the fallback. The one bookkeeping of the scalar and the
 /// lockstep appends (first of equal costs wins, in tree order).
 #[inline(always)]

@@ -53,11 +53,7 @@ pub fn land_ahead(
     if s.phase != Phase::Flying {
         return None;
     }
-    let ends = |st: &GliderState| {
-        clear_stop(
-            p, grid, goal, field, st.pos.x, st.pos.y, st.pos.z, st.dir.x, st.dir.y,
-        )
-    };
+    let ends = |st: &GliderState| stop_from(st, p, grid, goal, field);
     // Straight on from here: the level hold of no steps.
     let mut best: Option<(f32, f32)> = ends(s).map(|c| (c, 0.0));
     for frac in BANKS {
@@ -92,8 +88,19 @@ pub fn straight_ends_clear(
     goal: Vec2,
     field: u32,
 ) -> bool {
+    stop_from(s, p, grid, goal, field).is_some()
+}
+
+/// The distance from `goal` of the stop of the straight glide from `s` when it ends clear in
+/// the field ([`clear_stop`]).
+fn stop_from(
+    s: &GliderState,
+    p: &GlideParams,
+    grid: &MapGrid,
+    goal: Vec2,
+    field: u32,
+) -> Option<f32> {
     clear_stop(
         p, grid, goal, field, s.pos.x, s.pos.y, s.pos.z, s.dir.x, s.dir.y,
     )
-    .is_some()
 }

@@ -22,9 +22,43 @@ pub fn in_field(grid: &MapGrid, field: u32, q: Vec2) -> bool {
     grid.contains(q.x, q.y) && field_grass(grid, field, grid.cell_clamped(q.x, q.y))
 }
 
+/// The end of the straight glide from (x, y, z) on heading (cx, sy): the distance from
+/// `goal` to its stop, the stop, and whether it ends in field `field` (touchdown and stop on
+/// the field's grass, both within `radius` of the goal: a caller that knows no farther point
+/// is in the field skips their look-ups; and with `clear`, the roll and the final glide clear
+/// by [`end_clear`]). The one end of the planner's cost and of [`clear_stop`].
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+pub fn glide_end(
+    prm: &GlideParams,
+    grid: &MapGrid,
+    goal: Vec2,
+    field: u32,
+    radius: f32,
+    clear: bool,
+    x: f32,
+    y: f32,
+    z: f32,
+    cx: f32,
+    sy: f32,
+) -> (f32, Vec2, bool) {
+    let (d, d_touchdown, touchdown, stop) = glide_stop(prm, goal, x, y, z, cx, sy);
+    let ok = d <= radius
+        && d_touchdown <= radius
+        && in_field(grid, field, stop)
+        && in_field(grid, field, touchdown)
+        && (!clear || {
+            let (track, ratio) = glide_track(prm, cx, sy);
+            end_clear(grid, touchdown, stop, track, ratio, |c| {
+                field_grass(grid, field, c)
+            })
+        });
+    (d, stop, ok)
+}
+
 /// The distance from `goal` to the stop of the straight glide from (x, y, z) on heading
-/// (cx, sy) when that glide ends clear in field `field` (touchdown and stop on its grass,
-/// [`end_clear`]); `None` when it does not. The planner's `state_cost` with the same end.
+/// (cx, sy) when that glide ends clear in field `field` ([`glide_end`] with the end's tile
+/// walk); `None` when it does not. The planner's `state_cost` with the same end.
 #[allow(clippy::too_many_arguments)]
 pub fn clear_stop(
     prm: &GlideParams,
@@ -37,13 +71,7 @@ pub fn clear_stop(
     cx: f32,
     sy: f32,
 ) -> Option<f32> {
-    let (d, _, touchdown, stop) = glide_stop(prm, goal, x, y, z, cx, sy);
-    let ok = in_field(grid, field, stop) && in_field(grid, field, touchdown) && {
-        let (track, ratio) = glide_track(prm, cx, sy);
-        end_clear(grid, touchdown, stop, track, ratio, |c| {
-            field_grass(grid, field, c)
-        })
-    };
+    let (d, _, ok) = glide_end(prm, grid, goal, field, f32::INFINITY, true, x, y, z, cx, sy);
     ok.then_some(d)
 }
 
