@@ -50,6 +50,35 @@ fn first_difference<'a>(a: &'a str, b: &'a str) -> (usize, &'a str, &'a str) {
     }
 }
 
+/// Whether candle's matrix products run gemm's AVX-512 kernels here (the crate is built with
+/// gemm's `x86-v4` feature, which picks them at run time wherever the CPU has AVX-512F).
+fn avx512_kernels() -> bool {
+    #[cfg(target_arch = "x86_64")]
+    {
+        std::arch::is_x86_feature_detected!("avx512f")
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        false
+    }
+}
+
+/// The fixture's file for this machine's matrix kernels: `results.avx512.json` where the
+/// AVX-512 kernels run and the fixture has one, `results.json` (the AVX2/FMA kernels')
+/// otherwise. The two kernels sum a product's terms in other orders, so the learned
+/// controllers' outputs differ in their last digits, and their flights from there on; every
+/// other record is the same in both (`tests/golden/README.md`, "Machine").
+fn golden_file(fixture: &str) -> &'static str {
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("tests/golden")
+        .join(fixture);
+    if avx512_kernels() && dir.join("results.avx512.json").exists() {
+        "results.avx512.json"
+    } else {
+        "results.json"
+    }
+}
+
 /// Runs `engine run <scenario> --quiet --threads 2 <extra>` from the crate root and compares
 /// its results.json with `tests/golden/<fixture>/results.json`.
 fn check(fixture: &str, scenario: &str, extra: &[&str]) {
@@ -73,7 +102,10 @@ fn check(fixture: &str, scenario: &str, extra: &[&str]) {
         &std::fs::read_to_string(&produced).expect("results.json"),
         &root,
     );
-    let golden = root.join("tests/golden").join(fixture).join("results.json");
+    let golden = root
+        .join("tests/golden")
+        .join(fixture)
+        .join(golden_file(fixture));
     let want =
         std::fs::read_to_string(&golden).unwrap_or_else(|e| panic!("{}: {e}", golden.display()));
     if got != want {
