@@ -379,6 +379,19 @@ pub fn reach_from(
     friction: f32,
     o: &ReachOptions,
 ) -> Option<Reach> {
+    reach_pruned(a, site, p, friction, o, true)
+}
+
+/// [`reach_from`], with the bounds that skip paths (`prune`) or without them (every path
+/// worked out: what a test holds the bounds to).
+fn reach_pruned(
+    a: &Aircraft,
+    site: &Site,
+    p: &GlideParams,
+    friction: f32,
+    o: &ReachOptions,
+    prune: bool,
+) -> Option<Reach> {
     let u = site.dir();
     let roll = roll_m(p.airspeed + p.wind.dot(u), p, friction);
     let slack = site.length_m - roll;
@@ -404,7 +417,7 @@ pub fn reach_from(
     let reach_x = x0 + u * ahead.clamp(0.0, slack);
     let d = (reach_x - pos).length();
     let bound = z - p.sink_rate * d / fastest;
-    if bound < o.margin_m {
+    if prune && bound < o.margin_m {
         return Some(Reach {
             margin_m: bound,
             reachable: false,
@@ -457,7 +470,7 @@ pub fn reach_from(
     let mut best = at_threshold.map(|m| (m, x0));
     if ahead > 0.0 && slack > 0.0 {
         let x = x0 + u * slack;
-        if best.is_none_or(|(b, _)| !b.on_map || margin_bound(x - pos, o.final_m) > b.m)
+        if (!prune || best.is_none_or(|(b, _)| !b.on_map || margin_bound(x - pos, o.final_m) > b.m))
             && let Some(m) = path_margin(x - pos, o.final_m, &enough)
             && best.is_none_or(|(b, _)| m.beats(&b))
         {
@@ -491,7 +504,7 @@ pub fn reach_from(
             if f == o.final_m {
                 at_threshold.is_some_and(spare_fits)
             } else {
-                margin_bound(x_rel, f) >= o.margin_m
+                (!prune || margin_bound(x_rel, f) >= o.margin_m)
                     && path_margin(x_rel, f, &enough).is_some_and(spare_fits)
             }
         };
@@ -726,6 +739,80 @@ mod tests {
                 // word always exists.
                 let calm = GlideParams::default();
                 prop_assert!(air_path(theta, x, u, &calm, rho, f, None).is_some());
+            }
+        }
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(3000))]
+        /// The bounds that skip paths never change a verdict: with every path worked out,
+        /// the same sites are reachable, too high or off the map, with the same margin and
+        /// touchdown, and a site the first bound puts out of reach has no more height to
+        /// spare than that bound. Aircraft anywhere on a 4 096 m map at 30–700 m, strips of
+        /// 200–900 m at any course up to 2.5 km away, in still air and in winds up to 12 m/s.
+        #[test]
+        fn the_bounds_that_skip_paths_never_change_a_verdict(
+            x in 0.0f32..4096.0,
+            y in 0.0f32..4096.0,
+            z in 30.0f32..700.0,
+            theta in -3.2f32..3.2,
+            dx in -2500.0f32..2500.0,
+            dy in -2500.0f32..2500.0,
+            course in -3.2f32..3.2,
+            length in 200.0f32..900.0,
+            wind in 0.0f32..12.0,
+            wdir in -3.2f32..3.2,
+            calm in proptest::bool::weighted(0.2),
+            lined in proptest::bool::weighted(0.5),
+            along in -1500.0f32..900.0,
+            lateral in -30.0f32..30.0,
+            dh in -0.08f32..0.08,
+        ) {
+            let wind = if calm { Vec2::ZERO } else { Vec2::from_angle(wdir) * wind };
+            let p = GlideParams { wind, ..Default::default() };
+            let o = ReachOptions::default();
+            let u = Vec2::from_angle(course);
+            // Half the cases are lined up with the strip, low, before or past its threshold:
+            // nearly straight paths, where the bounds are tight (the far touchdown point and
+            // the too-high test's finals are skipped or not by a few metres).
+            let (s, at) = if lined {
+                let at = Vec2::new(x, y).clamp(Vec2::splat(1600.0), Vec2::splat(2496.0));
+                let pos = at + u * along + u.perp() * lateral;
+                let s = GliderState::new(pos.extend(20.0 + 0.33 * z), course + dh);
+                (s, at)
+            } else {
+                let s = GliderState::new(glam::Vec3::new(x, y, z), theta);
+                (s, Vec2::new(x + dx, y + dy).clamp(Vec2::splat(100.0), Vec2::splat(3996.0)))
+            };
+            let site = Site {
+                field: 0,
+                kind: crate::terrain::TerrainKind::Grass,
+                touchdown: at.to_array(),
+                course: u.to_array(),
+                length_m: length,
+                half_width_m: 60.0,
+                final_room_m: 1500.0,
+                quality: 1.0,
+            };
+            let a = Aircraft::new(&s, &p, &o).on_map(4096.0);
+            let friction = site.kind.roll_friction();
+            let fast = reach_pruned(&a, &site, &p, friction, &o, true);
+            let full = reach_pruned(&a, &site, &p, friction, &o, false);
+            let verdict = |r: &Option<Reach>| r.map(|r| (r.reachable, r.too_high, r.off_map));
+            match (fast, full) {
+                (Some(f), Some(g)) if verdict(&fast) == verdict(&full) => {
+                    if f.reachable || f.too_high || f.off_map || f.margin_m == g.margin_m {
+                        prop_assert_eq!(f.margin_m, g.margin_m);
+                        prop_assert_eq!(f.touchdown, g.touchdown);
+                    } else {
+                        // Put out of reach by the first bound.
+                        prop_assert!(g.margin_m <= f.margin_m, "{} above its bound {}", g.margin_m, f.margin_m);
+                    }
+                }
+                // Out of reach by the first bound, where the full model finds no path whose
+                // drift settles: out of reach both ways.
+                (Some(f), None) => prop_assert!(!f.reachable && !f.too_high && !f.off_map),
+                _ => prop_assert_eq!(verdict(&fast), verdict(&full)),
             }
         }
     }
