@@ -382,8 +382,11 @@ pub fn reach_from(
     reach_pruned(a, site, p, friction, o, true)
 }
 
-/// [`reach_from`], with the bounds that skip paths (`prune`) or without them (every path
-/// worked out: what a test holds the bounds to).
+/// [`reach_from`], with the three bounds here that skip paths (`prune`: the straight-line
+/// bound that puts a site out of reach, the far touchdown point's, the too-high test's
+/// finals') or without them (what a test holds them to). The CCC words' skips in
+/// [`air_path`] and [`super::dubins::shortest`] stay either way (their own tests hold them to
+/// the crate's paths).
 fn reach_pruned(
     a: &Aircraft,
     site: &Site,
@@ -745,7 +748,7 @@ mod tests {
 
     proptest! {
         #![proptest_config(ProptestConfig::with_cases(3000))]
-        /// The bounds that skip paths never change a verdict: with every path worked out,
+        /// The bounds that skip paths never change a verdict: without them ([`reach_pruned`]),
         /// the same sites are reachable, too high or off the map, with the same margin and
         /// touchdown, and a site the first bound puts out of reach has no more height to
         /// spare than that bound. Aircraft anywhere on a 4 096 m map at 30–700 m, strips of
@@ -805,13 +808,22 @@ mod tests {
                         prop_assert_eq!(f.margin_m, g.margin_m);
                         prop_assert_eq!(f.touchdown, g.touchdown);
                     } else {
-                        // Put out of reach by the first bound.
-                        prop_assert!(g.margin_m <= f.margin_m, "{} above its bound {}", g.margin_m, f.margin_m);
+                        // Put out of reach by the first bound: its margin is that bound.
+                        prop_assert!(f.margin_m < o.margin_m);
+                        prop_assert!(
+                            g.margin_m <= f.margin_m,
+                            "{} above its bound {}",
+                            g.margin_m,
+                            f.margin_m
+                        );
                     }
                 }
                 // Out of reach by the first bound, where the full model finds no path whose
                 // drift settles: out of reach both ways.
-                (Some(f), None) => prop_assert!(!f.reachable && !f.too_high && !f.off_map),
+                (Some(f), None) => {
+                    prop_assert!(f.margin_m < o.margin_m);
+                    prop_assert!(!f.reachable && !f.too_high && !f.off_map);
+                }
                 _ => prop_assert_eq!(verdict(&fast), verdict(&full)),
             }
         }
