@@ -408,6 +408,26 @@ mod tests {
         }
     }
 
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(4000))]
+        /// Beyond four radii no CCC word is the shortest, so the reach model tries only the
+        /// CSC words there (`reach::air_path`): the crate's shortest of all six words is as
+        /// long as its shortest CSC word, at 4.001 to 10 radii, in every direction.
+        #[test]
+        fn beyond_four_radii_a_ccc_word_is_never_the_shortest(
+            theta in -3.2f32..3.2,
+            course in -3.2f32..3.2,
+            bearing in -3.2f32..3.2,
+            far in 4.001f32..10.0,
+            rho in 20.0f32..400.0,
+        ) {
+            let g = Vec2::from_angle(bearing) * far * rho;
+            let all = reference(theta, g, course, rho, &PathType::ALL).expect("a path");
+            let csc = reference(theta, g, course, rho, &PathType::CSC).expect("a path");
+            prop_assert!(csc <= all * (1.0 + 1e-6), "CSC {csc} against {all} of all words");
+        }
+    }
+
     #[test]
     fn the_chosen_word_and_segments_are_the_crates() {
         let cases = [

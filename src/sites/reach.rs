@@ -20,10 +20,11 @@
 //! fastest ground speed is an upper bound of the true one, so a site short of the margin on it
 //! is out of reach without a path (its margin is then that bound), the far touchdown point is
 //! worked out only when its bound beats the threshold's margin, and a final of the too-high
-//! test (below) only when its bound leaves the margin. Beyond four radii only the CSC words
-//! are tried (a CCC word is never shortest there), and the CCC words only when the best CSC
-//! word is longer than half a circle of the radius (a CCC word's middle arc alone is that
-//! long).
+//! test (below) only when its bound leaves the margin (a proptest holds these three to the
+//! model without them). Beyond four radii only the CSC words are tried (a CCC word is never
+//! shortest there: a proptest in `sites::dubins` checks it with the crate), and the CCC
+//! words only when the best CSC word is longer than half a circle of the radius (a CCC
+//! word's middle arc alone is that long).
 //! What one aircraft's verdicts share (heading, radius, sink factor, the map) is worked out
 //! once ([`Aircraft`], [`reach_from`]).
 //!
