@@ -82,6 +82,11 @@ const LEARNED: [&str; 3] = [
     "paper_fig9_shard_9_of_13",
 ];
 
+/// The folder of fixture `fixture` under the crate root `root`.
+fn fixture_dir(root: &Path, fixture: &str) -> PathBuf {
+    root.join("tests/golden").join(fixture)
+}
+
 /// The fixture's file for this machine's matrix kernels: `results.json` (the AVX2/FMA
 /// kernels', and the only file of a fixture without learned aircraft) or
 /// `results.avx512.json`. The two kernels sum a product's terms in other orders, so the
@@ -89,7 +94,7 @@ const LEARNED: [&str; 3] = [
 /// on; every other record is the same in both (checked below). Kernels that neither file
 /// was recorded with fail, with a message that says so.
 fn golden_file(root: &Path, fixture: &str) -> PathBuf {
-    let dir = root.join("tests/golden").join(fixture);
+    let dir = fixture_dir(root, fixture);
     if !LEARNED.contains(&fixture) {
         return dir.join("results.json");
     }
@@ -184,7 +189,7 @@ fn the_two_kernels_files_differ_only_in_learned_records() {
     // in both files of each learned fixture: only the matrix kernels differ between them.
     let root = crate_root();
     let load = |fixture: &str, file: &str| -> serde_json::Value {
-        let path = root.join("tests/golden").join(fixture).join(file);
+        let path = fixture_dir(&root, fixture).join(file);
         let text =
             std::fs::read_to_string(&path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
         serde_json::from_str(&text).unwrap_or_else(|e| panic!("{}: {e}", path.display()))

@@ -474,7 +474,8 @@ fn reach_pruned(
     let mut best = at_threshold.map(|m| (m, x0));
     if ahead > 0.0 && slack > 0.0 {
         let x = x0 + u * slack;
-        if (!prune || best.is_none_or(|(b, _)| !b.on_map || margin_bound(x - pos, o.final_m) > b.m))
+        let may_beat = |b: &Margin| !b.on_map || margin_bound(x - pos, o.final_m) > b.m;
+        if (!prune || best.is_none_or(|(b, _)| may_beat(&b)))
             && let Some(m) = path_margin(x - pos, o.final_m, &enough)
             && best.is_none_or(|(b, _)| m.beats(&b))
         {
