@@ -540,39 +540,62 @@ fn mbop_egocentric(v: deadstick::observation::ObsVersion) {
 
 #[test]
 fn a_rows_prediction_is_bit_identical_whatever_the_batch_and_threads() {
-    // The shipped sizes (2 × 256), an ensemble, and batches that cross inference blocks.
-    let net = NetConfig {
-        hidden: vec![256, 256],
-        ensemble: 2,
-    };
-    let pi = random_net(ModelKind::Policy, &net, 11).expect("pi");
-    let d = pi.in_dim();
-    let n = 3 * deadstick::learn::BLOCK + 17;
-    let rows: Vec<f32> = (0..n * d).map(|i| (i as f32 * 0.618).sin() * 3.0).collect();
-    let all = pi.predict_rows(&rows).expect("batch");
-    assert_eq!(all.len(), n);
-    let alone: Vec<f32> = rows
-        .chunks(d)
-        .map(|r| pi.predict_rows(r).expect("one")[0])
-        .collect();
-    let reversed: Vec<f32> = {
-        let rev: Vec<f32> = rows.chunks(d).rev().flatten().copied().collect();
-        let mut o = pi.predict_rows(&rev).expect("reversed");
-        o.reverse();
-        o
-    };
-    let one_thread = rayon::ThreadPoolBuilder::new()
-        .num_threads(1)
-        .build()
-        .expect("pool")
-        .install(|| pi.predict_rows(&rows).expect("1 thread"));
-    let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
-    assert_eq!(bits(&all), bits(&alone), "alone vs in a batch of {n}");
-    assert_eq!(bits(&all), bits(&reversed), "another position in the batch");
-    assert_eq!(bits(&all), bits(&one_thread), "1 thread vs the pool");
-    assert!(all.iter().all(|v| v.is_finite()));
-    let e = pi.predict_rows(&rows[..d + 1]).expect_err("a partial row");
-    assert!(e.to_string().contains("not rows of 9"), "{e}");
+    // The shipped sizes (2 × 256) with an ensemble, and layers deeper than gemm's one pass of
+    // 512 (before the dynamics' narrow output, whose depth blocks change with the rows); a
+    // policy's one-column output and the dynamics' several; batches that cross inference
+    // blocks and pass 256 rows (where gemm changes its kernels for a one-column output).
+    let sizes = [vec![256, 256], vec![600, 600]];
+    for (hidden, kind) in sizes
+        .iter()
+        .flat_map(|h| [(h, ModelKind::Policy), (h, ModelKind::Dynamics)])
+    {
+        let net = NetConfig {
+            hidden: hidden.clone(),
+            ensemble: 2,
+        };
+        let pi = random_net(kind, &net, 11).expect("net");
+        let o = pi.out_dim();
+        let d = pi.in_dim();
+        let n = 6 * deadstick::learn::BLOCK + 17;
+        let rows: Vec<f32> = (0..n * d).map(|i| (i as f32 * 0.618).sin() * 3.0).collect();
+        let all = pi.predict_rows(&rows).expect("batch");
+        assert_eq!(all.len(), n * o);
+        let alone: Vec<f32> = rows
+            .chunks(d)
+            .flat_map(|r| pi.predict_rows(r).expect("one"))
+            .collect();
+        let reversed: Vec<f32> = {
+            let rev: Vec<f32> = rows.chunks(d).rev().flatten().copied().collect();
+            let out = pi.predict_rows(&rev).expect("reversed");
+            out.chunks(o).rev().flatten().copied().collect()
+        };
+        let one_thread = rayon::ThreadPoolBuilder::new()
+            .num_threads(1)
+            .build()
+            .expect("pool")
+            .install(|| pi.predict_rows(&rows).expect("1 thread"));
+        // What MBOP multiplies: the whole batch as one chunk of rows ending with a one.
+        let chunk: Vec<f32> = rows
+            .chunks(d)
+            .flat_map(|r| r.iter().copied().chain([1.0]))
+            .collect();
+        let mut whole = Vec::new();
+        pi.predict_aug_into(&chunk, &mut whole, &mut Default::default())
+            .expect("chunk");
+        let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+        let w = format!("{kind:?} {hidden:?}");
+        assert_eq!(bits(&all), bits(&alone), "{w}: alone vs in a batch of {n}");
+        assert_eq!(
+            bits(&all),
+            bits(&reversed),
+            "{w}: another position in the batch"
+        );
+        assert_eq!(bits(&all), bits(&one_thread), "{w}: 1 thread vs the pool");
+        assert_eq!(bits(&all), bits(&whole), "{w}: one chunk of {n} rows");
+        assert!(all.iter().all(|v| v.is_finite()));
+        let e = pi.predict_rows(&rows[..d + 1]).expect_err("a partial row");
+        assert!(e.to_string().contains(&format!("not rows of {d}")), "{e}");
+    }
 }
 
 /// A small dataset in `dir/ds`: `episodes` demonstrations from a light planner (200

@@ -3,9 +3,10 @@
 //! For B aircraft, N trajectories each, horizon H: the B · N trajectories are rolled out in
 //! chunks of about [`CHUNK`] rows (at least two), each through all H steps, so the activations
 //! stay a few MB and are reused from cache. Chunks run in parallel on the rayon pool, and at
-//! every horizon step the policy and the dynamics run once on the whole chunk, in blocks of
-//! [`BLOCK`] rows (so a trajectory's numbers do not depend on the chunking, the number of
-//! aircraft or the thread count). The small per-row work (noise, mixing,
+//! every horizon step the policy and the dynamics run once on the whole chunk: their hidden
+//! layers as one product per chunk, the others in blocks of [`BLOCK`] rows (so a trajectory's
+//! numbers do not depend on the chunking, the number of aircraft or the thread count; see
+//! [`Net`]). The small per-row work (noise, mixing,
 //! clipping, the state update) is plain Rust between the batched layers. With normalised
 //! actions (bank / bank limit):
 //!

@@ -21,8 +21,9 @@
 //!
 //! Inference uses [`Net::predict_rows`] on one batch for every aircraft flown by the same
 //! model; each layer is one augmented matrix (bias and normalisation folded in), multiplied
-//! with `gemm` in blocks of exactly [`BLOCK`] rows so that a row's output never depends on
-//! the batch it is in. Training ([`train`]) steps with [`fused::FusedTrainer`]: each layer's
+//! with `gemm` so that a row's output never depends on the batch it is in (whole chunks where
+//! `gemm` sums a row the same way for any number of rows, else blocks of exactly [`BLOCK`]
+//! rows). Training ([`train`]) steps with [`fused::FusedTrainer`]: each layer's
 //! products are `gemm` calls and everything else is fused into a few passes.
 
 mod config;
@@ -252,11 +253,12 @@ impl ModelMeta {
     }
 }
 
-/// Rows per inference block: every matrix product of [`Net`]'s inference has exactly this
-/// many rows (the last block of a batch is padded with zero rows), so a row's output does not
-/// depend on the batch it is in (see [`Net`]). 50 divides MBOP's default N = 100, so one
-/// aircraft's decision pads nothing (64 padded it to 128 rows: 0.79× the numpy peer at B = 1
-/// against 1.23× with 50).
+/// Rows per inference block: every matrix product of [`Net`]'s inference has a whole number
+/// of blocks of rows (the last block of a batch is padded with zero rows), and a layer whose
+/// products could depend on the number of rows is multiplied a block at a time, so a row's
+/// output does not depend on the batch it is in (see [`Net`]). 50 divides MBOP's default
+/// N = 100, so one aircraft's decision pads nothing (64 padded it to 128 rows: 0.79× the numpy
+/// peer at B = 1 against 1.23× with 50).
 pub const BLOCK: usize = 50;
 
 /// A trained ensemble with its normalisation, ready for batched inference.
@@ -270,10 +272,16 @@ pub const BLOCK: usize = 50;
 /// **Batch invariance.** `gemm` picks its blocking and kernels from the shape of the product,
 /// so the same row multiplied as part of 3 rows or of 3 000 can differ in its last bits; an
 /// aircraft's decisions would then depend on how many others share its model (another
-/// controller, condition or shard in the same run). Inference therefore always multiplies
-/// blocks of exactly [`BLOCK`] rows, single-threaded within a block (blocks run in parallel),
-/// and a row's output is bit for bit the same whatever else is in the batch and whatever the
-/// thread count (tested).
+/// controller, condition or shard in the same run). Where that happens is known: a layer of
+/// one output column (`gemm`'s horizontal kernels up to 256 rows, its matrix–vector kernels
+/// above), a layer deeper than 512 inputs (its depth blocks depend on the rows), and a single
+/// row. So every product has a whole number of [`BLOCK`]s of rows (zero rows pad the last),
+/// the layers that allow it ([`Layer::whole`]: the hidden layers of every shipped model) are
+/// multiplied for the whole chunk at once, so `gemm` packs their weights once per chunk, and
+/// the others a block at a time. Products are single-threaded (callers run chunks or blocks
+/// in parallel), and a row's output is bit for bit the same whatever else is in the batch and
+/// whatever the thread count (tested, with batches past 256 rows and a layer deeper than
+/// 512).
 #[derive(Clone, Debug)]
 pub struct Net {
     /// Its metadata.
@@ -298,16 +306,31 @@ pub struct Scratch {
     b: Vec<f32>,
 }
 
-/// `dst = x · w` for `BLOCK` rows of `x`, single-threaded.
-fn gemm_block(x: &[f32], w: &Layer, dst: &mut Vec<f32>) {
-    assert_eq!(x.len(), BLOCK * w.rows, "block input size");
-    dst.clear();
-    dst.resize(BLOCK * w.cols, 0.0);
-    // SAFETY: `x` is BLOCK × rows, `w.w` rows × cols and `dst` BLOCK × cols, all row-major
-    // and contiguous (checked above and by construction), and `dst` aliases neither input.
+/// Deepest layer (input rows of its augmented matrix) that `gemm` sums in one pass: its depth
+/// block is `k.min(512)` for small products and at least 512 for the others, so up to 512
+/// every product of a row sums its terms in the same order whatever the number of rows.
+const ONE_PASS_DEPTH: usize = 512;
+
+impl Layer {
+    /// Whether a product with this layer gives a row the same bits whatever the number of
+    /// rows (at least two): one depth pass ([`ONE_PASS_DEPTH`]), and two columns or more
+    /// (with one, `gemm` takes its horizontal kernels up to 256 rows and its matrix–vector
+    /// kernels above). Such layers are multiplied for a whole chunk at once, so `gemm` packs
+    /// the weights once per chunk instead of once per [`BLOCK`]; the others a block at a time.
+    fn whole(&self) -> bool {
+        self.rows <= ONE_PASS_DEPTH && self.cols >= 2
+    }
+}
+
+/// `dst = x · w` for the `m` rows of `x`, single-threaded.
+fn gemm_rows(x: &[f32], m: usize, w: &Layer, dst: &mut [f32]) {
+    assert_eq!(x.len(), m * w.rows, "product input size");
+    assert_eq!(dst.len(), m * w.cols, "product output size");
+    // SAFETY: `x` is m × rows, `w.w` rows × cols and `dst` m × cols, all row-major and
+    // contiguous (checked above and by construction), and `dst` aliases neither input.
     unsafe {
         gemm::gemm(
-            BLOCK,
+            m,
             w.cols,
             w.rows,
             dst.as_mut_ptr(),
@@ -330,12 +353,32 @@ fn gemm_block(x: &[f32], w: &Layer, dst: &mut Vec<f32>) {
     }
 }
 
-/// ReLU in place; NaN stays NaN (`f32::max` would hide it), so a broken model is caught.
+/// `dst = x · w` for a whole number of [`BLOCK`]s of rows of `x`, single-threaded: in one
+/// product where the layer allows it ([`Layer::whole`]), else a block at a time. Either way
+/// a row's output does not depend on the other rows.
+fn product(x: &[f32], w: &Layer, dst: &mut Vec<f32>) {
+    let m = x.len() / w.rows;
+    assert!(
+        m.is_multiple_of(BLOCK) && m * w.rows == x.len(),
+        "whole blocks of input"
+    );
+    // gemm overwrites `dst` without reading it (`read_dst` false), so a buffer of the right
+    // size is not cleared first.
+    dst.resize(m * w.cols, 0.0);
+    if w.whole() {
+        gemm_rows(x, m, w, dst);
+    } else {
+        for (xb, db) in x.chunks(BLOCK * w.rows).zip(dst.chunks_mut(BLOCK * w.cols)) {
+            gemm_rows(xb, BLOCK, w, db);
+        }
+    }
+}
+
+/// ReLU in place; NaN stays NaN (`f32::max` would hide it), so a broken model is caught. A
+/// select, not a branch: an activation's sign is a coin toss, and the select vectorises.
 fn relu(v: &mut [f32]) {
     for x in v {
-        if *x < 0.0 {
-            *x = 0.0;
-        }
+        *x = if *x < 0.0 { 0.0 } else { *x };
     }
 }
 
@@ -551,23 +594,18 @@ impl Net {
         }
     }
 
-    /// The mean output (`m` × out_dim) of `members` for `m` ≤ [`BLOCK`] input rows that end
-    /// with a constant one (`m` × (in_dim + 1)), added to `out`, which must hold zeros.
-    fn block_into(
-        &self,
-        members: &[Vec<Layer>],
-        x1: &[f32],
-        m: usize,
-        out: &mut [f32],
-        s: &mut Scratch,
-    ) {
+    /// The mean output (`m` × out_dim) of `members` for the `m` input rows of `x1`, which end
+    /// with a constant one (`m` × (in_dim + 1)), added to `out`, which must hold zeros. The
+    /// rows are padded with zero rows to whole [`BLOCK`]s.
+    fn rows_into(&self, members: &[Vec<Layer>], x1: &[f32], out: &mut [f32], s: &mut Scratch) {
         let d = self.in_dim() + 1;
         let o = self.out_dim();
+        let m = x1.len() / d;
         s.x.clear();
-        s.x.extend_from_slice(&x1[..m * d]);
-        s.x.resize(BLOCK * d, 0.0);
+        s.x.extend_from_slice(x1);
+        s.x.resize(m.next_multiple_of(BLOCK).max(BLOCK) * d, 0.0);
         for layers in members {
-            Self::member_block(layers, s);
+            Self::member_rows(layers, s);
             for (y, v) in out[..m * o].iter_mut().zip(&s.a[..m * o]) {
                 *y += v;
             }
@@ -592,18 +630,18 @@ impl Net {
         let n = self.rows_of(x1, d, " and a one")?;
         out.clear();
         out.resize(n * o, 0.0);
-        for (xb, ob) in x1.chunks(BLOCK * d).zip(out.chunks_mut(BLOCK * o)) {
-            self.block_into(members, xb, xb.len() / d, ob, s);
+        if n > 0 {
+            self.rows_into(members, x1, out, s);
         }
         Ok(())
     }
 
-    /// One member's outputs of the block in `s.x`, into `s.a`.
-    fn member_block(layers: &[Layer], s: &mut Scratch) {
-        gemm_block(&s.x, &layers[0], &mut s.a);
+    /// One member's outputs of the rows in `s.x` (whole blocks), into `s.a`.
+    fn member_rows(layers: &[Layer], s: &mut Scratch) {
+        product(&s.x, &layers[0], &mut s.a);
         for w in &layers[1..] {
             relu(&mut s.a);
-            gemm_block(&s.a, w, &mut s.b);
+            product(&s.a, w, &mut s.b);
             std::mem::swap(&mut s.a, &mut s.b);
         }
     }
@@ -656,7 +694,7 @@ impl Net {
                         x1.extend_from_slice(r);
                         x1.push(1.0);
                     }
-                    self.block_into(&self.members, x1, xb.len() / di, ob, s);
+                    self.rows_into(&self.members, x1, ob, s);
                 },
             );
         Ok(out)
