@@ -603,7 +603,7 @@ impl Net {
         let m = x1.len() / d;
         s.x.clear();
         s.x.extend_from_slice(x1);
-        s.x.resize(m.next_multiple_of(BLOCK).max(BLOCK) * d, 0.0);
+        s.x.resize(m.next_multiple_of(BLOCK) * d, 0.0);
         for layers in members {
             Self::member_rows(layers, s);
             for (y, v) in out[..m * o].iter_mut().zip(&s.a[..m * o]) {
