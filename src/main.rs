@@ -209,6 +209,9 @@ fn main() -> ExitCode {
 }
 
 fn run(cli: Cli) -> anyhow::Result<()> {
+    // The learned controllers' matrix kernels (`DEADSTICK_MATMUL`): a value it refuses would
+    // otherwise fly with gemm's own choice without a word.
+    deadstick::learn::matmul_kernels_from_env().map_err(anyhow::Error::msg)?;
     match cli.cmd {
         Cmd::Run {
             file,

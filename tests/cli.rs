@@ -112,6 +112,39 @@ fn bad_scenarios_exit_non_zero_with_file_line_and_field() {
     assert!(!dir.join("runs").exists());
 }
 
+#[test]
+fn an_unknown_matrix_kernel_choice_is_refused_before_anything_runs() {
+    let dir = tmp("matmul");
+    let out = engine()
+        .current_dir(env!("CARGO_MANIFEST_DIR"))
+        .env("DEADSTICK_MATMUL", "avx9000")
+        .args(["run", "scenarios/gym.ron", "--quiet", "--out"])
+        .arg(&dir)
+        .output()
+        .expect("engine runs");
+    assert_eq!(out.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("DEADSTICK_MATMUL=\"avx9000\"") && err.contains("\"fma\""),
+        "{err}"
+    );
+    assert!(!dir.exists(), "nothing written");
+    // The two accepted values, and what this machine makes of `fma`.
+    use deadstick::learn::{MatmulKernels, matmul_kernels_from_env_value as parse};
+    assert_eq!(parse(""), Ok(MatmulKernels::Native));
+    assert_eq!(parse("native"), Ok(MatmulKernels::Native));
+    #[cfg(target_arch = "x86_64")]
+    let fma_here = std::arch::is_x86_feature_detected!("avx2")
+        && std::arch::is_x86_feature_detected!("fma")
+        && std::arch::is_x86_feature_detected!("f16c");
+    #[cfg(not(target_arch = "x86_64"))]
+    let fma_here = false;
+    match parse("fma") {
+        Ok(k) => assert!(fma_here && k == MatmulKernels::Fma),
+        Err(e) => assert!(!fma_here && e.contains("AVX2"), "{e}"),
+    }
+}
+
 /// A small valid scenario (the default map, two constant-bank aircraft), built here.
 fn small(name: &str, extra: &str) -> String {
     format!(

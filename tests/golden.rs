@@ -1,6 +1,6 @@
 //! Golden results: every shipped scenario (one shard of the long ones) gives byte for byte the
-//! `results.json` recorded in `tests/golden/` (for the learned fixtures, the one recorded with
-//! this machine's matrix kernels), the proof that a refactor changes no behaviour.
+//! `results.json` recorded in `tests/golden/` (the learned controllers fly with gemm's FMA
+//! kernels called by name, the same on every x86-64 CPU that has them), the proof that a refactor changes no behaviour.
 //! `tests/golden/README.md` says how they were recorded and how to re-record them when a change
 //! of behaviour is meant. Run in release (`scripts/test.sh`); the four runs take about 50 s.
 mod common;
@@ -51,31 +51,9 @@ fn first_difference<'a>(a: &'a str, b: &'a str) -> (usize, &'a str, &'a str) {
     }
 }
 
-/// The matrix kernels candle's products run on here, in the order gemm picks them at run
-/// time (`gemm-common`'s `init_gemm_fn`): AVX-512F where the crate is built with
-/// `avx512-matmul` (gemm's `x86-v4`) and the CPU has it, else FMA (the AVX2/FMA kernels), else
-/// others (scalar, NEON, ...).
-#[derive(Clone, Copy, Debug, PartialEq)]
-enum Kernels {
-    Avx512,
-    Fma,
-    Other,
-}
-
-fn kernels() -> Kernels {
-    #[cfg(target_arch = "x86_64")]
-    {
-        if cfg!(feature = "avx512-matmul") && std::arch::is_x86_feature_detected!("avx512f") {
-            return Kernels::Avx512;
-        }
-        if std::arch::is_x86_feature_detected!("fma") {
-            return Kernels::Fma;
-        }
-    }
-    Kernels::Other
-}
-
-/// The fixtures that fly learned (BC or MBOP) aircraft: they hold one file per kernel.
+/// The fixtures that fly learned (BC or MBOP) aircraft: the engine flies them with gemm's
+/// AVX2/FMA kernels called by name (`DEADSTICK_MATMUL=fma`, `learn::MatmulKernels`), which
+/// give the same bits on every x86-64 CPU that has them, AVX-512 or not.
 const LEARNED: [&str; 3] = [
     "default",
     "forest_oob_shard_1_of_17",
@@ -87,26 +65,18 @@ fn fixture_dir(root: &Path, fixture: &str) -> PathBuf {
     root.join("tests/golden").join(fixture)
 }
 
-/// The fixture's file for this machine's matrix kernels: `results.json` (the AVX2/FMA
-/// kernels', and the only file of a fixture without learned aircraft) or
-/// `results.avx512.json`. The two kernels sum a product's terms in other orders, so the
-/// learned controllers' outputs differ in their last digits, and their flights from there
-/// on; every other record is the same in both (checked below). Kernels that neither file
-/// was recorded with fail, with a message that says so.
+/// The fixture's file, `results.json`. A learned fixture needs the FMA kernels: elsewhere
+/// (no x86-64 CPU with AVX2, FMA and F16C) its learned flights would differ in their last
+/// digits, and it fails with a message that says so.
 fn golden_file(root: &Path, fixture: &str) -> PathBuf {
-    let dir = fixture_dir(root, fixture);
-    if !LEARNED.contains(&fixture) {
-        return dir.join("results.json");
+    if LEARNED.contains(&fixture) {
+        assert!(
+            deadstick::learn::matmul_kernels_from_env_value("fma").is_ok(),
+            "{fixture}: this machine cannot run gemm's FMA kernels, with which the golden \
+             learned flights were recorded (tests/golden/README.md, \"Machine\")"
+        );
     }
-    match kernels() {
-        Kernels::Fma => dir.join("results.json"),
-        Kernels::Avx512 => dir.join("results.avx512.json"),
-        Kernels::Other => panic!(
-            "{fixture}: no golden file for this machine's matrix kernels (neither AVX-512F nor \
-             FMA): its learned flights differ in their last digits (tests/golden/README.md, \
-             \"Machine\")"
-        ),
-    }
+    fixture_dir(root, fixture).join("results.json")
 }
 
 /// Runs `engine run <scenario> --quiet --threads 2 <extra>` from the crate root and compares
@@ -116,6 +86,7 @@ fn check(fixture: &str, scenario: &str, extra: &[&str]) {
     let out = tmp(fixture);
     let run = engine()
         .current_dir(&root)
+        .env(deadstick::learn::MATMUL_ENV, "fma")
         .args(["run", scenario, "--quiet", "--threads", "2"])
         .args(extra)
         .arg("--out")
@@ -140,11 +111,10 @@ fn check(fixture: &str, scenario: &str, extra: &[&str]) {
         std::fs::write(&normalised, &got).expect("write");
         let (line, w, g) = first_difference(&want, &got);
         panic!(
-            "{fixture}: results.json differs from {} ({:?} kernels) from line {line} on\n  \
+            "{fixture}: results.json differs from {} from line {line} on\n  \
              golden:   {w}\n  produced: {g}\nproduced file: {}\n\
              (the same with the crate root written as {ROOT}: {})",
             golden.display(),
-            kernels(),
             produced.display(),
             normalised.display()
         );
@@ -181,39 +151,4 @@ fn paper_fig9_shard_9_of_13_gives_its_golden_results() {
         "scenarios/paper_fig9.ron",
         &["--shard", "9/13"],
     );
-}
-
-#[test]
-fn the_two_kernels_files_differ_only_in_learned_records() {
-    // Every aircraft that no BC or MBOP policy flies, and the resolved scenario, are the same
-    // in both files of each learned fixture: only the matrix kernels differ between them.
-    let root = crate_root();
-    let load = |fixture: &str, file: &str| -> serde_json::Value {
-        let path = fixture_dir(&root, fixture).join(file);
-        let text =
-            std::fs::read_to_string(&path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
-        serde_json::from_str(&text).unwrap_or_else(|e| panic!("{}: {e}", path.display()))
-    };
-    for fixture in LEARNED {
-        let (fma, avx) = (
-            load(fixture, "results.json"),
-            load(fixture, "results.avx512.json"),
-        );
-        assert_eq!(fma["scenario"], avx["scenario"], "{fixture}: scenario");
-        let (a, b) = (
-            fma["aircraft"].as_array().expect("aircraft"),
-            avx["aircraft"].as_array().expect("aircraft"),
-        );
-        assert_eq!(a.len(), b.len(), "{fixture}: aircraft");
-        let mut others = 0;
-        for (x, y) in a.iter().zip(b) {
-            assert_eq!(x["group"], y["group"], "{fixture}: groups in order");
-            let learned = matches!(x["controller"].as_str(), Some("bc" | "mbop"));
-            if !learned {
-                assert_eq!(x, y, "{fixture}: {} {}", x["group"], x["index"]);
-                others += 1;
-            }
-        }
-        assert!(others > 0, "{fixture}: no aircraft but learned ones");
-    }
 }

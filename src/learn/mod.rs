@@ -23,7 +23,9 @@
 //! model; each layer is one augmented matrix (bias and normalisation folded in), multiplied
 //! with `gemm` so that a row's output never depends on the batch it is in (whole chunks where
 //! `gemm` sums a row the same way for any number of rows, else blocks of exactly [`BLOCK`]
-//! rows). Training ([`train`]) steps with [`fused::FusedTrainer`]: each layer's
+//! rows), with gemm's own choice of kernels or, with `DEADSTICK_MATMUL=fma`, its AVX2/FMA
+//! kernels by name, the same bits on every x86-64 CPU ([`MatmulKernels`]). Training
+//! ([`train`]) steps with [`fused::FusedTrainer`]: each layer's
 //! products are `gemm` calls and everything else is fused into a few passes.
 
 mod config;
@@ -322,10 +324,99 @@ impl Layer {
     }
 }
 
-/// `dst = x · w` for the `m` rows of `x`, single-threaded.
+/// The matrix kernels inference multiplies with, chosen by the environment variable
+/// [`MATMUL_ENV`] ([`matmul_kernels_from_env`]).
+///
+/// gemm picks its kernels at run time, and its AVX-512 and AVX2/FMA kernels sum a product's
+/// terms in other orders, so by default a learned controller's outputs differ in their last
+/// digits between CPUs with and without AVX-512, and its flights from there on. With
+/// [`MatmulKernels::Fma`] every x86-64 CPU with AVX2 and FMA runs the same kernels and gives
+/// the same bits: gemm sums a layer of up to 512 inputs in one pass whatever the CPU's caches
+/// (deeper layers are split by the L1 cache's size, which CPUs differ in). The golden tests fly
+/// with it, so one recorded file holds for every such machine. Training always uses gemm's
+/// own choice.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum MatmulKernels {
+    /// gemm's choice for this CPU: AVX-512 where the CPU has it (with the crate's
+    /// `avx512-matmul` feature, on by default), else AVX2/FMA, else scalar. The fastest.
+    Native,
+    /// gemm's AVX2/FMA kernels, by name, on any x86-64 CPU that has AVX2, FMA and F16C.
+    Fma,
+}
+
+/// The environment variable that chooses [`MatmulKernels`]: `native` (the default, also when
+/// it is unset or empty) or `fma`.
+pub const MATMUL_ENV: &str = "DEADSTICK_MATMUL";
+
+/// The kernels [`MATMUL_ENV`] asks for; an error naming the variable for another value, or for
+/// `fma` on a CPU without AVX2, FMA and F16C. `engine` checks it before it runs anything.
+pub fn matmul_kernels_from_env() -> Result<MatmulKernels, String> {
+    matmul_kernels_from_env_value(&std::env::var(MATMUL_ENV).unwrap_or_default())
+}
+
+/// [`matmul_kernels_from_env`] for the variable's value `value`.
+pub fn matmul_kernels_from_env_value(value: &str) -> Result<MatmulKernels, String> {
+    match value {
+        "" | "native" => Ok(MatmulKernels::Native),
+        "fma" => {
+            if fma_kernels_run_here() {
+                Ok(MatmulKernels::Fma)
+            } else {
+                Err(format!(
+                    "{MATMUL_ENV}=fma: this CPU lacks the AVX2, FMA and F16C instructions of \
+                     gemm's FMA kernels"
+                ))
+            }
+        }
+        other => Err(format!(
+            "{MATMUL_ENV}={other:?}: expected \"native\" or \"fma\""
+        )),
+    }
+}
+
+/// Whether this CPU runs gemm's AVX2/FMA kernels.
+fn fma_kernels_run_here() -> bool {
+    #[cfg(target_arch = "x86_64")]
+    {
+        std::arch::is_x86_feature_detected!("avx2")
+            && std::arch::is_x86_feature_detected!("fma")
+            && std::arch::is_x86_feature_detected!("f16c")
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        false
+    }
+}
+
+/// The kernels of this process ([`matmul_kernels_from_env`], read once; a value it refuses
+/// counts as `native` here, and `engine` refuses to start with it).
+pub fn matmul_kernels() -> MatmulKernels {
+    static KERNELS: std::sync::OnceLock<MatmulKernels> = std::sync::OnceLock::new();
+    *KERNELS.get_or_init(|| matmul_kernels_from_env().unwrap_or(MatmulKernels::Native))
+}
+
+/// `dst = x · w` for the `m` rows of `x`, single-threaded, with [`matmul_kernels`].
 fn gemm_rows(x: &[f32], m: usize, w: &Layer, dst: &mut [f32]) {
     assert_eq!(x.len(), m * w.rows, "product input size");
     assert_eq!(dst.len(), m * w.cols, "product output size");
+    #[cfg(target_arch = "x86_64")]
+    if matmul_kernels() == MatmulKernels::Fma {
+        // SAFETY: as below; `matmul_kernels` is `Fma` only where the CPU runs the kernels.
+        unsafe {
+            gemm_fma(
+                m,
+                w.cols,
+                w.rows,
+                dst.as_mut_ptr(),
+                w.cols as isize,
+                x.as_ptr(),
+                w.rows as isize,
+                w.w.as_ptr(),
+                w.cols as isize,
+            );
+        }
+        return;
+    }
     // SAFETY: `x` is m × rows, `w.w` rows × cols and `dst` m × cols, all row-major and
     // contiguous (checked above and by construction), and `dst` aliases neither input.
     unsafe {
@@ -349,6 +440,72 @@ fn gemm_rows(x: &[f32], m: usize, w: &Layer, dst: &mut [f32]) {
             false,
             false,
             gemm::Parallelism::None,
+        );
+    }
+}
+
+/// `dst (m × n) = lhs (m × k) · rhs (k × n)`, row-major with the given row strides, overwriting
+/// `dst`, by gemm's AVX2/FMA kernels: the very instantiation `gemm::gemm` dispatches to on a
+/// CPU without AVX-512 (`gemm_common::gemm_def!`'s `fma::gemm_basic`), called by name.
+///
+/// # Safety
+/// The CPU must have AVX2, FMA and F16C; the buffers must hold the matrices; `dst` must alias
+/// neither input.
+#[cfg(target_arch = "x86_64")]
+#[allow(clippy::too_many_arguments)]
+unsafe fn gemm_fma(
+    m: usize,
+    n: usize,
+    k: usize,
+    dst: *mut f32,
+    dst_rs: isize,
+    lhs: *const f32,
+    lhs_rs: isize,
+    rhs: *const f32,
+    rhs_rs: isize,
+) {
+    use gemm_common::simd::MixedSimd;
+    use gemm_f32::microkernel::fma::f32 as uk;
+    // f32 lanes of a 256-bit register.
+    const N: usize = 8;
+    let simd = <gemm_common::simd::V3 as MixedSimd<f32, f32, f32, f32>>::try_new()
+        .expect("the CPU runs gemm's FMA kernels");
+    // SAFETY: the caller's.
+    unsafe {
+        gemm_common::gemm::gemm_basic_generic::<
+            _,
+            f32,
+            N,
+            { uk::MR_DIV_N * N },
+            { uk::NR },
+            { uk::MR_DIV_N },
+            { uk::H_M },
+            { uk::H_N },
+        >(
+            simd,
+            m,
+            n,
+            k,
+            dst,
+            1,
+            dst_rs,
+            false,
+            lhs,
+            1,
+            lhs_rs,
+            rhs,
+            1,
+            rhs_rs,
+            0.0,
+            1.0,
+            false,
+            false,
+            false,
+            |a, b, c| a * b + c,
+            &uk::UKR,
+            &uk::H_UKR,
+            false,
+            gemm_common::Parallelism::None,
         );
     }
 }
