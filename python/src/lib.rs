@@ -217,6 +217,8 @@ impl Core {
         copy: bool,
         observation: u32,
     ) -> PyResult<Self> {
+        // The learned controllers' matrix kernels, as `engine` checks them.
+        deadstick::learn::matmul_kernels_from_env().map_err(value_error)?;
         let version = ObsVersion::from_number(observation).ok_or_else(|| {
             value_error(format!(
                 "observation = {observation}: the engine knows observation versions 1, 2 and 3"

@@ -136,6 +136,14 @@ def test_bad_input_is_refused_with_a_message():
     env.step(np.zeros((3, 1)))
 
 
+def test_an_unknown_matrix_kernel_choice_is_refused(monkeypatch):
+    monkeypatch.setenv("DEADSTICK_MATMUL", "avx9000")
+    with pytest.raises(ValueError, match='DEADSTICK_MATMUL="avx9000"'):
+        deadstick.VectorEnv()
+    monkeypatch.setenv("DEADSTICK_MATMUL", "native")
+    deadstick.VectorEnv()
+
+
 def test_engine_buffers_passed_back_as_actions_do_not_alias():
     # With copy=False the caller holds the engine's own buffers; feeding a view of them back
     # as actions must behave as a copy would.
