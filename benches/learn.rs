@@ -7,7 +7,10 @@
 //!   GFLOP/s (forward + backward = 3 × the forward FLOPs) and a plain matmul of the largest
 //!   layer's shape (512 × 500 × 500), the ceiling.
 //! * MBOP-TrajOpt: decision time for N = 100, H = 10 with 1, 64 and 1 000 aircraft (2 × 500
-//!   networks, as the peer), its GFLOP/s and the ceiling matmul (B·N × 500 × 500).
+//!   networks, as the peer), its GFLOP/s and the ceiling matmul (B·N × 500 × 500), with
+//!   gemm's own choice of kernels; then the same decisions with its FMA kernels named
+//!   (`DEADSTICK_MATMUL=fma`, `learn::MatmulKernels`), which on an AVX-512 CPU is what the
+//!   portable choice costs.
 //!
 //! `cargo bench --bench learn` (medians; `DEADSTICK_BENCH_QUICK=1` for fewer repeats).
 use candle_core::{Device, Tensor};
@@ -15,7 +18,7 @@ use candle_nn::Optimizer;
 use deadstick::bench_support::median;
 use deadstick::learn::fused::FusedTrainer;
 use deadstick::learn::train::{TrainNet, random_net};
-use deadstick::learn::{MbopParams, ModelKind, NetConfig, trajopt};
+use deadstick::learn::{MatmulKernels, MbopParams, ModelKind, NetConfig, trajopt};
 use std::time::Instant;
 
 fn time<F: FnMut()>(reps: usize, mut f: F) -> f64 {
@@ -112,6 +115,9 @@ fn main() {
         p.n, p.horizon
     );
     let mut ours = Vec::new();
+    // gemm's own choice of kernels first, whatever DEADSTICK_MATMUL says; then, per size, its
+    // FMA kernels by name.
+    deadstick::learn::set_matmul_kernels(MatmulKernels::Native).expect("native");
     // DEADSTICK_BENCH_SIZES=1,64 picks the aircraft counts (default 1, 64, 1000).
     let sizes: Vec<usize> = std::env::var("DEADSTICK_BENCH_SIZES")
         .ok()
@@ -146,6 +152,22 @@ fn main() {
             100.0 * flops / sec / ceiling
         );
         ours.push((b, sec, ceiling));
+        // The same decisions with gemm's FMA kernels named (`DEADSTICK_MATMUL=fma`, the
+        // golden tests' choice): on a CPU without AVX-512 the very kernels gemm picks itself.
+        if deadstick::learn::set_matmul_kernels(MatmulKernels::Fma).is_ok() {
+            let fma = time(reps, || {
+                trajopt(
+                    &policy, &dynamics, &value, &p, 0.52, &obs, &mut plans, &noise,
+                )
+                .expect("trajopt");
+            });
+            deadstick::learn::set_matmul_kernels(MatmulKernels::Native).expect("native");
+            println!(
+                "           with DEADSTICK_MATMUL=fma {:>9.2} ms/decision -> gemm's own choice is {:.2}x as fast",
+                fma * 1e3,
+                fma / sec
+            );
+        }
     }
     if std::env::var_os("DEADSTICK_NO_PEER").is_some() {
         return;

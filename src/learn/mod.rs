@@ -388,11 +388,46 @@ fn fma_kernels_run_here() -> bool {
     }
 }
 
-/// The kernels of this process ([`matmul_kernels_from_env`], read once; a value it refuses
-/// counts as `native` here, and `engine` refuses to start with it).
+/// The kernels of this process: the last [`set_matmul_kernels`], else
+/// [`matmul_kernels_from_env`] (read once; a value it refuses counts as `native` here, and
+/// `engine` refuses to start with it).
 pub fn matmul_kernels() -> MatmulKernels {
-    static KERNELS: std::sync::OnceLock<MatmulKernels> = std::sync::OnceLock::new();
-    *KERNELS.get_or_init(|| matmul_kernels_from_env().unwrap_or(MatmulKernels::Native))
+    use std::sync::atomic::Ordering::Relaxed;
+    match KERNELS.load(Relaxed) {
+        NATIVE => MatmulKernels::Native,
+        FMA => MatmulKernels::Fma,
+        _ => {
+            let k = matmul_kernels_from_env().unwrap_or(MatmulKernels::Native);
+            // A set_matmul_kernels in between wins.
+            let _ = KERNELS.compare_exchange(UNSET, code(k), Relaxed, Relaxed);
+            matmul_kernels()
+        }
+    }
+}
+
+/// Makes inference use `kernels` from now on, whatever [`MATMUL_ENV`] says (the learn bench
+/// times both); an error for [`MatmulKernels::Fma`] on a CPU that cannot run them.
+pub fn set_matmul_kernels(kernels: MatmulKernels) -> Result<(), String> {
+    if kernels == MatmulKernels::Fma && !fma_kernels_run_here() {
+        return Err(
+            "this CPU lacks the AVX2, FMA and F16C instructions of gemm's FMA kernels".into(),
+        );
+    }
+    KERNELS.store(code(kernels), std::sync::atomic::Ordering::Relaxed);
+    Ok(())
+}
+
+/// [`matmul_kernels`]'s state: not yet read, or a choice.
+static KERNELS: std::sync::atomic::AtomicU8 = std::sync::atomic::AtomicU8::new(UNSET);
+const UNSET: u8 = 0;
+const NATIVE: u8 = 1;
+const FMA: u8 = 2;
+
+fn code(k: MatmulKernels) -> u8 {
+    match k {
+        MatmulKernels::Native => NATIVE,
+        MatmulKernels::Fma => FMA,
+    }
 }
 
 /// `dst = x · w` for the `m` rows of `x`, single-threaded, with [`matmul_kernels`].
