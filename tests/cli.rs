@@ -143,6 +143,19 @@ fn an_unknown_matrix_kernel_choice_is_refused_before_anything_runs() {
         Ok(k) => assert!(fma_here && k == MatmulKernels::Fma),
         Err(e) => assert!(!fma_here && e.contains("AVX2"), "{e}"),
     }
+    // The choice can change in a process (this test binary does no inference of its own,
+    // so nothing else here reads it).
+    use deadstick::learn::{matmul_kernels, set_matmul_kernels};
+    set_matmul_kernels(MatmulKernels::Native).expect("native is always there");
+    assert_eq!(matmul_kernels(), MatmulKernels::Native);
+    match set_matmul_kernels(MatmulKernels::Fma) {
+        Ok(()) => assert!(fma_here && matmul_kernels() == MatmulKernels::Fma),
+        Err(e) => assert!(
+            !fma_here && e.contains("AVX2") && matmul_kernels() == MatmulKernels::Native,
+            "{e}"
+        ),
+    }
+    set_matmul_kernels(MatmulKernels::Native).expect("native");
 }
 
 /// A small valid scenario (the default map, two constant-bank aircraft), built here.
