@@ -810,10 +810,12 @@ mod tests {
                         prop_assert_eq!(f.margin_m, g.margin_m);
                         prop_assert_eq!(f.touchdown, g.touchdown);
                     } else {
-                        // Put out of reach by the first bound: its margin is that bound.
+                        // Put out of reach by the first bound: its margin is that bound
+                        // (to a millimetre: a straight-in path and the straight line round
+                        // their kilometres apart by some 1e-5 m in f32).
                         prop_assert!(f.margin_m < o.margin_m);
                         prop_assert!(
-                            g.margin_m <= f.margin_m,
+                            g.margin_m <= f.margin_m + 1e-3,
                             "{} above its bound {}",
                             g.margin_m,
                             f.margin_m
