@@ -130,7 +130,9 @@ pub fn load_split(data: &Path, cfg: &TrainConfig) -> Result<Split, LearnError> {
     for (ids, out) in [(train_ids, &mut train), (val_ids, &mut val)] {
         let mut sorted = ids.to_vec();
         sorted.sort_unstable();
-        for &k in &ModelKind::ALL {
+        // Only the models to train get tuples: the dynamics' and the value's hold a row per
+        // step, the policy's one per demonstration step.
+        for &k in &cfg.models {
             out.insert(k, Tuples::default());
         }
         let target = match cfg.value_discount {
@@ -198,6 +200,8 @@ pub fn body_delta(a: [f32; 4], b: [f32; 4]) -> [f32; 4] {
     ]
 }
 
+/// Appends an episode's tuples to those of every model kind `out` holds (see the module
+/// docs); kinds it does not hold are skipped.
 pub(crate) fn append_episode(
     ep: &crate::dataset::Episode,
     scale: f32,
@@ -221,38 +225,39 @@ pub(crate) fn append_episode(
         let s = ep.obs(t);
         let s1 = ep.obs(t + 1);
         let a = ep.actions[t] / scale;
-        if imitate {
-            let p = out.get_mut(&ModelKind::Policy).expect("policy");
+        if imitate && let Some(p) = out.get_mut(&ModelKind::Policy) {
             p.x.extend_from_slice(s);
             p.y.push(a);
         }
-        let d = out.get_mut(&ModelKind::Dynamics).expect("dynamics");
-        d.x.extend_from_slice(s);
-        d.x.push(a);
-        match v {
-            ObsVersion::V1 => {
-                for i in 0..s.len() {
-                    let mut dv = s1[i] - s[i];
-                    if i == 3 {
-                        dv = wrap_pi(dv);
+        if let Some(d) = out.get_mut(&ModelKind::Dynamics) {
+            d.x.extend_from_slice(s);
+            d.x.push(a);
+            match v {
+                ObsVersion::V1 => {
+                    for i in 0..s.len() {
+                        let mut dv = s1[i] - s[i];
+                        if i == 3 {
+                            dv = wrap_pi(dv);
+                        }
+                        d.y.push(dv);
                     }
-                    d.y.push(dv);
+                }
+                ObsVersion::V2 | ObsVersion::V3 => {
+                    d.y.extend_from_slice(&body_delta(ep.states[t], ep.states[t + 1]))
                 }
             }
-            ObsVersion::V2 | ObsVersion::V3 => {
-                d.y.extend_from_slice(&body_delta(ep.states[t], ep.states[t + 1]))
-            }
+            d.y.push(ep.rewards[t] as f32);
         }
-        d.y.push(ep.rewards[t] as f32);
-        let val = out.get_mut(&ModelKind::Value).expect("value");
-        val.x.extend_from_slice(s);
-        val.y.push(match target {
-            ValueTarget::Horizon(h) => {
-                let end = (t + h).min(t_len);
-                ep.rewards[t..end].iter().sum::<f64>() as f32
-            }
-            ValueTarget::Discounted(_) => g,
-        });
+        if let Some(val) = out.get_mut(&ModelKind::Value) {
+            val.x.extend_from_slice(s);
+            val.y.push(match target {
+                ValueTarget::Horizon(h) => {
+                    let end = (t + h).min(t_len);
+                    ep.rewards[t..end].iter().sum::<f64>() as f32
+                }
+                ValueTarget::Discounted(_) => g,
+            });
+        }
     }
 }
 
