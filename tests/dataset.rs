@@ -417,6 +417,70 @@ fn learner_states_add_expert_plans_from_where_the_policy_flew() {
 }
 
 #[test]
+fn failures_only_draws_learner_states_only_where_the_learner_failed() {
+    use deadstick::dataset::read_episode;
+    use std::collections::{BTreeMap, BTreeSet};
+    let dir = tmp("learner_failures");
+    let model = Path::new(env!("CARGO_MANIFEST_DIR")).join("models/general");
+    let from = "        perturb_deg: 15.0,\n";
+    assert_eq!(DS_WORLDS.matches(from).count(), 1);
+    // Per attempt, the learner states' starts, of each kind of draw.
+    let starts = |extra: &str, name: &str| {
+        let text = DS_WORLDS.replace(
+            from,
+            &format!(
+                "{from}        learner: Some(LearnerStates(model: {model:?}, states: 2{extra})),\n"
+            ),
+        );
+        let root = dir.join(name);
+        let out = run_dataset(&scenario(&dir, &text), &root, 40, 2);
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        let data = root.join("deadstick/ds-worlds-v0/data");
+        let mut by: BTreeMap<u64, Vec<[u32; 4]>> = BTreeMap::new();
+        let mut attempts = BTreeSet::new();
+        for id in 0..40u64 {
+            let ep = read_episode(&data, id).expect("episode");
+            attempts.insert(ep.attempt);
+            if ep.from_learner {
+                by.entry(ep.attempt)
+                    .or_default()
+                    .push(ep.start.map(f32::to_bits));
+            }
+        }
+        (by, attempts)
+    };
+    let (all, in_all) = starts("", "all");
+    let (failed, in_failed) = starts(", failures_only: true", "failed");
+    // The attempts both runs hold whole (the last of a run may be cut at 40 episodes).
+    let last = |s: &BTreeSet<u64>| *s.iter().next_back().expect("attempts");
+    let common: Vec<u64> = in_all
+        .intersection(&in_failed)
+        .copied()
+        .filter(|&a| a != last(&in_all) && a != last(&in_failed))
+        .collect();
+    // Where the learner failed, the same states are drawn (the draw is keyed by the attempt);
+    // where it landed in the field, none.
+    let (mut kept, mut skipped) = (0, 0);
+    for a in &common {
+        match failed.get(a) {
+            Some(s) => {
+                assert_eq!(Some(s), all.get(a), "attempt {a}");
+                kept += 1;
+            }
+            None => skipped += 1,
+        }
+    }
+    assert!(
+        kept > 0 && skipped > 0,
+        "{kept} attempts with states, {skipped} without: {all:?} against {failed:?}"
+    );
+}
+
+#[test]
 fn smoothed_plans_are_the_demonstrations_when_they_still_land() {
     use deadstick::dataset::read_episode;
     let dir = tmp("smooth");

@@ -799,7 +799,8 @@ fn spawn_attempt(
 }
 
 /// Flies the learner from every attempt's start in one engine world and draws, per attempt,
-/// up to `l.states` of its airborne steps at least `l.min_height_m` high: the further starts
+/// up to `l.states` of its airborne steps at least `l.min_height_m` high (with
+/// `l.failures_only`, only from the flights that do not succeed): the further starts
 /// of the planner ([`LearnerStates`]). Each state is keyed by (attempt, k), its draw by the
 /// attempt's seed, so the result does not depend on the batch or the thread count.
 fn learner_states(s: &Scenario, ok: &[Drawn], l: &LearnerStates, threads: usize) -> Vec<Drawn> {
@@ -821,6 +822,9 @@ fn learner_states(s: &Scenario, ok: &[Drawn], l: &LearnerStates, threads: usize)
     let w = app.world();
     let mut out = Vec::new();
     for (d, e) in ok.iter().zip(flown) {
+        if l.failures_only && w.get::<OutcomeRecord>(e).is_some_and(|o| o.success()) {
+            continue;
+        }
         let log = w.get::<TrajectoryLog>(e).map(|t| &t.0[..]).unwrap_or(&[]);
         // Step t's row is the state after step t; the learner flew on from there.
         let airborne: Vec<usize> = (0..log.len())

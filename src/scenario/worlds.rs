@@ -97,6 +97,12 @@ pub struct LearnerStates {
     /// Only states at least this high, m (default 20: below it there is little left to plan).
     #[serde(default = "d_min_height")]
     pub min_height_m: f32,
+    /// Draw the states only from the learner's flights that fail (default false: from
+    /// every flight). A flight that lands in the field passes through states the expert's
+    /// own flights already cover; one that fails passes through the states where the
+    /// learner goes wrong, so the expert's labels go where they are missing.
+    #[serde(default, skip_serializing_if = "is_false")]
+    pub failures_only: bool,
 }
 
 /// How an attempt's goal is chosen.
