@@ -22,13 +22,15 @@ def main():
     if len(sys.argv) < 3:
         sys.exit(__doc__)
     out, dirs = sys.argv[1], sys.argv[2:]
-    os.makedirs(out, exist_ok=True)
     tensors, meta = {}, None
     for m, d in enumerate(dirs):
         t = load_file(os.path.join(d, "policy.safetensors"))
         j = json.load(open(os.path.join(d, "policy.json")))
         if j["net"].get("ensemble", 1) != 1:
             sys.exit(f"{d}: holds an ensemble already; give single-member policies")
+        # Files written before observation versions were recorded are version 1, as the
+        # engine reads them.
+        j.setdefault("observation_version", 1)
         if meta is not None and j["observation_version"] != meta["observation_version"]:
             sys.exit(f"{d}: observation v{j['observation_version']}, the first member's is "
                      f"v{meta['observation_version']}")
@@ -56,9 +58,15 @@ def main():
     meta["input"] = {"mean": [0.0] * n_in, "std": [1.0] * n_in}
     meta["output"] = {"mean": [0.0] * n_out, "std": [1.0] * n_out}
     meta["dataset"] = "ensemble of " + ", ".join(dirs)
-    save_file(tensors, os.path.join(out, "policy.safetensors"))
-    with open(os.path.join(out, "policy.json"), "w") as f:
+    # Each file is written beside its place and renamed into it, so a fold that stops midway
+    # leaves no half-written model.
+    os.makedirs(out, exist_ok=True)
+    st, js = os.path.join(out, "policy.safetensors"), os.path.join(out, "policy.json")
+    save_file(tensors, st + ".tmp")
+    with open(js + ".tmp", "w") as f:
         json.dump(meta, f)
+    os.replace(st + ".tmp", st)
+    os.replace(js + ".tmp", js)
 
 
 if __name__ == "__main__":

@@ -1,16 +1,16 @@
 #!/usr/bin/env bash
-# The test command: installs what the tests need (the Rerun CLI and the minari package, from
-# PyPI, in a venv under ~/.cache), runs the whole Rust suite in release mode, then builds the
-# Python package (`python/`, PyO3 + maturin) into a fresh venv with Gymnasium and runs its
-# tests (Gymnasium's env checker, the vector environment against Gymnasium's SyncVectorEnv, a
-# dataset of the engine read with minari and replayed). Arguments go to `cargo test`;
-# DEADSTICK_SKIP_PYTHON=1 skips the Python part.
+# The test command: installs what the tests need (the Rerun CLI, the minari package, and
+# safetensors for scripts/fold_ensemble.py, from PyPI, in a venv under ~/.cache), runs the
+# whole Rust suite in release mode, then builds the Python package (`python/`, PyO3 + maturin)
+# into a fresh venv with Gymnasium and runs its tests (Gymnasium's env checker, the vector
+# environment against Gymnasium's SyncVectorEnv, a dataset of the engine read with minari and
+# replayed). Arguments go to `cargo test`; DEADSTICK_SKIP_PYTHON=1 skips the Python part.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 VENV="${DEADSTICK_VENV:-$HOME/.cache/deadstick-venv}"
-if [ ! -x "$VENV/bin/rerun" ] || ! "$VENV/bin/python" -c "import minari" 2>/dev/null; then
+if [ ! -x "$VENV/bin/rerun" ] || ! "$VENV/bin/python" -c "import minari, safetensors" 2>/dev/null; then
     python3 -m venv "$VENV"
-    "$VENV/bin/pip" install --quiet --disable-pip-version-check "rerun-sdk==0.36.3" "minari[arrow]==0.5.4" pillow
+    "$VENV/bin/pip" install --quiet --disable-pip-version-check "rerun-sdk==0.36.3" "minari[arrow]==0.5.4" pillow safetensors
 fi
 export DEADSTICK_RERUN="$VENV/bin/rerun"
 export DEADSTICK_PYTHON="$VENV/bin/python"

@@ -1000,3 +1000,66 @@ fn engine_train_chooses_the_policy_by_its_landings_on_a_scenario() {
         "{err}"
     );
 }
+
+/// `scripts/fold_ensemble.py` (how models/dagger3x5 is made): the fold of two shipped
+/// single-member v3 policies, whose standardisations differ, predicts the mean of their banks
+/// on rows about their inputs' mean; a member of another observation version is refused,
+/// naming its folder, and writes nothing.
+#[test]
+fn the_folded_ensemble_predicts_the_mean_of_its_members() {
+    use deadstick::learn::Net;
+    let t = tmp("fold");
+    let py = std::env::var("DEADSTICK_PYTHON").unwrap_or_else(|_| "python3".into());
+    let fold = |out: &Path, members: &[&str]| {
+        std::process::Command::new(&py)
+            .arg("scripts/fold_ensemble.py")
+            .arg(out)
+            .args(members)
+            .output()
+            .expect("python runs")
+    };
+    let out = t.join("fold");
+    let r = fold(&out, &["models/dart3", "models/dagger3"]);
+    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+    let load = |d: &Path| Net::load(d, ModelKind::Policy).expect("a policy loads");
+    let (a, b, f) = (
+        load(Path::new("models/dart3")),
+        load(Path::new("models/dagger3")),
+        load(&out),
+    );
+    assert_eq!(f.members(), 2);
+    assert_eq!(f.in_dim(), a.in_dim());
+    assert_ne!(
+        a.meta.input.mean, b.meta.input.mean,
+        "the members' standardisations differ"
+    );
+    let d = a.in_dim();
+    let rows: Vec<f32> = (0..64 * d)
+        .map(|i| {
+            let j = i % d;
+            a.meta.input.mean[j] + a.meta.input.std[j] * (i as f32 * 0.7137).sin()
+        })
+        .collect();
+    let predict = |n: &Net| n.predict_rows(&rows).expect("predicts");
+    let (pa, pb, pf) = (predict(&a), predict(&b), predict(&f));
+    assert!(
+        pa.iter().zip(&pb).any(|(x, y)| (x - y).abs() > 0.05),
+        "the members disagree somewhere, so a fold that kept one would be seen"
+    );
+    for ((x, y), z) in pa.iter().zip(&pb).zip(&pf) {
+        let mean = 0.5 * (x + y);
+        assert!(
+            (z - mean).abs() <= 1e-4 * (1.0 + mean.abs()),
+            "{z} against the mean {mean}"
+        );
+    }
+    let mixed = t.join("mixed");
+    let r = fold(&mixed, &["models/dart3", "models/default"]);
+    let err = String::from_utf8_lossy(&r.stderr);
+    assert!(!r.status.success());
+    assert!(
+        err.contains("models/default") && err.contains("observation v1"),
+        "{err}"
+    );
+    assert!(!mixed.join("policy.safetensors").exists());
+}
