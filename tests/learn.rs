@@ -390,6 +390,68 @@ fn a_model_that_gives_nan_ends_only_its_own_aircraft() {
     assert!(good.success > 0, "the others fly on and land");
 }
 
+/// MBOP's policy heads (`policy_heads`): trajectory n is proposed by policy member n mod K
+/// alone. With one trajectory, no noise and no mixing, the first planned action is member
+/// 0's own bank, and without heads the members' mean; the two members disagree, so a flag
+/// that changed nothing would be seen.
+#[test]
+fn mbop_policy_heads_propose_each_trajectory_with_one_member() {
+    use deadstick::learn::Scratch;
+    let net = NetConfig {
+        hidden: vec![32, 32],
+        ensemble: 2,
+    };
+    let pi = random_net(ModelKind::Policy, &net, 11).expect("pi");
+    let f = random_net(ModelKind::Dynamics, &net, 12).expect("f");
+    let v = random_net(ModelKind::Value, &net, 13).expect("v");
+    let heads = MbopParams {
+        n: 1,
+        horizon: 3,
+        sigma: 0.0,
+        beta: 0.0,
+        policy_heads: true,
+        ..Default::default()
+    };
+    let obs: Vec<f32> = (0..9).map(|i| (i as f32 * 0.61).cos()).collect();
+    let noise = vec![0.0f32; heads.n * heads.horizon];
+    let first = |p: &MbopParams| {
+        let mut plan = vec![0.0f32; p.horizon];
+        let ok = trajopt(&pi, &f, &v, p, 0.5, &obs, &mut plan, &noise).expect("a decision");
+        assert_eq!(ok, vec![true]);
+        plan[0]
+    };
+    let mut x1 = obs.clone();
+    x1.push(1.0);
+    let member = |m: usize| {
+        let mut out = Vec::new();
+        pi.predict_member_aug_into(m, &x1, &mut out, &mut Scratch::default())
+            .expect("member");
+        out[0].clamp(-1.0, 1.0)
+    };
+    let mean = pi.predict_rows(&obs).expect("mean")[0].clamp(-1.0, 1.0);
+    assert!(
+        (member(0) - member(1)).abs() > 1e-3,
+        "{} and {}",
+        member(0),
+        member(1)
+    );
+    assert!(
+        (first(&heads) - member(0)).abs() < 1e-6,
+        "{} against member 0's {}",
+        first(&heads),
+        member(0)
+    );
+    let without = MbopParams {
+        policy_heads: false,
+        ..heads
+    };
+    assert!(
+        (first(&without) - mean).abs() < 1e-6,
+        "{} against the mean {mean}",
+        first(&without)
+    );
+}
+
 #[test]
 fn mbop_decisions_do_not_depend_on_batching() {
     let net = NetConfig {

@@ -44,6 +44,11 @@ pub struct MbopConfig {
     /// Decide every this many steps, flying the plan in between (1: every step).
     #[serde(default = "d_mbop_every")]
     pub replan_every: u32,
+    /// Propose trajectory n with policy member n mod K alone (MBOP's ensemble of
+    /// behaviour-cloning heads; `MbopParams::policy_heads`). Default false: from the
+    /// members' mean.
+    #[serde(default)]
+    pub policy_heads: bool,
 }
 
 fn d_mbop_n() -> usize {
@@ -76,6 +81,7 @@ impl MbopConfig {
             beta: d_mbop_beta(),
             kappa: d_mbop_kappa(),
             replan_every: d_mbop_every(),
+            policy_heads: false,
         }
     }
 
@@ -87,6 +93,7 @@ impl MbopConfig {
             sigma: self.sigma,
             beta: self.beta,
             kappa: self.kappa,
+            policy_heads: self.policy_heads,
         }
     }
 }

@@ -26,7 +26,9 @@
 //!
 //! **Ensembles.** As in MBOP, trajectory n is rolled out by dynamics member n mod K for its
 //! whole horizon (a head per trajectory), so the spread of the ensemble becomes spread of the
-//! candidates; the value is the mean of its members.
+//! candidates; the value is the mean of its members. With [`MbopParams::policy_heads`] the
+//! policy's proposals come from member n mod K alone too (MBOP's ensemble of
+//! behaviour-cloning heads); without it, from the members' mean.
 //!
 //! The caller executes `τ_new[0]` and keeps τ_new for the next decision. The noise ε comes
 //! from the caller (each aircraft's own random stream), so a decision does not depend on how
@@ -59,6 +61,10 @@ pub struct MbopParams {
     /// Return temperature κ.
     #[serde(default = "d_kappa")]
     pub kappa: f32,
+    /// Propose trajectory n with policy member n mod K alone, as MBOP's ensemble of
+    /// behaviour-cloning heads does (false: every trajectory from the members' mean).
+    #[serde(default)]
+    pub policy_heads: bool,
 }
 
 fn d_n() -> usize {
@@ -85,6 +91,7 @@ impl Default for MbopParams {
             sigma: d_sigma(),
             beta: d_beta(),
             kappa: d_kappa(),
+            policy_heads: false,
         }
     }
 }
@@ -142,7 +149,11 @@ pub fn trajopt(
         let (mut pi, mut out, mut v) = (Vec::new(), Vec::new(), Vec::new());
         let mut s = Scratch::default();
         for t in 0..h {
-            policy.predict_aug_into(&x_pi, &mut pi, &mut s)?;
+            if p.policy_heads {
+                heads(policy, n, c0, &x_pi, &mut pi, &mut s)?;
+            } else {
+                policy.predict_aug_into(&x_pi, &mut pi, &mut s)?;
+            }
             propose(p, plans, noise, &pi, c0, t, OBS_DIM, &x_pi, &mut x_f, acts);
             heads(dynamics, n, c0, &x_f, &mut out, &mut s)?;
             for (k, r) in (c0..c1).enumerate() {
@@ -236,8 +247,9 @@ fn chunk_rows(rows: usize) -> usize {
     rows.div_ceil(chunks).next_multiple_of(BLOCK)
 }
 
-/// Dynamics outputs of the rows `x_f` (chunk rows from `c0` on, `n` trajectories an
-/// aircraft), each by its own head: trajectory j of an aircraft by member j mod K.
+/// Outputs of `net` (the dynamics, or the policy with [`MbopParams::policy_heads`]) for the
+/// rows `x_f` (chunk rows from `c0` on, `n` trajectories an aircraft), each by its own head:
+/// trajectory j of an aircraft by member j mod K.
 fn heads(
     dynamics: &Net,
     n: usize,
@@ -363,7 +375,11 @@ pub fn trajopt_v2(
         };
         for t in 0..h {
             observe(&st, &mut x_pi);
-            policy.predict_aug_into(&x_pi, &mut pi, &mut s)?;
+            if p.policy_heads {
+                heads(policy, n, c0, &x_pi, &mut pi, &mut s)?;
+            } else {
+                policy.predict_aug_into(&x_pi, &mut pi, &mut s)?;
+            }
             propose(p, plans, noise, &pi, c0, t, dim, &x_pi, &mut x_f, acts);
             heads(dynamics, n, c0, &x_f, &mut out, &mut s)?;
             for (k, r) in (c0..c1).enumerate() {
