@@ -425,7 +425,7 @@ fn failures_only_draws_learner_states_only_where_the_learner_failed() {
     let from = "        perturb_deg: 15.0,\n";
     assert_eq!(DS_WORLDS.matches(from).count(), 1);
     // Per attempt, the learner states' starts, of each kind of draw.
-    let starts = |extra: &str, name: &str| {
+    let starts = |model: &Path, extra: &str, name: &str| {
         let text = DS_WORLDS.replace(
             from,
             &format!(
@@ -453,8 +453,8 @@ fn failures_only_draws_learner_states_only_where_the_learner_failed() {
         }
         (by, attempts)
     };
-    let (all, in_all) = starts("", "all");
-    let (failed, in_failed) = starts(", failures_only: true", "failed");
+    let (all, in_all) = starts(&model, "", "all");
+    let (failed, in_failed) = starts(&model, ", failures_only: true", "failed");
     // The attempts both runs hold whole (the last of a run may be cut at 40 episodes).
     let last = |s: &BTreeSet<u64>| *s.iter().next_back().expect("attempts");
     let common: Vec<u64> = in_all
@@ -478,6 +478,57 @@ fn failures_only_draws_learner_states_only_where_the_learner_failed() {
         kept > 0 && skipped > 0,
         "{kept} attempts with states, {skipped} without: {all:?} against {failed:?}"
     );
+    // Which side is kept: a learner that only circles (models/general with its last layer
+    // a constant full bank) never lands in the field, so every attempt keeps its states; a
+    // filter that kept the successes instead would keep none.
+    let circling = dir.join("circling");
+    std::fs::create_dir_all(&circling).unwrap();
+    std::fs::copy(model.join("policy.json"), circling.join("policy.json")).unwrap();
+    let bytes = std::fs::read(model.join("policy.safetensors")).unwrap();
+    let st = safetensors::SafeTensors::deserialize(&bytes).unwrap();
+    let top = st
+        .names()
+        .into_iter()
+        .filter_map(|n| {
+            n.strip_prefix("m0.l")?
+                .strip_suffix(".weight")?
+                .parse::<usize>()
+                .ok()
+        })
+        .max()
+        .expect("layers");
+    let (w, b) = (format!("m0.l{top}.weight"), format!("m0.l{top}.bias"));
+    let mut owned: Vec<(String, Vec<usize>, Vec<u8>)> = Vec::new();
+    for (name, t) in st.tensors() {
+        let data = if name == w {
+            vec![0u8; t.data().len()]
+        } else if name == b {
+            10f32.to_le_bytes().repeat(t.data().len() / 4)
+        } else {
+            t.data().to_vec()
+        };
+        owned.push((name, t.shape().to_vec(), data));
+    }
+    let views = owned.iter().map(|(n, shape, d)| {
+        let v = safetensors::tensor::TensorView::new(safetensors::Dtype::F32, shape.clone(), d);
+        (n.clone(), v.expect("a view"))
+    });
+    let file = safetensors::serialize(views, None).unwrap();
+    std::fs::write(circling.join("policy.safetensors"), file).unwrap();
+    let (circled, in_circled) = starts(&circling, ", failures_only: true", "circled");
+    let whole: Vec<u64> = in_circled
+        .iter()
+        .copied()
+        .filter(|&a| a != last(&in_circled))
+        .collect();
+    assert!(whole.len() >= 5, "{in_circled:?}");
+    for a in &whole {
+        assert_eq!(
+            circled.get(a).map(Vec::len),
+            Some(2),
+            "attempt {a}: {circled:?}"
+        );
+    }
 }
 
 #[test]
