@@ -362,10 +362,7 @@ pub fn matmul_kernels_from_env_value(value: &str) -> Result<MatmulKernels, Strin
             if fma_kernels_run_here() {
                 Ok(MatmulKernels::Fma)
             } else {
-                Err(format!(
-                    "{MATMUL_ENV}=fma: this CPU lacks the AVX2, FMA and F16C instructions of \
-                     gemm's FMA kernels"
-                ))
+                Err(format!("{MATMUL_ENV}=fma: {FMA_MISSING}"))
             }
         }
         other => Err(format!(
@@ -373,6 +370,10 @@ pub fn matmul_kernels_from_env_value(value: &str) -> Result<MatmulKernels, Strin
         )),
     }
 }
+
+/// Why [`MatmulKernels::Fma`] is refused on a CPU that cannot run it.
+const FMA_MISSING: &str =
+    "this CPU lacks the AVX2, FMA and F16C instructions of gemm's FMA kernels";
 
 /// Whether this CPU runs gemm's AVX2/FMA kernels.
 fn fma_kernels_run_here() -> bool {
@@ -409,9 +410,7 @@ pub fn matmul_kernels() -> MatmulKernels {
 /// times both); an error for [`MatmulKernels::Fma`] on a CPU that cannot run them.
 pub fn set_matmul_kernels(kernels: MatmulKernels) -> Result<(), String> {
     if kernels == MatmulKernels::Fma && !fma_kernels_run_here() {
-        return Err(
-            "this CPU lacks the AVX2, FMA and F16C instructions of gemm's FMA kernels".into(),
-        );
+        return Err(FMA_MISSING.into());
     }
     KERNELS.store(code(kernels), std::sync::atomic::Ordering::Relaxed);
     Ok(())
