@@ -452,6 +452,65 @@ fn mbop_policy_heads_propose_each_trajectory_with_one_member() {
     );
 }
 
+/// Aircraft flown by one model folder share a batch only when every MBOP setting is the same:
+/// a group whose settings differ from another's in one field alone (`policy_heads`, the
+/// newest) flies in the other's world exactly as it flies on its own, and differently from
+/// the other (the same starts; no action noise, so only the settings tell the flights apart).
+#[test]
+fn groups_that_differ_in_one_setting_fly_each_with_its_own() {
+    let t = tmp("setting_keys");
+    let dir = t.join("models");
+    std::fs::create_dir_all(&dir).expect("dir");
+    for (from, kind) in [
+        ("models/dagger3x5", ModelKind::Policy),
+        ("models/dart3", ModelKind::Dynamics),
+        ("models/dart3", ModelKind::Value),
+    ] {
+        for ext in ["json", "safetensors"] {
+            let f = format!("{}.{ext}", kind.stem());
+            std::fs::copy(Path::new(from).join(&f), dir.join(&f)).expect("copy model");
+        }
+    }
+    let group = |name: &str, controller: String| {
+        format!(
+            r#"GroupSpec(name: "{name}", count: 3, start_seed: Some(4242), controller: {controller})"#
+        )
+    };
+    let mbop = |name: &str, heads: bool| {
+        group(
+            name,
+            format!(
+                "Mbop(MbopConfig(model: {dir:?}, n: 20, sigma: 0.0, beta: 0.0, replan_every: 5, policy_heads: {heads}))"
+            ),
+        )
+    };
+    let fly = |groups: &[String]| {
+        let r =
+            run_scenario(&scenario_with(&groups.join(", ")), &RunOptions::default()).expect("run");
+        move |name: &str| -> Vec<_> {
+            r.aircraft
+                .iter()
+                .filter(|a| a.group == name)
+                .map(|a| (a.start, a.steps, a.stop, a.outcome.clone()))
+                .collect()
+        }
+    };
+    let (a, b) = (mbop("a", false), mbop("b", true));
+    let together = fly(&[a.clone(), b.clone()]);
+    let (first, second) = (together("a"), together("b"));
+    assert_eq!(second.len(), 3, "{b}");
+    assert_eq!(second, fly(&[b.clone()])("b"), "{b} flies as on its own");
+    assert_eq!(first, fly(&[a.clone()])("a"), "{a} flies as on its own");
+    assert!(
+        first.iter().zip(&second).all(|(x, y)| x.0 == y.0),
+        "the same starts"
+    );
+    assert_ne!(
+        first, second,
+        "{a} and {b}: the setting changes the flights"
+    );
+}
+
 #[test]
 fn mbop_decisions_do_not_depend_on_batching() {
     let net = NetConfig {

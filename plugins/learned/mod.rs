@@ -169,8 +169,10 @@ pub struct LearnedQuery {
     pub site: Option<&'static LandingSite>,
 }
 
-/// A batch key: the model folder (by identity) and, for MBOP, its settings.
-type BatchKey = (usize, Option<[u32; 6]>);
+/// A batch key: the model folder (by identity) and, for MBOP, its settings, all of them (a
+/// batch is flown with its first aircraft's settings, so aircraft whose settings differ in
+/// any field must not share a batch).
+type BatchKey = (usize, Option<(MbopParams, u32)>);
 
 /// Writes every learned aircraft's bank for this step (see the module docs).
 #[allow(clippy::type_complexity)]
@@ -200,19 +202,7 @@ pub fn fly_learned(
             continue;
         }
         let pilot = &*a.pilot;
-        let key: BatchKey = (
-            Arc::as_ptr(&pilot.models) as usize,
-            pilot.mbop.map(|(p, every)| {
-                [
-                    p.n as u32,
-                    p.horizon as u32,
-                    p.sigma.to_bits(),
-                    p.beta.to_bits(),
-                    p.kappa.to_bits(),
-                    every,
-                ]
-            }),
-        );
+        let key: BatchKey = (Arc::as_ptr(&pilot.models) as usize, pilot.mbop);
         if let Some((p, every)) = pilot.mbop
             && let Some(t0) = pilot.decided_at
             && step < t0 + every as u64
