@@ -499,8 +499,16 @@ fn groups_that_differ_in_one_setting_fly_each_with_its_own() {
     let together = fly(&[a.clone(), b.clone()]);
     let (first, second) = (together("a"), together("b"));
     assert_eq!(second.len(), 3, "{b}");
-    assert_eq!(second, fly(&[b.clone()])("b"), "{b} flies as on its own");
-    assert_eq!(first, fly(&[a.clone()])("a"), "{a} flies as on its own");
+    assert_eq!(
+        second,
+        fly(std::slice::from_ref(&b))("b"),
+        "{b} flies as on its own"
+    );
+    assert_eq!(
+        first,
+        fly(std::slice::from_ref(&a))("a"),
+        "{a} flies as on its own"
+    );
     assert!(
         first.iter().zip(&second).all(|(x, y)| x.0 == y.0),
         "the same starts"
