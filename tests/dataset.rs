@@ -252,6 +252,7 @@ fn a_world_distribution_gives_labelled_failures_perturbed_replays_and_many_maps(
         serde_json::from_str(&std::fs::read_to_string(data.join("metadata.json")).unwrap())
             .unwrap();
     assert_eq!(meta["observation_version"], 2);
+    assert_eq!(meta["algorithm_name"], "IS-MCTS", "the planner taught it");
     assert_eq!(meta["observation_layout"].as_array().unwrap().len(), 80);
     let (mut maps, mut goals) = (
         std::collections::BTreeSet::new(),
@@ -610,6 +611,10 @@ fn a_noisy_scripted_teacher_labels_its_clean_commands_and_v3_shows_the_strip_it_
         serde_json::from_str(&std::fs::read_to_string(data.join("metadata.json")).unwrap())
             .unwrap();
     assert_eq!(meta["observation_version"], 3);
+    assert_eq!(
+        meta["algorithm_name"], "scripted",
+        "the teacher, for minari"
+    );
     let layout = meta["observation_layout"].as_array().unwrap();
     assert_eq!(layout.len(), 88);
     assert_eq!(layout[80], "strip_forward_m");

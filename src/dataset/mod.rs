@@ -505,7 +505,8 @@ impl From<ObsBounds> for ObsSpace {
     }
 }
 
-/// Writes the dataset metadata (atomically) for `episodes` episodes.
+/// Writes the dataset metadata (atomically) for `episodes` episodes demonstrated by
+/// `algorithm` (minari's `algorithm_name`: the teacher, "IS-MCTS" or "scripted").
 pub fn write_metadata(
     data: &Path,
     name: &str,
@@ -513,6 +514,7 @@ pub fn write_metadata(
     steps: u64,
     space: &ObsSpace,
     env: &EnvOrigin,
+    algorithm: &str,
 ) -> Result<(), DatasetError> {
     let ns = data
         .parent()
@@ -538,7 +540,7 @@ pub fn write_metadata(
         "observation_space": obs_space.to_string(),
         "action_space": act_space.to_string(),
         "dataset_id": format!("deadstick/{name}-v0"),
-        "algorithm_name": "IS-MCTS",
+        "algorithm_name": algorithm,
         "minari_version": "0.5.4",
         "author": "deadstick",
         "observation_layout": space.version.layout(),

@@ -488,7 +488,21 @@ pub fn generate_dataset(
         max_episode_steps: s.limits.max_steps,
         observation: version,
     };
-    write_metadata(&data, &job.name, stats.kept, stats.steps, &space, &env)?;
+    // The teacher: the scripted controller flown closed loop, else the planner.
+    let algorithm = if scripted.is_some() {
+        "scripted"
+    } else {
+        "IS-MCTS"
+    };
+    write_metadata(
+        &data,
+        &job.name,
+        stats.kept,
+        stats.steps,
+        &space,
+        &env,
+        algorithm,
+    )?;
     if stats.kept < job.episodes {
         let why = if stats.failed.is_empty() {
             String::new()
