@@ -16,11 +16,16 @@ fn tmp(name: &str) -> common::Scratch {
 }
 
 fn copy_models(to: &Path) {
+    copy_models_from(to, &ModelKind::ALL.map(|k| (SHIPPED, k)));
+}
+
+/// Copies each (folder, kind)'s model files into the folder `to`.
+fn copy_models_from(to: &Path, models: &[(&str, ModelKind)]) {
     std::fs::create_dir_all(to).expect("dir");
-    for k in ModelKind::ALL {
+    for &(from, k) in models {
         for ext in ["json", "safetensors"] {
             let f = format!("{}.{ext}", k.stem());
-            std::fs::copy(Path::new(SHIPPED).join(&f), to.join(&f)).expect("copy model");
+            std::fs::copy(Path::new(from).join(&f), to.join(&f)).expect("copy model");
         }
     }
 }
@@ -460,28 +465,17 @@ fn mbop_policy_heads_propose_each_trajectory_with_one_member() {
 fn groups_that_differ_in_one_setting_fly_each_with_its_own() {
     let t = tmp("setting_keys");
     let dir = t.join("models");
-    std::fs::create_dir_all(&dir).expect("dir");
-    for (from, kind) in [
-        ("models/dagger3x5", ModelKind::Policy),
-        ("models/dart3", ModelKind::Dynamics),
-        ("models/dart3", ModelKind::Value),
-    ] {
-        for ext in ["json", "safetensors"] {
-            let f = format!("{}.{ext}", kind.stem());
-            std::fs::copy(Path::new(from).join(&f), dir.join(&f)).expect("copy model");
-        }
-    }
-    let group = |name: &str, controller: String| {
-        format!(
-            r#"GroupSpec(name: "{name}", count: 3, start_seed: Some(4242), controller: {controller})"#
-        )
-    };
+    copy_models_from(
+        &dir,
+        &[
+            ("models/dagger3x5", ModelKind::Policy),
+            ("models/dart3", ModelKind::Dynamics),
+            ("models/dart3", ModelKind::Value),
+        ],
+    );
     let mbop = |name: &str, heads: bool| {
-        group(
-            name,
-            format!(
-                "Mbop(MbopConfig(model: {dir:?}, n: 20, sigma: 0.0, beta: 0.0, replan_every: 5, policy_heads: {heads}))"
-            ),
+        format!(
+            r#"GroupSpec(name: "{name}", count: 3, start_seed: Some(4242), controller: Mbop(MbopConfig(model: {dir:?}, n: 20, sigma: 0.0, beta: 0.0, replan_every: 5, policy_heads: {heads})))"#
         )
     };
     let fly = |groups: &[String]| {

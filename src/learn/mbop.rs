@@ -149,11 +149,7 @@ pub fn trajopt(
         let (mut pi, mut out, mut v) = (Vec::new(), Vec::new(), Vec::new());
         let mut s = Scratch::default();
         for t in 0..h {
-            if p.policy_heads {
-                heads(policy, n, c0, &x_pi, &mut pi, &mut s)?;
-            } else {
-                policy.predict_aug_into(&x_pi, &mut pi, &mut s)?;
-            }
+            proposals(policy, p, n, c0, &x_pi, &mut pi, &mut s)?;
             propose(p, plans, noise, &pi, c0, t, OBS_DIM, &x_pi, &mut x_f, acts);
             heads(dynamics, n, c0, &x_f, &mut out, &mut s)?;
             for (k, r) in (c0..c1).enumerate() {
@@ -247,23 +243,42 @@ fn chunk_rows(rows: usize) -> usize {
     rows.div_ceil(chunks).next_multiple_of(BLOCK)
 }
 
+/// The policy's outputs for the rows `x_pi` (chunk rows from `c0` on, `n` trajectories an
+/// aircraft): each trajectory's own member's with [`MbopParams::policy_heads`] ([`heads`]),
+/// else the members' mean.
+fn proposals(
+    policy: &Net,
+    p: &MbopParams,
+    n: usize,
+    c0: usize,
+    x_pi: &[f32],
+    pi: &mut Vec<f32>,
+    s: &mut Scratch,
+) -> Result<(), LearnError> {
+    if p.policy_heads {
+        heads(policy, n, c0, x_pi, pi, s)
+    } else {
+        policy.predict_aug_into(x_pi, pi, s)
+    }
+}
+
 /// Outputs of `net` (the dynamics, or the policy with [`MbopParams::policy_heads`]) for the
 /// rows `x_f` (chunk rows from `c0` on, `n` trajectories an aircraft), each by its own head:
 /// trajectory j of an aircraft by member j mod K.
 fn heads(
-    dynamics: &Net,
+    net: &Net,
     n: usize,
     c0: usize,
     x_f: &[f32],
     out: &mut Vec<f32>,
     s: &mut Scratch,
 ) -> Result<(), LearnError> {
-    let k = dynamics.members();
+    let k = net.members();
     if k == 1 {
-        return dynamics.predict_aug_into(x_f, out, s);
+        return net.predict_aug_into(x_f, out, s);
     }
-    let d = dynamics.in_dim() + 1;
-    let o = dynamics.out_dim();
+    let d = net.in_dim() + 1;
+    let o = net.out_dim();
     let m = x_f.len() / d;
     out.clear();
     out.resize(m * o, 0.0);
@@ -277,7 +292,7 @@ fn heads(
         for &i in &rows {
             xs.extend_from_slice(&x_f[i * d..(i + 1) * d]);
         }
-        dynamics.predict_member_aug_into(member, &xs, &mut ys, s)?;
+        net.predict_member_aug_into(member, &xs, &mut ys, s)?;
         for (j, &i) in rows.iter().enumerate() {
             out[i * o..(i + 1) * o].copy_from_slice(&ys[j * o..(j + 1) * o]);
         }
@@ -375,11 +390,7 @@ pub fn trajopt_v2(
         };
         for t in 0..h {
             observe(&st, &mut x_pi);
-            if p.policy_heads {
-                heads(policy, n, c0, &x_pi, &mut pi, &mut s)?;
-            } else {
-                policy.predict_aug_into(&x_pi, &mut pi, &mut s)?;
-            }
+            proposals(policy, p, n, c0, &x_pi, &mut pi, &mut s)?;
             propose(p, plans, noise, &pi, c0, t, dim, &x_pi, &mut x_f, acts);
             heads(dynamics, n, c0, &x_f, &mut out, &mut s)?;
             for (k, r) in (c0..c1).enumerate() {
