@@ -69,6 +69,10 @@ pub struct TrainConfig {
     /// goal lies outside everything the policy saw.
     #[serde(default, skip_serializing_if = "is_zero")]
     pub blank_strip: f32,
+    /// Which of the teacher's flights the policy imitates (default
+    /// [`Imitate::Successes`]).
+    #[serde(default, skip_serializing_if = "Imitate::is_successes")]
+    pub imitate: Imitate,
     /// Choose the policy's weights by closed-loop success on held-out starts instead of by
     /// `keep` ([`Select`]; default: none).
     #[serde(default, skip_serializing_if = "Option::is_none")]
@@ -105,6 +109,47 @@ impl Select {
     pub fn judges(&self, step: u64, max_steps: u64) -> bool {
         step == max_steps
             || (step >= self.from_step && (step - self.from_step).is_multiple_of(self.every))
+    }
+}
+
+/// Which of a dataset's unperturbed teacher flights the policy learns from. Perturbed
+/// replays are never imitated (their banks are not the teacher's), and the dynamics and the
+/// value learn from every episode whatever this says.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub enum Imitate {
+    /// Only the flights that stopped safely in the target field (the paper's
+    /// demonstrations).
+    #[default]
+    Successes,
+    /// Those, and every flight from a state a learned policy flew to (a DAgger state:
+    /// [`crate::scenario::worlds::LearnerStates`]) whatever its outcome. DAgger labels
+    /// every state the learner leads to with the expert's action; keeping only the flights
+    /// the expert saved drops the labels of the hardest states (flying away from the field,
+    /// high, near the map's edge), where the expert's first commands, turning back, are
+    /// what the learner most needs.
+    LearnerStates,
+    /// [`Imitate::Successes`], and the first this many steps of every flight from a DAgger
+    /// state whatever its outcome: the expert's way out of the state the learner led it to,
+    /// without the end of a flight it could not save.
+    LearnerStarts(u32),
+}
+
+impl Imitate {
+    /// Whether it is [`Imitate::Successes`] (not written into a configuration's JSON then,
+    /// so that runs made before it existed resume).
+    pub fn is_successes(&self) -> bool {
+        *self == Imitate::Successes
+    }
+
+    /// How many of its first steps the policy imitates of an unperturbed flight with this
+    /// outcome and origin (`usize::MAX`: all).
+    pub fn steps(self, success: bool, from_learner: bool) -> usize {
+        match self {
+            _ if success => usize::MAX,
+            Imitate::LearnerStates if from_learner => usize::MAX,
+            Imitate::LearnerStarts(n) if from_learner => n as usize,
+            _ => 0,
+        }
     }
 }
 
@@ -228,6 +273,7 @@ impl TrainConfig {
             max_episodes: None,
             keep: Keep::Auto,
             blank_strip: 0.0,
+            imitate: Imitate::Successes,
             select: None,
             seed: 0,
         }
@@ -296,6 +342,12 @@ impl TrainConfig {
         if !(0.0..1.0).contains(&self.blank_strip) {
             return bad("blank_strip", "must lie in [0, 1)");
         }
+        if self.imitate == Imitate::LearnerStarts(0) {
+            return bad(
+                "imitate",
+                "LearnerStarts(0) adds no step to `Successes`: give a positive number of steps",
+            );
+        }
         if let Some(sel) = &self.select {
             if !self.models.contains(&ModelKind::Policy) {
                 return bad(
@@ -344,6 +396,37 @@ mod tests {
         assert!(c.lr(1e-3, 30, 100) > c.lr(1e-3, 31, 100), "decreasing");
         assert_eq!(LrSchedule::Constant.lr(1e-3, 99, 100), 1e-3);
         assert_eq!(LrSchedule::default(), LrSchedule::Cosine);
+    }
+
+    #[test]
+    fn imitate_reads_from_a_training_file_and_zero_starts_are_refused() {
+        let dir = std::env::temp_dir().join(format!("deadstick-imitate-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let file = |imitate: &str| {
+            let path = dir.join(format!("{}.train.ron", imitate.len()));
+            let text = format!(
+                "TrainConfig(dataset: \"d\", out: \"o\", models: [Policy], imitate: {imitate})"
+            );
+            std::fs::write(&path, text).unwrap();
+            TrainConfig::load(&path)
+        };
+        assert_eq!(
+            file("LearnerStarts(30)").unwrap().imitate,
+            Imitate::LearnerStarts(30)
+        );
+        assert_eq!(
+            file("LearnerStates").unwrap().imitate,
+            Imitate::LearnerStates
+        );
+        let e = file("LearnerStarts(0)").unwrap_err().to_string();
+        assert!(
+            e.contains("field `imitate`") && e.contains(".train.ron"),
+            "{e}"
+        );
+        let e = file("Failures").unwrap_err().to_string();
+        assert!(e.contains(".train.ron:1:"), "{e}");
+        assert_eq!(TrainConfig::new("d", "o").imitate, Imitate::Successes);
+        std::fs::remove_dir_all(&dir).unwrap();
     }
 
     fn with_select(every: u64, from_step: u64) -> TrainConfig {

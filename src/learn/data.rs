@@ -2,7 +2,7 @@
 //! validation, and turned into each model's (input, target) tuples (see `train.rs` for the
 //! targets).
 
-use super::config::TrainConfig;
+use super::config::{Imitate, TrainConfig};
 use super::{LearnError, ModelKind};
 use crate::dataset::read_episode;
 use crate::observation::ObsVersion;
@@ -157,7 +157,7 @@ pub fn load_split(data: &Path, cfg: &TrainConfig) -> Result<Split, LearnError> {
                     obs.number()
                 )));
             }
-            append_episode(&ep, action_scale, obs, target, out);
+            append_episode(&ep, action_scale, obs, target, cfg.imitate, out);
         }
     }
     let dataset = format!(
@@ -207,6 +207,7 @@ pub(crate) fn append_episode(
     scale: f32,
     v: ObsVersion,
     target: ValueTarget,
+    imitate: Imitate,
     out: &mut HashMap<ModelKind, Tuples>,
 ) {
     let t_len = ep.actions.len();
@@ -219,13 +220,19 @@ pub(crate) fn append_episode(
             to_go[t] = acc as f32;
         }
     }
-    // Only demonstrations are imitated.
-    let imitate = ep.success && !ep.perturbed;
+    // Only the teacher's own banks are imitated, and of those the flights `imitate` names.
+    let imitated = if ep.perturbed {
+        0
+    } else {
+        imitate.steps(ep.success, ep.from_learner)
+    };
     for (t, &g) in to_go.iter().enumerate() {
         let s = ep.obs(t);
         let s1 = ep.obs(t + 1);
         let a = ep.actions[t] / scale;
-        if imitate && let Some(p) = out.get_mut(&ModelKind::Policy) {
+        if t < imitated
+            && let Some(p) = out.get_mut(&ModelKind::Policy)
+        {
             p.x.extend_from_slice(s);
             p.y.push(a);
         }
@@ -306,8 +313,8 @@ mod tests {
             out.insert(k, Tuples::default());
         }
         let h = ValueTarget::Horizon(3);
-        append_episode(&ep, 0.52, ObsVersion::V1, h, &mut out);
-        append_episode(&ep, 0.52, ObsVersion::V1, h, &mut out);
+        append_episode(&ep, 0.52, ObsVersion::V1, h, Imitate::Successes, &mut out);
+        append_episode(&ep, 0.52, ObsVersion::V1, h, Imitate::Successes, &mut out);
         // Two episodes back to back: the second's rewards never leak into the first.
         assert_eq!(
             out[&ModelKind::Value].y,
@@ -342,9 +349,30 @@ mod tests {
             out.insert(k, Tuples::default());
         }
         let g = ValueTarget::Discounted(0.5);
-        append_episode(&mk(true, false), 0.5, ObsVersion::V2, g, &mut out);
-        append_episode(&mk(false, false), 0.5, ObsVersion::V2, g, &mut out);
-        append_episode(&mk(true, true), 0.5, ObsVersion::V2, g, &mut out);
+        append_episode(
+            &mk(true, false),
+            0.5,
+            ObsVersion::V2,
+            g,
+            Imitate::Successes,
+            &mut out,
+        );
+        append_episode(
+            &mk(false, false),
+            0.5,
+            ObsVersion::V2,
+            g,
+            Imitate::Successes,
+            &mut out,
+        );
+        append_episode(
+            &mk(true, true),
+            0.5,
+            ObsVersion::V2,
+            g,
+            Imitate::Successes,
+            &mut out,
+        );
         assert_eq!(
             out[&ModelKind::Policy].y.len(),
             t,
@@ -361,6 +389,55 @@ mod tests {
         assert_eq!(
             out[&ModelKind::Dynamics].y[..5],
             [10.0, 0.0, -1.0, 0.0, 0.0]
+        );
+    }
+
+    #[test]
+    fn learner_states_imitates_every_flight_from_a_dagger_state_and_nothing_perturbed() {
+        let t = 3;
+        // Each episode's banks say which it is, so the imitated rows can be told apart.
+        let mk = |bank: f32, success: bool, perturbed: bool, from_learner: bool| {
+            crate::dataset::Episode {
+                perturbed,
+                from_learner,
+                actions: vec![bank; t],
+                ..episode(t, OBS_DIM, success)
+            }
+        };
+        let eps = [
+            mk(0.1, true, false, false),  // a demonstration
+            mk(0.2, false, false, false), // the teacher failed from the attempt's start
+            mk(0.3, false, false, true),  // the teacher failed from a learner's state
+            mk(0.4, true, false, true),   // the teacher saved a learner's state
+            mk(0.5, false, true, true),   // a perturbed replay
+        ];
+        let imitated = |imitate: Imitate| {
+            let mut out = HashMap::from([(ModelKind::Policy, Tuples::default())]);
+            for ep in &eps {
+                append_episode(
+                    ep,
+                    1.0,
+                    ObsVersion::V1,
+                    ValueTarget::Horizon(1),
+                    imitate,
+                    &mut out,
+                );
+            }
+            let mut banks = out[&ModelKind::Policy].y.clone();
+            banks.dedup();
+            banks
+        };
+        assert_eq!(imitated(Imitate::Successes), vec![0.1, 0.4]);
+        assert_eq!(imitated(Imitate::LearnerStates), vec![0.1, 0.3, 0.4]);
+        let mut out = HashMap::from([(ModelKind::Policy, Tuples::default())]);
+        for ep in &eps {
+            let (v, h) = (ObsVersion::V1, ValueTarget::Horizon(1));
+            append_episode(ep, 1.0, v, h, Imitate::LearnerStarts(2), &mut out);
+        }
+        assert_eq!(
+            out[&ModelKind::Policy].y,
+            vec![0.1, 0.1, 0.1, 0.3, 0.3, 0.4, 0.4, 0.4],
+            "the first two steps of the failed flight from a learner's state"
         );
     }
 

@@ -41,7 +41,7 @@ use std::collections::HashMap;
 use std::path::{Path, PathBuf};
 
 pub use mbop::{MbopParams, trajopt};
-pub use train::{Keep, LrSchedule, TrainConfig, train};
+pub use train::{Imitate, Keep, LrSchedule, TrainConfig, train};
 
 /// Errors of model files and training, naming the file.
 #[derive(Debug, thiserror::Error)]

@@ -31,9 +31,10 @@
 //! change in the aircraft's frame (forward, left, up, turn; from the episode's `state`
 //! column) and the reward, from which MBOP rebuilds the next observation. The policy learns
 //! from demonstrations only: successful, unperturbed episodes (a dataset with failures and
-//! perturbed replays gives them to the dynamics and the value).
+//! perturbed replays gives them to the dynamics and the value). `imitate` ([`Imitate`]) can
+//! add the teacher's failed flights from DAgger states, whole or their first steps.
 
-pub use super::config::{Keep, LrSchedule, Select, TrainConfig};
+pub use super::config::{Imitate, Keep, LrSchedule, Select, TrainConfig};
 pub use super::data::{Split, Tuples, find_data_dir, load_split};
 
 use super::fused::FusedTrainer;
