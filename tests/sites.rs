@@ -692,6 +692,76 @@ fn path_guidance_lands_the_scripted_baseline_in_a_crosswind() {
     assert!(path > pattern + 0.2, "path {path}, pattern {pattern}");
 }
 
+/// `ScriptedConfig::memoryless`: every decision is a fresh aircraft's, and path guidance
+/// still lands in a crosswind. The flights differ from the guide with memory (the knob is
+/// wired), and the resolved scenario writes the key only where it is on.
+#[test]
+fn a_memoryless_scripted_aircraft_decides_afresh_each_step_and_still_lands() {
+    use deadstick::plugins::scripted::{PathGuide, PathMode};
+    let text = CROSSWIND.replace(
+        r#"EvalController(name: "pattern", controller: Scripted(ScriptedConfig(guidance: Pattern))),"#,
+        r#"EvalController(name: "fresh", controller: Scripted(ScriptedConfig(memoryless: true))),"#,
+    );
+    assert_ne!(text, CROSSWIND);
+    let (r, ..) = run_ok("memoryless", &text);
+    let flights = |name: &str| -> Vec<serde_json::Value> {
+        r["aircraft"]
+            .as_array()
+            .expect("aircraft records")
+            .iter()
+            .filter(|a| a["group"] == format!("crosswind/{name}/0"))
+            .cloned()
+            .collect()
+    };
+    let (fresh, kept) = (flights("fresh"), flights("path"));
+    assert_eq!((fresh.len(), kept.len()), (40, 40));
+    let landed = fresh.iter().filter(|a| a["success"] == true).count();
+    // Measured: 40 of 40, as with memory.
+    assert!(
+        landed >= 36,
+        "{landed} of 40 memoryless flights landed in the field"
+    );
+    let moved = fresh
+        .iter()
+        .zip(&kept)
+        .filter(|(a, b)| a["steps"] != b["steps"] || a["stop"] != b["stop"])
+        .count();
+    assert!(moved > 0, "no flight differs from the guide with memory");
+    let resolved = r["scenario"].to_string();
+    let keys = resolved.matches("\"memoryless\"").count();
+    assert!(keys > 0, "{resolved}");
+    assert_eq!(resolved.matches("\"memoryless\":true").count(), keys);
+    // Every scripted configuration writes its radius; only the memoryless ones the key.
+    assert!(resolved.matches("\"path_radius_factor\"").count() > keys);
+    // What a fresh decision starts from: the guide a spawned aircraft gets, whatever the
+    // flight state (mode, manoeuvre, last plan) of the guide it replaces.
+    let site = strip();
+    let new = PathGuide {
+        aim_beyond: true,
+        ..PathGuide::new(
+            site.threshold(),
+            site.dir(),
+            site.length_m,
+            900.0,
+            1.0,
+            -1.0,
+            4096.0,
+        )
+    };
+    let flown = PathGuide {
+        mode: PathMode::Orbit,
+        side: 1.0,
+        final_m: 300.0,
+        rho_m: 250.0,
+        spare_m: 80.0,
+        aim_m: 40.0,
+        idle: 3,
+        ..new
+    };
+    assert_ne!(flown, new);
+    assert_eq!(flown.afresh(-1.0), new);
+}
+
 /// Flies path guidance in open air (no terrain) from 300 random starts around a strip of
 /// `length_m` (or, with `short_m`, one that long beyond the roll in this wind), and returns
 /// (reachable starts, of them touched down on the strip, aligned with it, early enough to

@@ -54,10 +54,20 @@ pub struct ScriptedConfig {
     /// Written out only when off.
     #[serde(skip_serializing_if = "is_on")]
     pub land_ahead: bool,
+    /// Path guidance without memory: every decision is the one a scripted aircraft spawned
+    /// in this state would make (the guide's mode, manoeuvre, search pause and last plan,
+    /// and the landing-ahead latch, start afresh each step), so the command is a function
+    /// of the state alone, as a policy's is. Off by default; written out only when on.
+    #[serde(skip_serializing_if = "is_off")]
+    pub memoryless: bool,
 }
 
 fn is_on(b: &bool) -> bool {
     *b
+}
+
+fn is_off(b: &bool) -> bool {
+    !*b
 }
 
 impl Default for ScriptedConfig {
@@ -75,6 +85,7 @@ impl Default for ScriptedConfig {
             path_edge_m: 60.0,
             switch_strips: true,
             land_ahead: true,
+            memoryless: false,
         }
     }
 }

@@ -481,6 +481,13 @@ pub fn fly_scripted(
             }
             let p = &table[ty.0 as usize];
             if let Some(mut g) = c.path {
+                if c.cfg.memoryless {
+                    // The side it was spawned with (the pattern alone changes `c.side`).
+                    g = g.afresh(c.side);
+                    if c.ahead {
+                        c.ahead = false;
+                    }
+                }
                 input.bank = path::path_bank(&s, &mut g, p, &c.cfg, clock.dt);
                 // A lost path: another strip of the site's field, if one is reachable (the
                 // site, its field and the trial's goal stay as chosen).

@@ -155,6 +155,23 @@ impl PathGuide {
         }
     }
 
+    /// The same strip with none of the guide's flight state, on side `side`: what
+    /// [`PathGuide::new`] gives at spawn.
+    pub fn afresh(&self, side: f32) -> Self {
+        PathGuide {
+            aim_beyond: self.aim_beyond,
+            ..PathGuide::new(
+                self.threshold,
+                self.course,
+                self.length_m,
+                self.room_m,
+                self.friction,
+                side,
+                self.extent,
+            )
+        }
+    }
+
     /// The ground speed along the course in `p`'s wind (at least 1 m/s), m/s.
     fn ground_speed(&self, p: &GlideParams) -> f32 {
         (p.airspeed + p.wind.dot(self.course)).max(1.0)
