@@ -411,31 +411,24 @@ mod tests {
             mk(0.4, true, false, true),   // the teacher saved a learner's state
             mk(0.5, false, true, true),   // a perturbed replay
         ];
-        let imitated = |imitate: Imitate| {
+        // The banks of the policy's rows, one per imitated step.
+        let rows = |imitate: Imitate| {
             let mut out = HashMap::from([(ModelKind::Policy, Tuples::default())]);
             for ep in &eps {
-                append_episode(
-                    ep,
-                    1.0,
-                    ObsVersion::V1,
-                    ValueTarget::Horizon(1),
-                    imitate,
-                    &mut out,
-                );
+                let (v, h) = (ObsVersion::V1, ValueTarget::Horizon(1));
+                append_episode(ep, 1.0, v, h, imitate, &mut out);
             }
-            let mut banks = out[&ModelKind::Policy].y.clone();
+            out.remove(&ModelKind::Policy).expect("policy rows").y
+        };
+        let imitated = |imitate: Imitate| {
+            let mut banks = rows(imitate);
             banks.dedup();
             banks
         };
         assert_eq!(imitated(Imitate::Successes), vec![0.1, 0.4]);
         assert_eq!(imitated(Imitate::LearnerStates), vec![0.1, 0.3, 0.4]);
-        let mut out = HashMap::from([(ModelKind::Policy, Tuples::default())]);
-        for ep in &eps {
-            let (v, h) = (ObsVersion::V1, ValueTarget::Horizon(1));
-            append_episode(ep, 1.0, v, h, Imitate::LearnerStarts(2), &mut out);
-        }
         assert_eq!(
-            out[&ModelKind::Policy].y,
+            rows(Imitate::LearnerStarts(2)),
             vec![0.1, 0.1, 0.1, 0.3, 0.3, 0.4, 0.4, 0.4],
             "the first two steps of the failed flight from a learner's state"
         );
