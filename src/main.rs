@@ -229,7 +229,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
         } => {
             let mut s = Scenario::load(&file)?;
             if let Some(seed) = seed {
-                s.seed = seed;
+                s.set_seed(seed);
             }
             let shard = shard.as_deref().map(parse_shard).transpose()?;
             if let Some((_, n)) = shard {

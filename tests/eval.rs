@@ -167,6 +167,49 @@ fn every_controller_of_a_cell_flies_the_same_starts() {
 }
 
 #[test]
+fn seed_on_the_command_line_draws_the_starts_of_a_file_with_that_seed() {
+    // `engine run --seed N` on a matrix must fly what the file written with `seed: N` flies:
+    // other starts than the file's own seed, still shared by every controller of a cell.
+    let dir = tmp("cli_seed");
+    let small = matrix_with("per_cell: 4", "per_cell: 3");
+    let aircraft = |text: &str, name: &str, extra: &[&str]| -> Vec<serde_json::Value> {
+        let file = dir.join(format!("{name}.ron"));
+        std::fs::write(&file, text).expect("write");
+        let out = dir.join(name);
+        let o = run(&file, &out, extra);
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        json(&out.join("results.json"))["aircraft"]
+            .as_array()
+            .expect("aircraft")
+            .clone()
+    };
+    let own = aircraft(&small, "own", &[]);
+    let flag = aircraft(&small, "flag", &["--seed", "9"]);
+    let file = aircraft(&small.replace("seed: 5,", "seed: 9,"), "file", &[]);
+    assert_eq!(own.len(), 2 * 3 * 2 * 3);
+    assert_eq!(flag, file, "--seed 9 flies as the file with seed 9");
+    let starts = |a: &[serde_json::Value], group: &str| -> Vec<serde_json::Value> {
+        a.iter()
+            .filter(|r| r["group"] == group)
+            .map(|r| r["start"].clone())
+            .collect()
+    };
+    for g in ["cube/scripted/0", "wind/scripted/1"] {
+        assert_eq!(starts(&flag, g).len(), 3);
+        assert_ne!(
+            starts(&flag, g),
+            starts(&own, g),
+            "{g}: --seed draws other starts"
+        );
+    }
+    assert_eq!(starts(&flag, "cube/scripted/0"), starts(&flag, "cube/bc/0"));
+    assert_eq!(
+        starts(&flag, "cube/scripted/0"),
+        starts(&flag, "cube/mcts/0")
+    );
+}
+
+#[test]
 fn a_cell_flies_the_same_whatever_else_the_matrix_holds() {
     // Streams are keyed by what identifies a trial (condition, controller, seed, index), not
     // by the cell's position: adding a controller and a condition and reordering both must

@@ -182,6 +182,16 @@ pub struct Cell {
     pub seed: u32,
 }
 
+/// The start seed of the (condition, seed index) pair `condition`, `k` of a matrix in a
+/// scenario whose master seed is `scenario_seed`: every controller of the pair flies the
+/// starts it draws.
+pub fn cell_start_seed(scenario_seed: u64, condition: &str, k: u32) -> u64 {
+    mix(
+        scenario_seed ^ 0xe7a1_0000_0000_0000,
+        mix(crate::seed::key(condition), k as u64),
+    )
+}
+
 /// The most cells (groups) an evaluation matrix may expand into.
 pub const MAX_CELLS: u64 = 100_000;
 
@@ -210,10 +220,7 @@ impl Evaluation {
         let mut out = Vec::new();
         for c in self.conditions.iter().chain(sweep_conditions) {
             for k in 0..self.seeds {
-                let start_seed = mix(
-                    scenario_seed ^ 0xe7a1_0000_0000_0000,
-                    mix(crate::seed::key(&c.name), k as u64),
-                );
+                let start_seed = cell_start_seed(scenario_seed, &c.name, k);
                 for ec in &self.controllers {
                     out.push(GroupSpec {
                         name: format!("{}/{}/{}", c.name, ec.name, k),

@@ -156,6 +156,20 @@ fn default_maps() -> Vec<MapSpec> {
 }
 
 impl Scenario {
+    /// Replaces the master seed (`engine run --seed`). The seed drives the start states, so
+    /// the start seed of every evaluation cell, fixed when the matrix expanded at load, is
+    /// derived again from the new seed (each controller of a (condition, seed) pair still
+    /// flies the same starts as the others). A group's own `start_seed` outside a matrix is
+    /// left as written.
+    pub fn set_seed(&mut self, seed: u64) {
+        self.seed = seed;
+        for g in &mut self.groups {
+            if let Some(c) = &g.cell {
+                g.start_seed = Some(evaluation::cell_start_seed(seed, &c.condition, c.seed));
+            }
+        }
+    }
+
     /// Reads, parses and validates a scenario file.
     pub fn load(path: impl AsRef<Path>) -> Result<Scenario, ScenarioError> {
         let path = path.as_ref();
