@@ -59,6 +59,20 @@ fn json(path: &Path) -> serde_json::Value {
     serde_json::from_slice(&std::fs::read(path).expect("read")).expect("json")
 }
 
+/// Writes `text` as `dir/name.ron`, runs it into `dir/name` with `extra` options and returns
+/// its aircraft records.
+fn aircraft(dir: &Path, name: &str, text: &str, extra: &[&str]) -> Vec<serde_json::Value> {
+    let file = dir.join(format!("{name}.ron"));
+    std::fs::write(&file, text).expect("write");
+    let out = dir.join(name);
+    let o = run(&file, &out, extra);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    json(&out.join("results.json"))["aircraft"]
+        .as_array()
+        .expect("aircraft")
+        .clone()
+}
+
 #[test]
 fn shards_merge_into_the_report_of_a_single_run() {
     let dir = tmp("shards");
@@ -172,20 +186,9 @@ fn seed_on_the_command_line_draws_the_starts_of_a_file_with_that_seed() {
     // other starts than the file's own seed, still shared by every controller of a cell.
     let dir = tmp("cli_seed");
     let small = matrix_with("per_cell: 4", "per_cell: 3");
-    let aircraft = |text: &str, name: &str, extra: &[&str]| -> Vec<serde_json::Value> {
-        let file = dir.join(format!("{name}.ron"));
-        std::fs::write(&file, text).expect("write");
-        let out = dir.join(name);
-        let o = run(&file, &out, extra);
-        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-        json(&out.join("results.json"))["aircraft"]
-            .as_array()
-            .expect("aircraft")
-            .clone()
-    };
-    let own = aircraft(&small, "own", &[]);
-    let flag = aircraft(&small, "flag", &["--seed", "9"]);
-    let file = aircraft(&small.replace("seed: 5,", "seed: 9,"), "file", &[]);
+    let own = aircraft(&dir, "own", &small, &[]);
+    let flag = aircraft(&dir, "flag", &small, &["--seed", "9"]);
+    let file = aircraft(&dir, "file", &small.replace("seed: 5,", "seed: 9,"), &[]);
     assert_eq!(own.len(), 2 * 3 * 2 * 3);
     assert_eq!(flag, file, "--seed 9 flies as the file with seed 9");
     let starts = |a: &[serde_json::Value], group: &str| -> Vec<serde_json::Value> {
@@ -226,19 +229,8 @@ fn a_cell_flies_the_same_whatever_else_the_matrix_holds() {
             "controllers: [\n            EvalController(name: \"mcts_light\", controller: Mcts(MctsConfig(steps: 50))),\n",
         );
     assert_ne!(grown, small, "the matrix grew");
-    let records = |text: &str, name: &str| -> Vec<serde_json::Value> {
-        let file = dir.join(format!("{name}.ron"));
-        std::fs::write(&file, text).expect("write");
-        let out = dir.join(name);
-        let o = run(&file, &out, &[]);
-        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-        json(&out.join("results.json"))["aircraft"]
-            .as_array()
-            .expect("aircraft")
-            .clone()
-    };
-    let a = records(&small, "small");
-    let b = records(&grown, "grown");
+    let a = aircraft(&dir, "small", &small, &[]);
+    let b = aircraft(&dir, "grown", &grown, &[]);
     assert_eq!(b.len(), 3 * 4 * 2 * 3);
     let mut compared = 0;
     for r in &a {

@@ -58,16 +58,12 @@ pub struct ScriptedConfig {
     /// in this state would make (the guide's mode, manoeuvre, search pause and last plan,
     /// and the landing-ahead latch, start afresh each step), so the command is a function
     /// of the state alone, as a policy's is. Off by default; written out only when on.
-    #[serde(skip_serializing_if = "is_off")]
+    #[serde(skip_serializing_if = "std::ops::Not::not")]
     pub memoryless: bool,
 }
 
 fn is_on(b: &bool) -> bool {
     *b
-}
-
-fn is_off(b: &bool) -> bool {
-    !*b
 }
 
 impl Default for ScriptedConfig {

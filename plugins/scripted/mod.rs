@@ -484,9 +484,7 @@ pub fn fly_scripted(
                 if c.cfg.memoryless {
                     // The side it was spawned with (the pattern alone changes `c.side`).
                     g = g.afresh(c.side);
-                    if c.ahead {
-                        c.ahead = false;
-                    }
+                    c.ahead = false;
                 }
                 input.bank = path::path_bank(&s, &mut g, p, &c.cfg, clock.dt);
                 // A lost path: another strip of the site's field, if one is reachable (the
