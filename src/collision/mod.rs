@@ -73,6 +73,19 @@ impl Plugin for CollisionPlugin {
     }
 }
 
+/// `x.floor() as i32`, without the libm call `floor` is on the baseline x86-64 target
+/// (which lacks SSE4.1's rounding instruction): the same integer for every input, NaN
+/// (0) and the saturated ends included.
+#[inline(always)]
+fn floor_i32(x: f32) -> i32 {
+    let t = x as i32;
+    if (t as f32) > x {
+        t.saturating_sub(1)
+    } else {
+        t
+    }
+}
+
 /// Calls `visit(cell, t_exit)` for every tile the segment a→b crosses, in order, where
 /// `t_exit ∈ [0, 1]` is the segment parameter where it leaves the tile (Amanatides–Woo).
 #[inline]
@@ -86,10 +99,10 @@ pub fn traverse_cells(
     let n = grid.size as i32;
     let (ax, ay) = (a.x * inv, a.y * inv);
     let (bx, by) = (b.x * inv, b.y * inv);
-    let mut ix = ax.floor() as i32;
-    let mut iy = ay.floor() as i32;
-    let ex = bx.floor() as i32;
-    let ey = by.floor() as i32;
+    let mut ix = floor_i32(ax);
+    let mut iy = floor_i32(ay);
+    let ex = floor_i32(bx);
+    let ey = floor_i32(by);
     let (dx, dy) = (bx - ax, by - ay);
     let sx = if dx > 0.0 { 1 } else { -1 };
     let sy = if dy > 0.0 { 1 } else { -1 };
@@ -232,6 +245,45 @@ pub fn detect_collisions(
                 cont[i].last_obstacle,
                 &mut out,
             );
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::floor_i32;
+    use proptest::prelude::*;
+
+    #[test]
+    fn floor_i32_is_floor_on_the_edge_cases() {
+        for x in [
+            0.0f32,
+            -0.0,
+            0.5,
+            -0.5,
+            1.0,
+            -1.0,
+            -1e-30,
+            255.999_98,
+            -2_147_483_648.0,
+            -2_147_483_904.0,
+            2_147_483_520.0,
+            2_147_483_648.0,
+            f32::MAX,
+            f32::MIN,
+            f32::INFINITY,
+            f32::NEG_INFINITY,
+            f32::NAN,
+        ] {
+            assert_eq!(floor_i32(x), x.floor() as i32, "{x}");
+        }
+    }
+
+    proptest! {
+        #[test]
+        fn floor_i32_is_floor(bits in any::<u32>()) {
+            let x = f32::from_bits(bits);
+            prop_assert_eq!(floor_i32(x), x.floor() as i32);
         }
     }
 }

@@ -32,6 +32,13 @@
 //! interrupted job resumes from the last batch in `job.json` (episodes written after it are
 //! written again, identically), so its dataset and `job.json` end byte for byte as an
 //! uninterrupted job's.
+//!
+//! **Speed.** A batch's episodes are written (a serial pass) while the next batch is
+//! planned on the cores it leaves, and the next batch is planned only when the one being
+//! written cannot complete the job (what a batch keeps is known before it is written). The
+//! maps a distribution generates stay cached within a memory budget (`MAP_CACHE_BYTES`, 3 GiB):
+//! attempts visit the maps in turn, so without the cache every round of attempts made every
+//! map again. Neither changes a byte of the dataset.
 
 use crate::aircraft::{AircraftId, AircraftSpawn, AircraftTable, spawn_aircraft};
 use crate::app::{DeadstickPlugins, RunOptions};
@@ -65,8 +72,12 @@ const SALT_PERTURB: u64 = 0x5045_5254_0000_0001;
 const SALT_LEARNER: u64 = 0x4c45_4152_0000_0001;
 const SALT_NOISE: u64 = 0x4e4f_4953_0000_0001;
 
-/// Generated maps kept between batches at most (about 1.5 MB each on 256²).
-const MAP_CACHE: usize = 192;
+/// The memory generated maps may keep between batches, bytes (about 2 MB a map on 256², so
+/// 1 000 maps fit; 1024² maps are 16 times larger).
+const MAP_CACHE_BYTES: usize = 3 << 30;
+
+/// One attempt of a batch in index order, or the reason it has no world.
+type Event = (u64, Option<Attempt>, Option<&'static str>);
 
 /// What to generate.
 #[derive(Clone, Debug)]
@@ -143,6 +154,37 @@ struct Attempt {
     flights: Vec<Flight>,
     /// A noisy teacher's clean commands: the labels of the plan's flight.
     labels: Option<Vec<f32>>,
+}
+
+impl Flight {
+    /// Whether this flight can become an episode: with smoothing (`use_smoothed` from
+    /// [`Attempt::smoothing`]) one of the plan's two flights is dropped.
+    fn chosen(&self, use_smoothed: bool) -> bool {
+        !((self.role == Role::Raw && use_smoothed) || (self.role == Role::Plan && !use_smoothed))
+    }
+
+    fn success(&self) -> bool {
+        self.outcome.is_some_and(|r| r.success())
+    }
+}
+
+impl Attempt {
+    /// (whether the plan was also flown raw, whether the smoothed flight is the
+    /// demonstration): the smoothed one is, if it lands in the field or the raw one does not.
+    fn smoothing(&self) -> (bool, bool) {
+        let ok_of = |role: Role| self.flights.iter().any(|f| f.role == role && f.success());
+        let has_raw = self.flights.iter().any(|f| f.role == Role::Raw);
+        (has_raw, !has_raw || ok_of(Role::Plan) || !ok_of(Role::Raw))
+    }
+
+    /// How many episodes the attempt gives (before the job's limit cuts it).
+    fn kept_episodes(&self, keep_failures: bool) -> u64 {
+        let (_, use_smoothed) = self.smoothing();
+        self.flights
+            .iter()
+            .filter(|f| f.chosen(use_smoothed) && (keep_failures || f.success()))
+            .count() as u64
+    }
 }
 
 /// Where the job's worlds come from.
@@ -261,13 +303,16 @@ pub fn generate_dataset(
         }
     };
     let start_seed = group.start_seed.unwrap_or(s.seed);
-    progress(&stats);
-    while stats.kept < job.episodes && stats.tried < job.max_attempts {
-        let first = stats.tried;
-        let last = (first + job.batch).min(job.max_attempts);
-        // The batch's worlds.
+    let (perturbed, sigma) = worlds.map_or((0, 0.0), |w| (w.perturbed, w.perturb_deg.to_radians()));
+    let keep_failures = worlds.is_some_and(|w| w.keep_failures);
+    let learner = worlds.and_then(|w| w.learner.as_ref());
+    let stripless = worlds.is_some_and(|w| w.stripless_goals);
+    let smooth = worlds.map_or(0, |w| w.smooth_steps as usize);
+    // One batch, attempts `first..last`: its worlds, plans and replays, as events in index
+    // order (an attempt, or the reason it has no world).
+    let run_batch = |source: &mut Source, first: u64, last: u64| -> Vec<Event> {
         let mut drawn: Vec<Result<Drawn, (u64, &'static str)>> = Vec::new();
-        match &mut source {
+        match source {
             Source::Single(mw, goal, params) => {
                 for i in first..last {
                     drawn.push(Ok(Drawn {
@@ -285,9 +330,6 @@ pub fn generate_dataset(
                 let mut need: Vec<u32> = (first..last).map(|i| w.map_of(i)).collect();
                 need.sort_unstable();
                 need.dedup();
-                if cache.len() + need.len() > MAP_CACHE {
-                    cache.retain(|k, _| need.binary_search(k).is_ok());
-                }
                 let missing: Vec<u32> = need
                     .iter()
                     .copied()
@@ -299,6 +341,16 @@ pub fn generate_dataset(
                         .map(|&k| (k, w.make_map(&m.terrain, k)))
                         .collect()
                 });
+                // Every map of a distribution is kept while the budget lasts (attempts
+                // visit the maps in turn, so a map comes back once per round); past it,
+                // only this batch's.
+                let bytes = |c: &HashMap<u32, Arc<MapWorld>>| -> usize {
+                    c.values().map(|mw| mw.grid.approx_bytes()).sum()
+                };
+                let new: usize = made.iter().map(|(_, mw)| mw.grid.approx_bytes()).sum();
+                if bytes(cache) + new > MAP_CACHE_BYTES {
+                    cache.retain(|k, _| need.binary_search(k).is_ok());
+                }
                 for (k, mw) in made {
                     cache.insert(k, Arc::new(mw));
                 }
@@ -323,11 +375,6 @@ pub fn generate_dataset(
                 }
             }
         }
-        let (perturbed, sigma) =
-            worlds.map_or((0, 0.0), |w| (w.perturbed, w.perturb_deg.to_radians()));
-        let keep_failures = worlds.is_some_and(|w| w.keep_failures);
-        let learner = worlds.and_then(|w| w.learner.as_ref());
-        let stripless = worlds.is_some_and(|w| w.stripless_goals);
         let mut ok = Vec::new();
         let mut no_world = Vec::new();
         for d in drawn {
@@ -358,7 +405,6 @@ pub fn generate_dataset(
             let more = learner_states(s, &ok, l, threads);
             ok.extend(more);
         }
-        let smooth = worlds.map_or(0, |w| w.smooth_steps as usize);
         // A closed-loop teacher flies every world first; the banks it flew are its plan.
         let flown: Vec<Option<Taught>> = match &scripted {
             Some(c) => fly_teacher(s, &ok, c, noise, threads)
@@ -417,12 +463,16 @@ pub fn generate_dataset(
         let mut attempts = replay(s, planned, threads);
         attempts.sort_by_key(|a| (a.drawn.index, a.drawn.sub));
         // Merge the attempts without a world back in, in index order.
-        let mut events: Vec<(u64, Option<Attempt>, Option<&'static str>)> = attempts
+        let mut events: Vec<Event> = attempts
             .into_iter()
             .map(|a| (a.drawn.index, Some(a), None))
             .chain(no_world.into_iter().map(|(i, why)| (i, None, Some(why))))
             .collect();
         events.sort_by_key(|e| e.0);
+        events
+    };
+    // Writes a batch's episodes in order until the job has its episodes, then `job.json`.
+    let write_batch = |stats: &mut JobStats, events: Vec<Event>| -> Result<(), DatasetJobError> {
         'attempts: for (index, a, why) in events {
             stats.tried = index + 1;
             let Some(a) = a else {
@@ -436,22 +486,10 @@ pub fn generate_dataset(
             if !from_learner {
                 stats.planned_in_field += a.in_field_plan as u64;
             }
-            // With smoothing, the smoothed plan is the demonstration if it lands in the field,
-            // else the raw plan; the other is dropped.
-            let ok_of = |role: Role| {
-                a.flights
-                    .iter()
-                    .any(|f| f.role == role && f.outcome.is_some_and(|r| r.success()))
-            };
-            let has_raw = a.flights.iter().any(|f| f.role == Role::Raw);
-            let use_smoothed = !has_raw || ok_of(Role::Plan) || !ok_of(Role::Raw);
+            let (has_raw, use_smoothed) = a.smoothing();
             stats.smoothed += (has_raw && use_smoothed) as u64;
-            for f in &a.flights {
-                if (f.role == Role::Raw && use_smoothed) || (f.role == Role::Plan && !use_smoothed)
-                {
-                    continue;
-                }
-                let success = f.outcome.is_some_and(|r| r.success());
+            for f in a.flights.iter().filter(|f| f.chosen(use_smoothed)) {
+                let success = f.success();
                 if from_learner {
                     stats.learner_successes += success as u64;
                 } else if !f.perturbed {
@@ -479,8 +517,39 @@ pub fn generate_dataset(
             &job_path,
             serde_json::to_string(&stats).unwrap_or_default().as_bytes(),
         )
-        .map_err(|e| DatasetJobError::Other(format!("{}: {e}", job_path.display())))?;
-        progress(&stats);
+        .map_err(|e| DatasetJobError::Other(format!("{}: {e}", job_path.display())))
+    };
+    progress(&stats);
+    // Batch k is written while batch k + 1 is planned: writing is serial, and planning
+    // takes the core it leaves. The next batch is planned only when the one being written
+    // cannot complete the job, so no batch is planned that the job does not write (the
+    // episodes a batch will keep are known before it is written).
+    let mut first = stats.tried;
+    let mut pending: Option<Vec<Event>> = None;
+    loop {
+        let will_keep = pending.as_ref().map_or(0, |ev| {
+            ev.iter()
+                .filter_map(|e| e.1.as_ref())
+                .map(|a| a.kept_episodes(keep_failures))
+                .sum::<u64>()
+        });
+        let plan_next = first < job.max_attempts && stats.kept + will_keep < job.episodes;
+        if pending.is_none() && !plan_next {
+            break;
+        }
+        let last = (first + job.batch).min(job.max_attempts);
+        let (written, next) = pool.install(|| {
+            rayon::join(
+                || pending.take().map(|ev| write_batch(&mut stats, ev)),
+                || plan_next.then(|| run_batch(&mut source, first, last)),
+            )
+        });
+        if let Some(w) = written {
+            w?;
+            progress(&stats);
+        }
+        pending = next;
+        first = last;
     }
     let env = EnvOrigin {
         scenario: std::fs::canonicalize(&scen_path).unwrap_or(scen_path.clone()),

@@ -315,6 +315,9 @@ pub struct MapGrid {
     /// `data.kinds` widened to u32: the batch kernel's look-up table (a gather needs 32-bit
     /// elements to vectorise).
     pub kinds_wide: Vec<u32>,
+    /// Per tile, the height of its obstacle (0 where there is none): the tile walks' look-up
+    /// in one load instead of two.
+    obstacle_h: Vec<f32>,
     /// Distance fields, made on first use (the planner's; see [`MapGrid::clearance`]).
     clearance: std::sync::OnceLock<Clearance>,
 }
@@ -391,6 +394,11 @@ impl MapGrid {
     pub fn new(name: &str, seed: u64, params: &TerrainParams, data: MapData) -> Self {
         MapGrid {
             kinds_wide: data.kinds.iter().map(|&k| k as u32).collect(),
+            obstacle_h: data
+                .cell_obstacle
+                .iter()
+                .map(|&i| data.obstacles.get(i as usize).map_or(0.0, |o| o.height))
+                .collect(),
             clearance: std::sync::OnceLock::new(),
             data,
             size: params.size,
@@ -450,12 +458,7 @@ impl MapGrid {
     /// Height of the obstacle in tile `cell`, m; 0 where there is none.
     #[inline(always)]
     pub fn cell_obstacle_height(&self, cell: usize) -> f32 {
-        let i = self.data.cell_obstacle[cell];
-        if i == u32::MAX {
-            0.0
-        } else {
-            self.data.obstacles[i as usize].height
-        }
+        self.obstacle_h[cell]
     }
 
     /// Tile index under a point, or `None` outside the map.
@@ -503,6 +506,16 @@ impl MapGrid {
         } else {
             Some(&self.data.obstacles[i as usize])
         }
+    }
+
+    /// The memory the map holds, bytes, its distance fields counted whether made or not (a
+    /// memory budget's measure, not an exact one: vector headers and spare capacity aside).
+    pub fn approx_bytes(&self) -> usize {
+        let d = &self.data;
+        let cells = d.kinds.len();
+        cells * (1 + 4 + 4 + 4 + 4 + 2 * 4)
+            + d.obstacles.len() * std::mem::size_of::<ObstacleData>()
+            + self.name.len()
     }
 
     /// Grass tiles as a mask (for the Pole of Inaccessibility).
