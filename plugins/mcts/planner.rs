@@ -802,14 +802,6 @@ mod tests {
         let mut odd = GliderState::new(Vec3::new(370.0, 0.5 * e, 500.0), 0.0);
         odd.dir = Vec2::new(-2.0, 0.3);
         assert!(assert_same(&sp, odd, &cfg, 12).1 > 0);
-        // Starts 150 m from the west edge flying along it, still and windy: nearer than a
-        // horizon's flight, but their roll-outs go through the lanes (the edge test looks at
-        // the heading), and plan as one at a time does.
-        for problem in [&sp, &windy] {
-            let along = GliderState::new(Vec3::new(150.0, 0.5 * e, 500.0), 1.5);
-            let (in_lanes, alone) = assert_same(problem, along, &cfg, 13);
-            assert!(in_lanes > 5 * alone, "{in_lanes} {alone}");
-        }
     }
 
     #[test]

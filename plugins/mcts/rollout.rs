@@ -14,8 +14,7 @@
 //!   height after t steps does not depend on the banks, so [`Kernel::z_steps`] knows each length
 //!   before any bank is drawn — provided the roll-out cannot leave the map sideways, which
 //!   [`Kernel::clear_of_edges`] guarantees for starts farther than a horizon's flight from every
-//!   edge, and nearer an edge for starts farther from it than a horizon's flight *towards* it
-//!   can take from their heading (turning at the bank limit). The normals are drawn in the one-at-a-time order and laid out by step and lane.
+//!   edge. The normals are drawn in the one-at-a-time order and laid out by step and lane.
 //! * **Arithmetic.** Each lane calls the same [`fly_small`] and [`crate::collision::glide::glide_stop`] as the
 //!   scalar roll-out (the dispatch in `fly` always takes `fly_small` when the bank limit keeps
 //!   the turn per step within 0.5 rad, which [`Kernel::new`] checks). Rust never fuses or
@@ -64,18 +63,9 @@ pub(crate) struct Kernel<'a> {
     pub z_max: f32,
     /// Height lost per step.
     pub dz: f32,
-    /// The map's tallest obstacle, m.
-    pub top: f32,
     /// Lower and upper bound of x and y for a start that cannot leave the map in a horizon.
     pub inner: (f32, f32),
-    /// `edge_reach[e][b]`: the farthest a roll-out flies towards edge e (west, east, south,
-    /// north) in a horizon, m, when the cosine between its heading and the edge's outward
-    /// normal is at most −1 + 2b / [`EDGE_BINS`] (see [`Kernel::clear_of_edges`]).
-    pub edge_reach: [[f32; EDGE_BINS + 1]; 4],
 }
-
-/// Bins of the heading's cosine to an edge in [`Kernel::edge_reach`].
-pub(crate) const EDGE_BINS: usize = 64;
 
 impl<'a> Kernel<'a> {
     /// The kernel for `p`, or `None` when its roll-outs cannot run in lanes (a sink that
@@ -118,31 +108,7 @@ impl<'a> Kernel<'a> {
         if g.size == 0 || target.len() != cells || cells > i32::MAX as usize {
             return None;
         }
-        // Towards each edge: a heading at angle α from the outward normal turns towards it
-        // by at most the full-bank turn a step (1% and 1 mrad to spare for the kernel's
-        // sine and cosine), so step t flies at most V · cos(max(0, α − t · turn)) towards
-        // it, plus the wind's part (1% on the speed for a heading a little over unit length).
-        let turn = (prm.c_phi * limit * p.dt).abs() * 1.01 + 1e-3;
-        let v = prm.airspeed.abs() * 1.01;
-        let mut edge_reach = [[reach; EDGE_BINS + 1]; 4];
-        for (row, n) in edge_reach
-            .iter_mut()
-            .zip([Vec2::NEG_X, Vec2::X, Vec2::NEG_Y, Vec2::Y])
-        {
-            let w = prm.wind.dot(n);
-            for (b, r) in row.iter_mut().enumerate() {
-                let alpha = (-1.0 + 2.0 * b as f32 / EDGE_BINS as f32)
-                    .clamp(-1.0, 1.0)
-                    .acos();
-                let far: f32 = (0..horizon)
-                    .map(|t| (v * (alpha - turn * t as f32).max(0.0).cos() + w).max(0.0))
-                    .sum::<f32>()
-                    * p.dt.abs();
-                *r = (far + 1.0).min(reach);
-            }
-        }
         Some(Kernel {
-            edge_reach,
             target,
             grid: g,
             penalty: off_field_penalty(g),
@@ -161,7 +127,6 @@ impl<'a> Kernel<'a> {
             horizon,
             z_max: p.z_max,
             dz: prm.sink_rate * p.dt,
-            top: g.data.max_obstacle_height,
             inner: (reach, p.grid.extent - reach),
         })
     }
@@ -183,31 +148,14 @@ impl<'a> Kernel<'a> {
         inside & (hit != 0)
     }
 
-    /// Whether a roll-out from `v` stays on the map for the whole horizon: its heading vector
-    /// is within 1% of unit length (the glide kernel keeps it there, so it never flies faster
-    /// than the bounds), and `v` lies farther from every edge than a horizon's flight, or,
-    /// nearer an edge, farther than a horizon's flight *towards* it can take from its heading
-    /// ([`Kernel::edge_reach`], the cosine rounded up to its bin, with 0.01 to spare for the
-    /// heading's length): a roll-out flying along or away from an edge needs less room than
-    /// one flying at it.
+    /// Whether a roll-out from `v` stays on the map for the whole horizon: `v` lies farther
+    /// than a horizon's flight from every edge, and its heading vector is within 1% of unit
+    /// length (the glide kernel keeps it there, so it never flies faster than the bound).
     #[inline(always)]
     pub fn clear_of_edges(&self, v: &Vertex) -> bool {
-        let unit = (v.cx * v.cx + v.sy * v.sy - 1.0).abs() < 0.01;
-        if !unit {
-            return false;
-        }
         let (lo, hi) = self.inner;
-        if v.x > lo && v.x < hi && v.y > lo && v.y < hi {
-            return true;
-        }
-        let half = EDGE_BINS as f32 / 2.0;
-        // The bin whose cosine is at least c (NaN: bin 0, and the comparisons below fail).
-        let bin = |c: f32| ((c + 1.01) * half).ceil().clamp(0.0, EDGE_BINS as f32) as usize;
-        let r = &self.edge_reach;
-        v.x > r[0][bin(-v.cx)]
-            && self.extent - v.x > r[1][bin(v.cx)]
-            && v.y > r[2][bin(-v.sy)]
-            && self.extent - v.y > r[3][bin(v.sy)]
+        let unit = (v.cx * v.cx + v.sy * v.sy - 1.0).abs() < 0.01;
+        v.x > lo && v.x < hi && v.y > lo && v.y < hi && unit
     }
 
     /// For roll-outs from the drawn vertices: the steps each takes (at most the horizon,
@@ -358,18 +306,10 @@ impl Batch {
                         & k.in_target(touchdown);
                     cost[l] = d;
                 }
-                // The obstacles under the step itself (see `step_clear`), which passes every
-                // step above the tallest obstacle: when all the chunk's steps are, no lane
-                // needs it (one vector compare instead of a call per lane).
-                let mut low = false;
+                // The obstacles under the step itself (see `step_clear`).
                 for l in 0..L {
-                    low |= !((z[l] > k.top) & (z0[l] > k.top));
-                }
-                if low {
-                    for l in 0..L {
-                        alive[l] =
-                            alive[l] && step_clear(k.grid, x0[l], y0[l], z0[l], x[l], y[l], z[l]);
-                    }
+                    alive[l] =
+                        alive[l] && step_clear(k.grid, x0[l], y0[l], z0[l], x[l], y[l], z[l]);
                 }
                 for l in 0..L {
                     cost[l] += if ok[l] { 0.0 } else { k.penalty };
@@ -409,9 +349,10 @@ mod tests {
     use crate::scenario::Scenario;
     use rand::{RngExt, SeedableRng};
 
-    /// Runs `f` with the default scenario's problem and the kernel of its first start
-    /// (σ 0.2, horizon 10).
-    fn with_kernel<R>(f: impl FnOnce(&ScenarioProblem, &Kernel) -> R) -> R {
+    /// The dispatched roll (AVX-512 or AVX2 where the CPU has them) and the portable one give
+    /// the same bits, so a machine without the wide units plans exactly the same trees.
+    #[test]
+    fn every_vector_width_rolls_out_the_same_bits() {
         let s = Scenario::load("scenarios/default.ron").expect("default.ron");
         let sp = ScenarioProblem::new(&s, 0).expect("problem");
         let start = crate::scenario::spawn_start(&s, 0, 0, sp.tile_m);
@@ -419,154 +360,47 @@ mod tests {
         let mut target = Vec::new();
         let k = Kernel::new(&p, &mut target, 0.2, 10, field_radius(&p), 900.0, 1e-3)
             .expect("lanes apply");
-        f(&sp, &k)
-    }
-
-    /// A start the edge test passes stays on the map for the whole horizon, whatever banks
-    /// within the limit it flies and whatever the wind: the lanes may assume its length.
-    /// 40 000 starts drawn within a horizon's flight of an edge, where the heading decides,
-    /// with heading vectors up to 0.9% off unit length and banks slammed from limit to limit.
-    #[test]
-    fn a_start_clear_of_the_edges_never_leaves_the_map() {
-        let s = Scenario::load("scenarios/default.ron").expect("default.ron");
-        let sp = ScenarioProblem::new(&s, 0).expect("problem");
-        let start = crate::scenario::spawn_start(&s, 0, 0, sp.tile_m);
-        let mut rng = rand_pcg::Pcg64Mcg::seed_from_u64(17);
-        let mut passed = 0;
-        let n = 40_000;
-        let mut target = Vec::new();
-        for i in 0..n {
-            let mut prm = sp.params;
-            if i % 2 == 1 {
-                let w = rng.random::<f32>() * 8.0;
-                let a = rng.random::<f32>() * 6.3;
-                prm.wind = Vec2::new(w * a.cos(), w * a.sin());
-            }
-            let p = PlanProblem {
-                params: &prm,
-                ..sp.from(start)
-            };
-            let k = Kernel::new(&p, &mut target, 0.2, 10, field_radius(&p), 900.0, 1e-3)
-                .expect("lanes apply");
-            let e = sp.grid.extent;
-            let (near, far) = (rng.random::<f32>() * k.inner.0, rng.random::<f32>() * e);
-            let (x, y) = match i % 4 {
-                0 => (near, far),
-                1 => (e - near, far),
-                2 => (far, near),
-                _ => (far, e - near),
-            };
+        let mut rng = rand_pcg::Pcg64Mcg::seed_from_u64(5);
+        let mut a = Batch::default();
+        a.resize(37, 10);
+        let e = sp.grid.extent;
+        for lane in 0..37 {
             let theta = rng.random::<f32>() * 6.3;
-            let stretch = (0.991 + 0.018 * rng.random::<f32>()).sqrt();
-            let v = Vertex {
-                x,
-                y,
-                z: 500.0,
-                cx: theta.cos() * stretch,
-                sy: theta.sin() * stretch,
-                bank: 0.0,
-                cost: 0.0,
-                parent: 0,
-            };
-            if !k.clear_of_edges(&v) {
-                continue;
-            }
-            passed += 1;
-            let (mut x, mut y, mut z, mut cx, mut sy) = (v.x, v.y, v.z, v.cx, v.sy);
-            // Hard over one way, the other or at random: the worst is a full-bank turn.
-            let style = rng.random_range(0..3);
-            for _ in 0..10 {
-                let b = match style {
-                    0 => k.limit,
-                    1 => -k.limit,
-                    _ => (rng.random::<f32>() * 2.0 - 1.0) * k.limit,
-                };
-                (x, y, z, cx, sy) =
-                    fly_small(x, y, z, cx, sy, clamp_bank(b, k.limit), &k.prm, k.dt);
-                assert!(
-                    x > 0.0 && x < e && y > 0.0 && y < e,
-                    "{v:?} left at ({x}, {y})"
-                );
+            let state = [
+                400.0 + rng.random::<f32>() * (e - 800.0),
+                400.0 + rng.random::<f32>() * (e - 800.0),
+                rng.random::<f32>() * 900.0,
+                theta.cos(),
+                theta.sin(),
+                rng.random::<f32>() - 0.5,
+            ];
+            for (col, v) in a.start.iter_mut().zip(state) {
+                col[lane] = v;
             }
         }
-        // Most starts within a horizon's flight of an edge now go through the lanes.
-        assert!(passed > n / 3, "{passed} of {n}");
-    }
-
-    /// Near an edge the heading decides: a start flying along the west edge or away from it
-    /// passes the edge test where one flying at it does not, at the same distance.
-    #[test]
-    fn near_an_edge_only_a_heading_towards_it_needs_the_full_room() {
-        with_kernel(|sp, k| {
-            let at = |x: f32, theta: f32| Vertex {
-                x,
-                y: 0.5 * sp.grid.extent,
-                z: 500.0,
-                cx: theta.cos(),
-                sy: theta.sin(),
-                bank: 0.0,
-                cost: 0.0,
-                parent: 0,
-            };
-            let x = 0.6 * k.inner.0;
-            assert!(k.clear_of_edges(&at(x, 0.0)), "away from the edge");
-            assert!(
-                k.clear_of_edges(&at(x, std::f32::consts::FRAC_PI_2)),
-                "along it"
-            );
-            assert!(!k.clear_of_edges(&at(x, std::f32::consts::PI)), "at it");
-            // And on the edge itself, nothing passes.
-            assert!(!k.clear_of_edges(&at(0.5, 0.0)));
-        });
-    }
-
-    /// The dispatched roll (AVX-512 or AVX2 where the CPU has them) and the portable one give
-    /// the same bits, so a machine without the wide units plans exactly the same trees.
-    #[test]
-    fn every_vector_width_rolls_out_the_same_bits() {
-        with_kernel(|sp, k| {
-            let mut rng = rand_pcg::Pcg64Mcg::seed_from_u64(5);
-            let mut a = Batch::default();
-            a.resize(37, 10);
-            let e = sp.grid.extent;
+        a.assign((0..37).map(|i| 1 + i % 10), 10);
+        for n in a.noise.iter_mut() {
+            *n = rng.random::<f32>() * 4.0 - 2.0;
+        }
+        let mut b = a.clone();
+        a.roll(&k);
+        b.roll_lanes::<8>(&k);
+        // Every lane's steps (past them, what a chunk computes depends on its width).
+        let bits = |x: &Batch| -> Vec<u32> {
+            let mut v = Vec::new();
             for lane in 0..37 {
-                let theta = rng.random::<f32>() * 6.3;
-                let state = [
-                    400.0 + rng.random::<f32>() * (e - 800.0),
-                    400.0 + rng.random::<f32>() * (e - 800.0),
-                    rng.random::<f32>() * 900.0,
-                    theta.cos(),
-                    theta.sin(),
-                    rng.random::<f32>() - 0.5,
-                ];
-                for (col, v) in a.start.iter_mut().zip(state) {
-                    col[lane] = v;
+                for t in 0..x.steps[lane] {
+                    v.extend(x.out.iter().map(|o| o[t * x.lanes + lane].to_bits()));
                 }
             }
-            a.assign((0..37).map(|i| 1 + i % 10), 10);
-            for n in a.noise.iter_mut() {
-                *n = rng.random::<f32>() * 4.0 - 2.0;
-            }
-            let mut b = a.clone();
-            a.roll(k);
-            b.roll_lanes::<8>(k);
-            // Every lane's steps (past them, what a chunk computes depends on its width).
-            let bits = |x: &Batch| -> Vec<u32> {
-                let mut v = Vec::new();
-                for lane in 0..37 {
-                    for t in 0..x.steps[lane] {
-                        v.extend(x.out.iter().map(|o| o[t * x.lanes + lane].to_bits()));
-                    }
-                }
-                v
-            };
-            assert_eq!(bits(&a), bits(&b));
-            // Some of the states' glides end in the field, so the look-ups were exercised.
-            let in_field = (0..37)
-                .flat_map(|lane| (0..a.steps[lane]).map(move |t| t * a.lanes + lane))
-                .filter(|&r| a.out[6][r] < off_field_penalty(&sp.grid))
-                .count();
-            assert!(in_field > 0);
-        });
+            v
+        };
+        assert_eq!(bits(&a), bits(&b));
+        // Some of the states' glides end in the field, so the look-ups were exercised.
+        let in_field = (0..37)
+            .flat_map(|lane| (0..a.steps[lane]).map(move |t| t * a.lanes + lane))
+            .filter(|&r| a.out[6][r] < off_field_penalty(&sp.grid))
+            .count();
+        assert!(in_field > 0);
     }
 }
