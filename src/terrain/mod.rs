@@ -511,10 +511,17 @@ impl MapGrid {
     /// The memory the map holds, bytes, its distance fields counted whether made or not (a
     /// memory budget's measure, not an exact one: vector headers and spare capacity aside).
     pub fn approx_bytes(&self) -> usize {
+        use std::mem::size_of_val as bytes;
         let d = &self.data;
-        let cells = d.kinds.len();
-        cells * (1 + 4 + 4 + 4 + 4 + 2 * 4)
-            + d.obstacles.len() * std::mem::size_of::<ObstacleData>()
+        // The two distance fields of `Clearance`, one f32 a tile each.
+        let clearance = 2 * bytes(&self.obstacle_h[..]);
+        bytes(&d.kinds[..])
+            + bytes(&d.fields[..])
+            + bytes(&d.cell_obstacle[..])
+            + bytes(&d.obstacles[..])
+            + bytes(&self.kinds_wide[..])
+            + bytes(&self.obstacle_h[..])
+            + clearance
             + self.name.len()
     }
 
