@@ -330,7 +330,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                 name: name.unwrap_or_else(|| s.name.clone()),
                 episodes,
                 max_attempts: max_attempts.unwrap_or(10 * episodes + 100),
-                batch: 64,
+                batch: deadstick::jobs::dataset::BATCH,
                 group,
             };
             let threads = threads
@@ -815,7 +815,7 @@ fn pipeline(
         name: s.name.clone(),
         episodes,
         max_attempts: 10 * episodes + 100,
-        batch: 64,
+        batch: deadstick::jobs::dataset::BATCH,
         group: Some(s.groups[gi].name.clone()),
     };
     let threads = std::thread::available_parallelism().map_or(1, |n| n.get());

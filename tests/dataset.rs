@@ -743,3 +743,41 @@ fn stripless_goals_keep_the_worlds_whose_field_holds_no_strip_with_blank_strip_e
     );
     refused_naming(&dir, &v2_text, "dataset.stripless_goals");
 }
+
+/// An attempt's episodes do not depend on the batch it ran in: the same job in batches of
+/// 3 attempts and of `BATCH` (which shrinks near the end) writes the same files byte for byte.
+#[test]
+fn the_batch_size_changes_no_byte_of_a_dataset() {
+    use deadstick::jobs::dataset::{BATCH, DatasetJob, generate_dataset};
+    let dir = tmp("batches");
+    let file = scenario(&dir, DS_WORLDS);
+    let s = deadstick::scenario::Scenario::load(&file).expect("fixture loads");
+    let mut runs = Vec::new();
+    for batch in [3, BATCH] {
+        let root = dir.join(format!("b{batch}"));
+        let job = DatasetJob {
+            root: root.clone(),
+            name: s.name.clone(),
+            episodes: 20,
+            max_attempts: 300,
+            batch,
+            group: None,
+        };
+        let st = generate_dataset(&s, &job, 2, |_| {}).expect("the job runs");
+        assert_eq!(st.kept, 20);
+        runs.push(root);
+    }
+    let files = |root: &Path| -> Vec<(PathBuf, Vec<u8>)> {
+        let data = root.join("deadstick/ds-worlds-v0/data");
+        let mut v: Vec<(PathBuf, Vec<u8>)> = (0..20)
+            .map(|i| PathBuf::from(i.to_string()).join("part-0.arrow"))
+            .map(|p| (p.clone(), std::fs::read(data.join(&p)).expect("written")))
+            .collect();
+        v.push((
+            "job.json".into(),
+            std::fs::read(root.join("deadstick/ds-worlds-v0/job.json")).expect("job file"),
+        ));
+        v
+    };
+    assert_eq!(files(&runs[0]), files(&runs[1]));
+}

@@ -27,8 +27,8 @@
 //! requested number of episodes. Attempts for which no world can be drawn (no grass field
 //! large enough, no start on the map, in observation v3 a goal field with no strip unless
 //! `stripless_goals` keeps them with blank strip entries) and their reasons are counted in
-//! `job.json`. Attempts run in fixed batches, so the kept episodes do not depend on the
-//! thread count. After every batch the whole episodes and `job.json` are on disk: an
+//! `job.json`. Attempts run in batches, and an attempt's episodes depend on neither its
+//! batch nor the thread count. After every batch the whole episodes and `job.json` are on disk: an
 //! interrupted job resumes from the last batch in `job.json` (episodes written after it are
 //! written again, identically), so its dataset and `job.json` end byte for byte as an
 //! uninterrupted job's.
@@ -72,6 +72,16 @@ const SALT_PERTURB: u64 = 0x5045_5254_0000_0001;
 const SALT_LEARNER: u64 = 0x4c45_4152_0000_0001;
 const SALT_NOISE: u64 = 0x4e4f_4953_0000_0001;
 
+/// Attempts per batch of `engine dataset`: a batch ends with a tail in which the cores that
+/// finished their plans wait for the last one, and 256 attempts make that tail a small part
+/// of the batch (measured on `general.ron`'s 8 000 episodes: 182 s against 196.5 s with 64,
+/// the same bytes). Near the job's end a batch shrinks to the episodes still wanted (at least
+/// [`MIN_BATCH`] attempts), so a small job plans no full batch that it would not write.
+pub const BATCH: u64 = 256;
+
+/// The smallest batch a job shrinks to near its end.
+pub const MIN_BATCH: u64 = 64;
+
 /// The memory generated maps may keep between batches, bytes (about 2 MB a map on 256², so
 /// 1 000 maps fit; 1024² maps are 16 times larger).
 const MAP_CACHE_BYTES: usize = 3 << 30;
@@ -90,7 +100,7 @@ pub struct DatasetJob {
     pub episodes: u64,
     /// Give up after this many attempts.
     pub max_attempts: u64,
-    /// Attempts per batch.
+    /// Attempts per batch (at most; [`BATCH`] for `engine dataset`).
     pub batch: u64,
     /// The group whose start distribution, aircraft and teacher are used (default: the first
     /// `Mcts` group, else the first group with the paper's planner settings). A `Scripted`
@@ -537,7 +547,9 @@ pub fn generate_dataset(
         if pending.is_none() && !plan_next {
             break;
         }
-        let last = (first + job.batch).min(job.max_attempts);
+        let want = job.episodes.saturating_sub(stats.kept + will_keep);
+        let size = job.batch.min(want.max(MIN_BATCH)).max(1);
+        let last = (first + size).min(job.max_attempts);
         let (written, next) = pool.install(|| {
             rayon::join(
                 || pending.take().map(|ev| write_batch(&mut stats, ev)),
