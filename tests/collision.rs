@@ -228,3 +228,57 @@ fn the_step_limit_times_out_and_ended_aircraft_stop_moving() {
     assert_eq!(s.pos, r.stop, "no system moves an ended aircraft");
     assert!((800.0 - s.pos.z - 5.0 * 3.85).abs() < 1e-3);
 }
+
+/// The step check of the planner and the scripted look-ahead (`step_clear`) skips its tile
+/// walk on three bounds, and each must imply the walk's verdict. On a generated map with
+/// forests, orchards and crops, for 200 000 steps up to `top_reach_m` long from random points,
+/// 0–30 m up and descending (a quarter of them within 2 mm of the tallest obstacle they
+/// cross, where the bound's margin matters): no tile a step crosses holds an obstacle taller
+/// than `obstacle_top_near` at its start, and `step_clear` gives the walk's verdict.
+#[test]
+fn the_step_checks_bounds_never_change_its_verdict() {
+    use deadstick::collision::glide::{above_top, step_clear, step_walk_clear};
+    use deadstick::collision::traverse_cells;
+    use rand::{RngExt, SeedableRng};
+    let t = deadstick::terrain::TerrainParams::default();
+    let grid = MapGrid::new("m", 7, &t, deadstick::terrain::generate(&t, 7));
+    let mut r = rand_pcg::Pcg64Mcg::seed_from_u64(3);
+    let reach = grid.top_reach_m();
+    let (mut by_top, mut blocked) = (0u32, 0u32);
+    for i in 0..200_000 {
+        let (x0, y0) = (
+            r.random::<f32>() * grid.extent,
+            r.random::<f32>() * grid.extent,
+        );
+        let (a, len) = (
+            r.random::<f32>() * std::f32::consts::TAU,
+            r.random::<f32>() * reach,
+        );
+        let (x, y) = (x0 + len * a.cos(), y0 + len * a.sin());
+        let mut tallest = 0f32;
+        traverse_cells(&grid, Vec2::new(x0, y0), Vec2::new(x, y), |c, _| {
+            tallest = tallest.max(grid.cell_obstacle_height(c));
+        });
+        let top = grid.obstacle_top_near(x0, y0);
+        assert!(
+            tallest <= top,
+            "({x0}, {y0}) → ({x}, {y}): {tallest} > {top}"
+        );
+        let z = if i % 4 == 0 {
+            tallest + r.random::<f32>() * 2e-3
+        } else {
+            r.random::<f32>() * 30.0
+        };
+        let z0 = z + r.random::<f32>() * 4.0;
+        let walk = step_walk_clear(&grid, x0, y0, z0, x, y, z);
+        assert_eq!(
+            step_clear(&grid, x0, y0, z0, x, y, z),
+            walk,
+            "({x0}, {y0}, {z0}) → ({x}, {y}, {z})"
+        );
+        by_top += above_top(z0, z, top) as u32;
+        blocked += !walk as u32;
+    }
+    // The bound decides often, and the walk has obstacles to find.
+    assert!(by_top > 20_000 && blocked > 2_000, "{by_top} {blocked}");
+}

@@ -24,14 +24,17 @@
 //! * **Order.** The tree's vertices, their prefix sums and the best vertex are appended in
 //!   sample order afterwards, as the one-at-a-time loop would have appended them.
 //!
-//! The cost's field look-ups read a per-plan mask of the target field's tiles, a gather in
+//! The cost's field look-ups read a per-plan bit mask of the target field's tiles (8 KB for a
+//! 256² map, so it stays in the first-level cache), a gather in
 //! the lanes where the scalar cost branches. The obstacle check of a step
-//! ([`crate::collision::glide::step_clear`]) runs after each step's lanes, as a scalar pass.
+//! ([`crate::collision::glide::step_clear`]) tests its three bounds in the lanes after each
+//! step (a gather of the clearance field); only the lanes they leave walk their tiles, one at
+//! a time.
 
 use super::planner::{PlanProblem, explore_cost, fast_exp, off_field_penalty};
 use super::tree::Vertex;
 use crate::aircraft::dynamics::{clamp_bank, fly_small};
-use crate::collision::glide::{glide_stop, step_clear};
+use crate::collision::glide::{above_top, glide_stop, step_walk_clear};
 use crate::prelude::*;
 
 /// Lanes of a batch are allocated in multiples of this (the widest chunk [`Batch::roll`] takes).
@@ -40,7 +43,7 @@ pub(crate) const LANES: usize = 16;
 /// The constants of one plan's roll-outs.
 #[derive(Clone, Copy)]
 pub(crate) struct Kernel<'a> {
-    /// Per map tile: 1 where the tile is grass of the target field.
+    /// Bit `c % 32` of word `c / 32` is set where tile `c` is grass of the target field.
     pub target: &'a [u32],
     /// The map, for the obstacles under a glide's end.
     pub grid: &'a MapGrid,
@@ -65,6 +68,14 @@ pub(crate) struct Kernel<'a> {
     pub dz: f32,
     /// Lower and upper bound of x and y for a start that cannot leave the map in a horizon.
     pub inner: (f32, f32),
+    /// Tallest obstacle of the map, m.
+    pub top: f32,
+    /// Per tile, the distance to the nearest obstacle tile (the map's clearance field).
+    pub obstacle_m: &'a [f32],
+    /// Per block of tiles, the tallest obstacle near it ([`crate::terrain::Clearance::top_m`]),
+    /// with its blocks per side; empty when a step can be longer than the bound's reach.
+    pub top_m: &'a [f32],
+    pub blocks: u32,
 }
 
 impl<'a> Kernel<'a> {
@@ -90,22 +101,26 @@ impl<'a> Kernel<'a> {
         // The farthest a roll-out can fly sideways, with 1% and 1 m to spare for a heading
         // vector a little over unit length and for rounding.
         let speed = prm.airspeed.abs() * 1.01 + prm.wind.length();
+        let step = speed * p.dt.abs() + 1.0;
         let reach = horizon as f32 * speed * p.dt.abs() + 1.0;
         if !reach.is_finite() {
             return None;
         }
         let g = p.grid;
         target.clear();
-        target.extend(
-            g.data
-                .fields
-                .iter()
-                .zip(&g.data.kinds)
-                .map(|(&f, &k)| (f == p.field && k == TerrainKind::Grass as u8) as u32),
-        );
+        target.resize(g.data.fields.len().div_ceil(32), 0);
+        for (c, (&f, &k)) in g.data.fields.iter().zip(&g.data.kinds).enumerate() {
+            target[c / 32] |= ((f == p.field && k == TerrainKind::Grass as u8) as u32) << (c % 32);
+        }
         // The lanes index the mask with i32 arithmetic.
         let cells = (g.size as usize).pow(2);
-        if g.size == 0 || target.len() != cells || cells > i32::MAX as usize {
+        if g.size == 0
+            || g.data.fields.len() != cells
+            || g.data.kinds.len() != cells
+            || g.clearance().obstacle_m.len() != cells
+            || g.clearance().top_m.len() != (g.top_blocks() as usize).pow(2)
+            || cells > i32::MAX as usize
+        {
             return None;
         }
         Some(Kernel {
@@ -128,24 +143,75 @@ impl<'a> Kernel<'a> {
             z_max: p.z_max,
             dz: prm.sink_rate * p.dt,
             inner: (reach, p.grid.extent - reach),
+            top: g.data.max_obstacle_height,
+            obstacle_m: &g.clearance().obstacle_m,
+            top_m: if step <= g.top_reach_m() {
+                &g.clearance().top_m
+            } else {
+                &[]
+            },
+            blocks: g.top_blocks(),
         })
     }
 
+    /// Whether (x, y) lies on the map, and its tile, without branches: on the map, the tile
+    /// `MapGrid::cell_clamped` finds; off it, a clamped one (any tile would do: callers
+    /// reject the point). Always below size².
+    #[inline(always)]
+    fn tile(&self, x: f32, y: f32) -> (bool, usize) {
+        let (inside, ix, iy) = self.tile_xy(x, y);
+        (inside, iy * self.size as usize + ix)
+    }
+
+    /// [`Kernel::tile`] as its column and row.
+    #[inline(always)]
+    fn tile_xy(&self, x: f32, y: f32) -> (bool, usize, usize) {
+        let inside = (x >= 0.0) & (x < self.extent) & (y >= 0.0) & (y < self.extent);
+        // `max` first: it turns NaN into 0, so the conversions below are always in range.
+        let ix = (x * self.inv_tile).max(0.0).min(self.last);
+        let iy = (y * self.inv_tile).max(0.0).min(self.last);
+        // SAFETY: ix and iy are whole numbers in [0, size − 1].
+        let (ix, iy) = unsafe { (ix.to_int_unchecked::<i32>(), iy.to_int_unchecked::<i32>()) };
+        (inside, ix as usize, iy as usize)
+    }
+
     /// Whether `q` lies on grass of the target field: `in_field` of the scalar cost, without
-    /// branches. Off the map the tile index is clamped (any tile would do: the point is
-    /// rejected anyway); on it, it is the tile `MapGrid::cell_clamped` finds.
+    /// branches.
     #[inline(always)]
     fn in_target(&self, q: Vec2) -> bool {
-        let inside = (q.x >= 0.0) & (q.x < self.extent) & (q.y >= 0.0) & (q.y < self.extent);
-        // `max` first: it turns NaN into 0, so the conversions below are always in range.
-        let ix = (q.x * self.inv_tile).max(0.0).min(self.last);
-        let iy = (q.y * self.inv_tile).max(0.0).min(self.last);
-        // SAFETY: ix and iy are in [0, size − 1], so the cell is inside the size² mask.
-        let hit = unsafe {
-            let c = iy.to_int_unchecked::<i32>() * self.size as i32 + ix.to_int_unchecked::<i32>();
-            *self.target.get_unchecked(c as usize)
+        let (inside, c) = self.tile(q.x, q.y);
+        // SAFETY: c < size², and the mask has a bit for each of the size² tiles.
+        let word = unsafe { *self.target.get_unchecked(c >> 5) };
+        inside & ((word >> (c & 31)) & 1 != 0)
+    }
+
+    /// The distance from (x, y) to the nearest obstacle tile, 0 off the map:
+    /// [`MapGrid::clearance_at`]'s obstacle bound, without branches.
+    #[inline(always)]
+    fn obstacle_reach(&self, x: f32, y: f32) -> f32 {
+        let (inside, c) = self.tile(x, y);
+        // SAFETY: c < size², the length of the clearance field ([`Kernel::new`] checks it).
+        let r = unsafe { *self.obstacle_m.get_unchecked(c) };
+        if inside { r } else { 0.0 }
+    }
+
+    /// [`MapGrid::obstacle_top_near`] without branches; infinite where the map has no bound
+    /// for the kernel's steps.
+    #[inline(always)]
+    fn obstacle_top(&self, x: f32, y: f32) -> f32 {
+        if self.top_m.is_empty() {
+            return f32::INFINITY;
+        }
+        let (inside, ix, iy) = self.tile_xy(x, y);
+        let b = crate::terrain::TOP_BLOCK as usize;
+        // SAFETY: ix, iy < size, so the block is inside the blocks² field (checked in
+        // [`Kernel::new`]).
+        let t = unsafe {
+            *self
+                .top_m
+                .get_unchecked((iy / b) * self.blocks as usize + ix / b)
         };
-        inside & (hit != 0)
+        if inside { t } else { f32::INFINITY }
     }
 
     /// Whether a roll-out from `v` stays on the map for the whole horizon: `v` lies farther
@@ -306,10 +372,29 @@ impl Batch {
                         & k.in_target(touchdown);
                     cost[l] = d;
                 }
-                // The obstacles under the step itself (see `step_clear`).
+                // The obstacles under the step itself (`step_clear`): its three bounds in the
+                // lanes (gathers of the start tile's clearance), the tile walk only for the
+                // lanes they leave.
+                let mut low = [false; L];
                 for l in 0..L {
-                    alive[l] =
-                        alive[l] && step_clear(k.grid, x0[l], y0[l], z0[l], x[l], y[l], z[l]);
+                    low[l] = alive[l] & !((z[l] > k.top) & (z0[l] > k.top));
+                }
+                if low.iter().any(|&w| w) {
+                    let mut walk = [false; L];
+                    for l in 0..L {
+                        let reach = k.obstacle_reach(x0[l], y0[l]);
+                        let (dx, dy) = (x[l] - x0[l], y[l] - y0[l]);
+                        // The kernel's steps are within the block bound's reach (`Kernel::new`).
+                        let above = above_top(z0[l], z[l], k.obstacle_top(x0[l], y0[l]));
+                        let short = reach * reach > dx * dx + dy * dy;
+                        walk[l] = low[l] & !short & !above;
+                    }
+                    for l in 0..L {
+                        if walk[l] {
+                            alive[l] =
+                                step_walk_clear(k.grid, x0[l], y0[l], z0[l], x[l], y[l], z[l]);
+                        }
+                    }
                 }
                 for l in 0..L {
                     cost[l] += if ok[l] { 0.0 } else { k.penalty };

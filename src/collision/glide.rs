@@ -188,6 +188,30 @@ pub fn step_clear(grid: &MapGrid, x0: f32, y0: f32, z0: f32, x: f32, y: f32, z: 
     if reach * reach > dx * dx + dy * dy {
         return true;
     }
+    // Lower all along than the tallest obstacle near its start: no tile it crosses holds a
+    // taller one.
+    let near = grid.top_reach_m();
+    if dx * dx + dy * dy <= near * near && above_top(z0, z, grid.obstacle_top_near(x0, y0)) {
+        return true;
+    }
+    step_walk_clear(grid, x0, y0, z0, x, y, z)
+}
+
+/// Whether a straight step from height `z0` to `z` stays above `top` everywhere by the tile
+/// walk's own arithmetic: its height at a tile's exit, `z0 + (z − z0) · t` for t in [0, 1],
+/// rounds to at most a few units in the last place below min(z0, z), and 1 mm covers that
+/// for any height under 8 km.
+#[inline(always)]
+pub fn above_top(z0: f32, z: f32, top: f32) -> bool {
+    z0.min(z) - 1e-3 > top
+}
+
+/// The tile walk of [`step_clear`] without its three bounds (a step above the tallest
+/// obstacle, a step shorter than its start's distance to the nearest obstacle tile, a step
+/// above the tallest obstacle near its start), which the lockstep roll-outs test in vector
+/// lanes first.
+#[inline]
+pub fn step_walk_clear(grid: &MapGrid, x0: f32, y0: f32, z0: f32, x: f32, y: f32, z: f32) -> bool {
     let mut ok = true;
     super::traverse_cells(grid, Vec2::new(x0, y0), Vec2::new(x, y), |cell, t| {
         ok &= z0 + (z - z0) * t >= grid.cell_obstacle_height(cell);

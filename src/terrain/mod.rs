@@ -322,17 +322,51 @@ pub struct MapGrid {
     clearance: std::sync::OnceLock<Clearance>,
 }
 
+/// Tiles per side of a block of [`Clearance::top_m`].
+pub const TOP_BLOCK: u32 = 4;
+
 /// Per tile, lower bounds of the distance (m) from any point of the tile to the nearest
 /// tile that is not obstacle-free grass (`ground_m`) and to the nearest obstacle
 /// (`obstacle_m`): a disc of that radius around a point holds none. Chamfer distances
 /// between tile centres (1 and √2 tiles a step), divided by their largest overestimate
 /// (1 / cos 22.5°) and less a tile's diagonal, so they never exceed the true distance.
+/// And per block of tiles, the tallest obstacle near it (`top_m`).
 #[derive(Clone, Debug)]
 pub struct Clearance {
     /// To the nearest tile that is not grass or holds an obstacle.
     pub ground_m: Vec<f32>,
     /// To the nearest tile with an obstacle.
     pub obstacle_m: Vec<f32>,
+    /// Per block of [`TOP_BLOCK`]² tiles (row-major, `size.div_ceil(TOP_BLOCK)` blocks a
+    /// side), the tallest obstacle in the block and its eight neighbours, m (0 where there is
+    /// none). A segment from a point of the block at most [`TOP_BLOCK`] tiles long crosses
+    /// only tiles of those nine blocks, so no obstacle under it is taller
+    /// ([`MapGrid::obstacle_top_near`]).
+    pub top_m: Vec<f32>,
+}
+
+/// [`Clearance::top_m`] of a map's per-tile obstacle heights.
+fn top_field(size: usize, height: &[f32]) -> Vec<f32> {
+    let b = TOP_BLOCK as usize;
+    let n = size.div_ceil(b);
+    let mut block = vec![0f32; n * n];
+    for (c, &h) in height.iter().enumerate() {
+        let k = (c / size / b) * n + (c % size) / b;
+        block[k] = block[k].max(h);
+    }
+    let mut top = vec![0f32; n * n];
+    for by in 0..n {
+        for bx in 0..n {
+            let mut m = 0f32;
+            for y in by.saturating_sub(1)..(by + 2).min(n) {
+                for x in bx.saturating_sub(1)..(bx + 2).min(n) {
+                    m = m.max(block[y * n + x]);
+                }
+            }
+            top[by * n + bx] = m;
+        }
+    }
+    top
 }
 
 /// Chamfer distance transform (tile units times `tile`) of the `blocked` tiles, as
@@ -430,8 +464,32 @@ impl MapGrid {
                     obstacle(c) || d.kinds[c] != TerrainKind::Grass as u8
                 }),
                 obstacle_m: clearance_field(size, self.tile_m, obstacle),
+                top_m: top_field(size, &self.obstacle_h),
             }
         })
+    }
+
+    /// Blocks per side of [`Clearance::top_m`].
+    pub fn top_blocks(&self) -> u32 {
+        self.size.div_ceil(TOP_BLOCK)
+    }
+
+    /// The longest segment [`MapGrid::obstacle_top_near`] bounds, m: [`TOP_BLOCK`] tiles.
+    pub fn top_reach_m(&self) -> f32 {
+        TOP_BLOCK as f32 * self.tile_m
+    }
+
+    /// The tallest obstacle under any segment from (x, y) at most
+    /// [`MapGrid::top_reach_m`] long, m ([`Clearance::top_m`]); infinite off the map.
+    #[inline(always)]
+    pub fn obstacle_top_near(&self, x: f32, y: f32) -> f32 {
+        if !self.contains(x, y) {
+            return f32::INFINITY;
+        }
+        let c = self.cell_clamped(x, y);
+        let size = self.size as usize;
+        let (b, n) = (TOP_BLOCK as usize, self.top_blocks() as usize);
+        self.clearance().top_m[(c / size / b) * n + (c % size) / b]
     }
 
     /// The [`Clearance`] bounds (ground, obstacle) at a point; 0 off the map.
@@ -513,8 +571,8 @@ impl MapGrid {
     pub fn approx_bytes(&self) -> usize {
         use std::mem::size_of_val as bytes;
         let d = &self.data;
-        // The two distance fields of `Clearance`, one f32 a tile each.
-        let clearance = 2 * bytes(&self.obstacle_h[..]);
+        // The two distance fields of `Clearance`, one f32 a tile each, and its block tops.
+        let clearance = 2 * bytes(&self.obstacle_h[..]) + (self.top_blocks() as usize).pow(2) * 4;
         bytes(&d.kinds[..])
             + bytes(&d.fields[..])
             + bytes(&d.cell_obstacle[..])
