@@ -203,14 +203,10 @@ impl<'a> Kernel<'a> {
             return f32::INFINITY;
         }
         let (inside, ix, iy) = self.tile_xy(x, y);
-        let b = crate::terrain::TOP_BLOCK as usize;
+        let k = crate::terrain::top_block(self.blocks as usize, ix, iy);
         // SAFETY: ix, iy < size, so the block is inside the blocks² field (checked in
         // [`Kernel::new`]).
-        let t = unsafe {
-            *self
-                .top_m
-                .get_unchecked((iy / b) * self.blocks as usize + ix / b)
-        };
+        let t = unsafe { *self.top_m.get_unchecked(k) };
         if inside { t } else { f32::INFINITY }
     }
 

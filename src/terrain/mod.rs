@@ -345,13 +345,19 @@ pub struct Clearance {
     pub top_m: Vec<f32>,
 }
 
+/// The index in [`Clearance::top_m`] (`blocks` a side) of the block holding tile (ix, iy).
+#[inline(always)]
+pub fn top_block(blocks: usize, ix: usize, iy: usize) -> usize {
+    let b = TOP_BLOCK as usize;
+    (iy / b) * blocks + ix / b
+}
+
 /// [`Clearance::top_m`] of a map's per-tile obstacle heights.
 fn top_field(size: usize, height: &[f32]) -> Vec<f32> {
-    let b = TOP_BLOCK as usize;
-    let n = size.div_ceil(b);
+    let n = size.div_ceil(TOP_BLOCK as usize);
     let mut block = vec![0f32; n * n];
     for (c, &h) in height.iter().enumerate() {
-        let k = (c / size / b) * n + (c % size) / b;
+        let k = top_block(n, c % size, c / size);
         block[k] = block[k].max(h);
     }
     let mut top = vec![0f32; n * n];
@@ -488,8 +494,7 @@ impl MapGrid {
         }
         let c = self.cell_clamped(x, y);
         let size = self.size as usize;
-        let (b, n) = (TOP_BLOCK as usize, self.top_blocks() as usize);
-        self.clearance().top_m[(c / size / b) * n + (c % size) / b]
+        self.clearance().top_m[top_block(self.top_blocks() as usize, c % size, c / size)]
     }
 
     /// The [`Clearance`] bounds (ground, obstacle) at a point; 0 off the map.
@@ -572,7 +577,8 @@ impl MapGrid {
         use std::mem::size_of_val as bytes;
         let d = &self.data;
         // The two distance fields of `Clearance`, one f32 a tile each, and its block tops.
-        let clearance = 2 * bytes(&self.obstacle_h[..]) + (self.top_blocks() as usize).pow(2) * 4;
+        let clearance = 2 * bytes(&self.obstacle_h[..])
+            + (self.top_blocks() as usize).pow(2) * size_of::<f32>();
         bytes(&d.kinds[..])
             + bytes(&d.fields[..])
             + bytes(&d.cell_obstacle[..])
