@@ -152,10 +152,10 @@ fn shared_destruction_removes_a_crop_for_everyone() {
 #[test]
 fn touching_down_in_water_is_a_crash_but_flying_over_it_is_fine() {
     let size = 128u32;
-    let mut grid = flat_map(size, TerrainKind::Grass, &[]);
+    let mut data = flat_map(size, TerrainKind::Grass, &[]).into_data();
     for y in 0..size {
         for x in 0..40 {
-            grid.data.kinds[(y * size + x) as usize] = TerrainKind::Water as u8;
+            data.kinds[(y * size + x) as usize] = TerrainKind::Water as u8;
         }
     }
     let grid = MapGrid::new(
@@ -165,7 +165,7 @@ fn touching_down_in_water_is_a_crash_but_flying_over_it_is_fine() {
             size,
             ..Default::default()
         },
-        grid.data,
+        data,
     );
     let mut app = test_app(500);
     add_map(&mut app, grid);

@@ -127,3 +127,28 @@ fn large_maps_generate() {
     assert_eq!(m.kinds.len(), 1024 * 1024);
     assert!(!m.obstacles.is_empty());
 }
+
+/// A grid is a handle: a clone (a map spawned into another world, as every dataset batch
+/// does) shares the generated data and the distance fields instead of copying megabytes,
+/// and data taken out to be changed is a copy, leaving the other handles as they were.
+#[test]
+fn a_cloned_grid_shares_its_data_and_distance_fields() {
+    let p = TerrainParams {
+        size: 64,
+        tile_entities: false,
+        ..Default::default()
+    };
+    let grid = deadstick::terrain::MapGrid::new("shared", 4, &p, generate(&p, 4));
+    let copy = grid.clone();
+    assert!(std::sync::Arc::ptr_eq(&grid.data, &copy.data));
+    // Made once, through either handle.
+    let fields = copy.clearance() as *const _;
+    assert!(std::ptr::eq(grid.clearance(), fields));
+    let before = grid.data.kinds.clone();
+    let mut data = copy.into_data();
+    data.kinds
+        .iter_mut()
+        .for_each(|k| *k = TerrainKind::Water as u8);
+    assert_eq!(grid.data.kinds, before);
+    assert_ne!(data.kinds, before);
+}

@@ -8,15 +8,15 @@ use deadstick::vision::{CameraImage, render_base, render_frame, view_side_m};
 
 fn split_map(west: TerrainKind, east: TerrainKind, north: Option<TerrainKind>) -> MapGrid {
     let size = 32u32;
-    let mut g = flat_map(size, west, &[]);
+    let mut g = flat_map(size, west, &[]).into_data();
     for y in 0..size {
         for x in 0..size {
             let c = (y * size + x) as usize;
             if x >= size / 2 {
-                g.data.kinds[c] = east as u8;
+                g.kinds[c] = east as u8;
             }
             match north {
-                Some(k) if y >= size / 2 => g.data.kinds[c] = k as u8,
+                Some(k) if y >= size / 2 => g.kinds[c] = k as u8,
                 _ => {}
             }
         }
@@ -28,7 +28,7 @@ fn split_map(west: TerrainKind, east: TerrainKind, north: Option<TerrainKind>) -
             size,
             ..Default::default()
         },
-        g.data,
+        g,
     )
 }
 
@@ -143,15 +143,15 @@ fn off_the_map_is_black_and_frames_have_the_requested_size() {
 
 #[test]
 fn a_destroyed_crop_is_gone_from_that_aircraft_view_only() {
-    let mut g = flat_map(32, TerrainKind::Crops, &[(10, 10, ObstacleKind::Crop, 1.2)]);
-    g = MapGrid::new(
+    let g = flat_map(32, TerrainKind::Crops, &[(10, 10, ObstacleKind::Crop, 1.2)]);
+    let g = MapGrid::new(
         "crop",
         1,
         &TerrainParams {
             size: 32,
             ..Default::default()
         },
-        g.data,
+        g.into_data(),
     );
     let base = render_base(&g, 16);
     let centre = g.tile_centre(10, 10);

@@ -38,7 +38,10 @@
 //! written cannot complete the job (what a batch keeps is known before it is written). The
 //! maps a distribution generates stay cached within a memory budget (`MAP_CACHE_BYTES`, 3 GiB):
 //! attempts visit the maps in turn, so without the cache every round of attempts made every
-//! map again. Neither changes a byte of the dataset.
+//! map again. A batch's replay world holds each of its maps as the grid alone, a shared
+//! handle ([`spawn_map_grid`]): spawning 256 maps' obstacle entities and copying their grids
+//! took 0.6–0.7 s of each batch on one core, while the flights themselves take 20 ms. None
+//! of these changes a byte of the dataset.
 
 use crate::aircraft::{AircraftId, AircraftSpawn, AircraftTable, spawn_aircraft};
 use crate::app::{DeadstickPlugins, RunOptions};
@@ -59,7 +62,7 @@ use crate::scenario::{ControllerSpec, Scenario, spawn_start};
 use crate::seed::mix;
 use crate::sim::SimStatus;
 use crate::sites::{LandingSite, Site, goal_site};
-use crate::terrain::spawn_map;
+use crate::terrain::spawn_map_grid;
 use rand::{RngExt, SeedableRng};
 use rand_distr::{Distribution, StandardNormal};
 use rayon::prelude::*;
@@ -831,7 +834,7 @@ fn place(
     let key = Arc::as_ptr(&d.map) as usize;
     let next = MapId(map_ids.len() as u16);
     let id = *map_ids.entry(key).or_insert_with(|| {
-        spawn_map(w, next, d.map.grid.clone(), false);
+        spawn_map_grid(w, next, d.map.grid.clone());
         next
     });
     let ty = {

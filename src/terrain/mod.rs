@@ -5,7 +5,8 @@
 //! carries a [`MapGrid`] (dense grids: terrain kind, field id and obstacle index per tile, so
 //! every look-up on the hot path is O(1)). Each tile and each obstacle is also an entity
 //! linked to its map through the [`OnMap`] relationship (with `linked_spawn`, so despawning a
-//! map despawns its members). Several maps can live in one world; aircraft refer to theirs by
+//! map despawns its members), except in the dataset job's batch worlds, which spawn the map
+//! entity alone ([`spawn_map_grid`]): no system reads those entities, the grid holds it all. Several maps can live in one world; aircraft refer to theirs by
 //! [`MapId`].
 //!
 //! Generation follows PAPER §1: 3D OpenSimplex noise at z = 0, averaged over several scales,
@@ -22,6 +23,7 @@ pub use generate::{MapData, ObstacleData, generate};
 use bevy_ecs::prelude::*;
 use glam::Vec2;
 use serde::{Deserialize, Serialize};
+use std::sync::Arc;
 
 /// Terrain kind of one tile. The discriminants are the values stored in [`MapData::kinds`].
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
@@ -296,10 +298,14 @@ pub struct Obstacle {
 }
 
 /// The dense grids of one map plus its geometry: the O(1) look-up structure.
+///
+/// A clone is a handle: the grids (and the distance fields, once made) are shared, so a map
+/// goes into another world without copying its megabytes. Data is changed only before
+/// [`MapGrid::new`], which derives the look-up tables from it.
 #[derive(Component, Clone, Debug)]
 pub struct MapGrid {
     /// Generated data.
-    pub data: MapData,
+    pub data: Arc<MapData>,
     /// Tiles per side.
     pub size: u32,
     /// Metres per tile.
@@ -314,12 +320,12 @@ pub struct MapGrid {
     pub name: String,
     /// `data.kinds` widened to u32: the batch kernel's look-up table (a gather needs 32-bit
     /// elements to vectorise).
-    pub kinds_wide: Vec<u32>,
+    pub kinds_wide: Arc<[u32]>,
     /// Per tile, the height of its obstacle (0 where there is none): the tile walks' look-up
     /// in one load instead of two.
-    obstacle_h: Vec<f32>,
+    obstacle_h: Arc<[f32]>,
     /// Distance fields, made on first use (the planner's; see [`MapGrid::clearance`]).
-    clearance: std::sync::OnceLock<Clearance>,
+    clearance: Arc<std::sync::OnceLock<Clearance>>,
 }
 
 /// Tiles per side of a block of [`Clearance::top_m`].
@@ -439,8 +445,8 @@ impl MapGrid {
                 .iter()
                 .map(|&i| data.obstacles.get(i as usize).map_or(0.0, |o| o.height))
                 .collect(),
-            clearance: std::sync::OnceLock::new(),
-            data,
+            clearance: Arc::new(std::sync::OnceLock::new()),
+            data: Arc::new(data),
             size: params.size,
             tile_m: params.tile_m,
             inv_tile: 1.0 / params.tile_m,
@@ -448,6 +454,12 @@ impl MapGrid {
             seed,
             name: name.to_string(),
         }
+    }
+
+    /// The generated data, to change and build a new grid from (a copy if other handles
+    /// share it).
+    pub fn into_data(self) -> MapData {
+        Arc::unwrap_or_clone(self.data)
     }
 
     /// Tile index (row-major) under a point in metres, clamped to the map.
@@ -641,9 +653,17 @@ pub fn spawn_map(world: &mut World, id: MapId, grid: MapGrid, tile_entities: boo
             pos: grid.tile_centre(o.cell % size, o.cell / size),
         })
         .collect();
-    let name = bevy_ecs::name::Name::new(format!("map:{}", grid.name));
-    let map = world.spawn((id, grid, name)).id();
+    let map = spawn_map_grid(world, id, grid);
     world.spawn_batch(tiles.into_iter().map(move |t| (t, OnMap(map))));
     world.spawn_batch(obstacles.into_iter().map(move |o| (o, OnMap(map))));
     map
+}
+
+/// Spawns the map entity alone, with its [`MapGrid`] and [`MapId`]: all the simulation
+/// reads (dynamics, collision, damage and ground roll look tiles and obstacles up in the
+/// grid). Batch worlds that nobody views use it: a map's ~15 000 obstacle entities were most
+/// of the cost of setting up a dataset batch's replay.
+pub fn spawn_map_grid(world: &mut World, id: MapId, grid: MapGrid) -> Entity {
+    let name = bevy_ecs::name::Name::new(format!("map:{}", grid.name));
+    world.spawn((id, grid, name)).id()
 }
