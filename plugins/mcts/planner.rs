@@ -10,10 +10,10 @@
 //! The tree is an array of 32-byte vertices (state, bank, cost, parent) with append-only
 //! prefix sums of their weights, so a draw is a search (`tree.rs`). An iteration's roll-outs
 //! run side by side in vector lanes (`rollout.rs`), all in one batch, and are appended in
-//! sample order; the one-at-a-time roll-out (`roll_one`) serves the starts and problems the
-//! lanes do not cover, and the two give the same plan bit for bit. (Starts near the map's
-//! edges go one at a time between the lane starts; batching only the runs of lane starts
-//! between them left lanes half empty: 8 starts a run on average in chunks of 16.)
+//! sample order; the one-at-a-time roll-out (`roll_one`) serves the problems the lanes do not
+//! cover, and the two give the same plan bit for bit. (Until the lanes took the starts near
+//! the map's edges too, those went one at a time, and only the runs of other starts between
+//! them shared a batch: 8 starts a run on general.ron, in chunks of 16 lanes.)
 //!
 //! **Value.** The paper's weight 1 / (1 + d) with d the 3D distance to the goal is far too
 //! flat: measured with the numpy reference, its best vertex stays hundreds of metres up and the
@@ -218,12 +218,6 @@ struct Workspace {
     us: Vec<(f64, usize)>,
     /// The target-field mask of the map (see [`Kernel`]).
     target: Vec<u32>,
-    /// This iteration's draws that roll out in lanes.
-    lane_draws: Vec<(usize, Vertex)>,
-    /// The states of this iteration's one-at-a-time roll-outs with their weights, and where
-    /// each roll-out's states end.
-    alone: Vec<(Vertex, f32)>,
-    ends: Vec<usize>,
 }
 
 thread_local! {
@@ -235,9 +229,6 @@ thread_local! {
         lens: Vec::new(),
         us: Vec::new(),
         target: Vec::new(),
-        lane_draws: Vec::new(),
-        alone: Vec::new(),
-        ends: Vec::new(),
     });
 }
 
@@ -379,9 +370,6 @@ fn plan_in(
         lens,
         us,
         target,
-        lane_draws,
-        alone,
-        ends,
     } = ws;
     tree.clear();
     tree::reserve_huge(tree, cap);
@@ -442,24 +430,10 @@ fn plan_in(
         }
         draws.extend(us.iter().map(|&(_, i)| (i, g.tree[i])));
         match &kernel {
-            Some(kern) => {
-                let scratch = Scratch {
-                    batch,
-                    lens,
-                    lane_draws,
-                    alone,
-                    ends,
-                };
-                roll_iteration(p, cfg, radius, kern, draws, scratch, &mut g, rng)
-            }
+            Some(kern) => roll_batch(p, kern, draws, batch, lens, &mut g, rng),
             None => {
-                for &(v0, start) in draws.iter() {
-                    let mut v = v0;
-                    let weigh = (g.penalty, g.c0, g.inv_tau);
-                    g.rollout_steps += roll_one(p, cfg, radius, weigh, start, rng, |mut s, w| {
-                        s.parent = v as u32;
-                        v = g.push(p, s, w);
-                    });
+                for &d in draws.iter() {
+                    roll_one(p, cfg, radius, d, &mut g, rng);
                 }
             }
         }
@@ -503,22 +477,20 @@ fn plan_in(
 }
 
 /// Rolls one sample out the plain way: a step at a time, a normal drawn per step, stopping at
-/// the first state outside f_constr. Each state goes to `emit` with its weight, in order (its
-/// parent is the caller's to set: the previous state's index, the drawn vertex's for the
-/// first); `weigh` is the plan's (penalty, c0, 1 / τ). Returns the steps simulated.
+/// the first state outside f_constr.
 #[inline(always)]
 fn roll_one(
     p: &PlanProblem,
     cfg: &MctsConfig,
     radius: f32,
-    (penalty, c0, inv_tau): (f32, f32, f32),
-    start: Vertex,
+    (mut v, start): (usize, Vertex),
+    g: &mut Growth,
     rng: &mut impl Rng,
-    mut emit: impl FnMut(Vertex, f32),
-) -> u64 {
+) {
     #[cfg(test)]
-    tests::ROUTED.with(|r| r.set((r.get().0, r.get().1 + 1)));
+    tests::ROUTED.with(|r| r.set((r.get().0, r.get().1, r.get().2 + 1)));
     let (extent, z_max, limit, dt) = (p.grid.extent, p.z_max, p.params.bank_limit, p.dt);
+    let penalty = g.penalty;
     let Vertex {
         mut x,
         mut y,
@@ -529,13 +501,12 @@ fn roll_one(
         ..
     } = start;
     let mut alive = true;
-    let mut steps = 0;
     for _ in 0..cfg.horizon {
         let n: f32 = StandardNormal.sample(rng);
         ph = clamp_bank(ph + cfg.sigma_rad * n, limit);
         let (x0, y0, z0) = (x, y, z);
         (x, y, z, cx, sy) = fly(x, y, z, cx, sy, ph, p.params, dt);
-        steps += 1;
+        g.rollout_steps += 1;
         if !(x > 0.0 && x < extent && y > 0.0 && y < extent && z > 0.0 && z < z_max) {
             break;
         }
@@ -549,219 +520,125 @@ fn roll_one(
             sy,
             bank: ph,
             cost: if alive { c } else { f32::INFINITY },
-            parent: u32::MAX,
+            parent: v as u32,
         };
         let w = if alive {
-            fast_exp((c0 - explore_cost(c, ok, penalty)) * inv_tau)
+            g.weight(explore_cost(c, ok, penalty))
         } else {
             0.0
         };
-        emit(vertex, w);
+        v = g.push(p, vertex, w);
     }
-    steps
 }
 
 /// How far ahead of the tree's end the appends prefetch, in vertices (about one iteration's
 /// worth; see [`tree::prefetch`]).
 const AHEAD: usize = 512;
 
-/// An iteration's appends: its vertices written in sample order into the tree's spare room
-/// (the one bookkeeping of [`Growth::push`], the best vertices kept as they come).
-struct Appends<'a, 'p> {
-    p: &'a PlanProblem<'p>,
-    tree_ptr: *const Vertex,
-    spare: &'a mut [std::mem::MaybeUninit<Vertex>],
-    sums: &'a PrefixSums,
-    base: usize,
-    j: usize,
-    best: (f32, usize),
-    best_clear: (f32, usize),
-    best_off: (f32, usize),
-    penalty: f32,
-}
-
-impl Appends<'_, '_> {
-    /// Appends `v`, the child of the drawn vertex `v0` if it is the first of its roll-out,
-    /// else of the vertex appended before it.
-    #[inline(always)]
-    fn put(&mut self, mut v: Vertex, first: bool, v0: usize) {
-        let id = self.base + self.j;
-        v.parent = if first { v0 } else { id - 1 } as u32;
-        if v.cost < self.best.0 {
-            self.best = (v.cost, id);
-        }
-        // Fetch the lines AHEAD vertices on, one at a time, as the tree grows.
-        let next = id + AHEAD;
-        if next.is_multiple_of(2) {
-            tree::prefetch::<true, _>(self.tree_ptr.wrapping_add(next));
-            if next.is_multiple_of(8) {
-                self.sums.prefetch_write(next);
-            }
-        }
-        consider_end(
-            self.p,
-            self.penalty,
-            &v,
-            id,
-            &mut self.best_clear,
-            &mut self.best_off,
-        );
-        self.spare[self.j].write(v);
-        self.j += 1;
-    }
-}
-
-/// The scratch of an iteration's roll-outs (see [`Workspace`]).
-struct Scratch<'a> {
-    batch: &'a mut Batch,
-    lens: &'a mut Vec<(usize, usize)>,
-    lane_draws: &'a mut Vec<(usize, Vertex)>,
-    alone: &'a mut Vec<(Vertex, f32)>,
-    ends: &'a mut Vec<usize>,
-}
-
-/// Rolls one iteration's samples out: those clear of the map's edges in lockstep, in one batch
-/// of lanes (see [`rollout`]), the others one at a time, and appends their vertices in sample
-/// order. The random stream is read in sample order as the one-at-a-time loop reads it: each
-/// lane roll-out's length is known before it is rolled ([`Kernel::z_steps`]), so its normals
-/// are drawn in its place in the order, and a roll-out near an edge runs in its place, into
-/// `alone`; the appends wait for the lanes.
+/// Rolls an iteration's samples out in lockstep (see [`rollout`]) and appends their vertices
+/// in sample order.
 #[inline(always)]
-#[allow(clippy::too_many_arguments)]
-fn roll_iteration(
+fn roll_batch(
     p: &PlanProblem,
-    cfg: &MctsConfig,
-    radius: f32,
     kern: &Kernel,
     draws: &[(usize, Vertex)],
-    sc: Scratch,
+    batch: &mut Batch,
+    lens: &mut Vec<(usize, usize)>,
     g: &mut Growth,
     rng: &mut impl Rng,
 ) {
-    let Scratch {
-        batch,
-        lens,
-        lane_draws,
-        alone,
-        ends,
-    } = sc;
-    lane_draws.clear();
-    lane_draws.extend(draws.iter().filter(|d| kern.clear_of_edges(&d.1)));
-    #[cfg(test)]
-    tests::ROUTED.with(|r| r.set((r.get().0 + lane_draws.len() as u64, r.get().1)));
+    batch.resize(draws.len(), kern.horizon);
+    let lanes = batch.lanes;
     lens.clear();
-    kern.z_steps(lane_draws, lens);
-    let h = kern.horizon;
-    // The normals in the one-at-a-time order: a lane roll-out's steps in its place, and the
-    // one-at-a-time roll-outs run in theirs.
+    kern.z_steps(draws, lens);
+    // The normals in the one-at-a-time order: the first sample's steps, then the next's. A
+    // start near the map's edges may leave it sideways, so its length comes from flying its
+    // positions as its normals are drawn.
     batch.drawn.clear();
-    alone.clear();
-    ends.clear();
-    let weigh = (g.penalty, g.c0, g.inv_tau);
-    let mut k = 0;
-    for d in draws {
+    for (d, len) in draws.iter().zip(lens.iter_mut()) {
         if kern.clear_of_edges(&d.1) {
-            let steps = lens[k].0;
-            k += 1;
-            for _ in 0..steps {
+            for _ in 0..len.0 {
                 batch.drawn.push(StandardNormal.sample(rng));
             }
         } else {
-            g.rollout_steps += roll_one(p, cfg, radius, weigh, d.1, rng, |v, w| alone.push((v, w)));
-            ends.push(alone.len());
+            #[cfg(test)]
+            tests::ROUTED.with(|r| r.set((r.get().0, r.get().1 + 1, r.get().2)));
+            *len = kern.edge_steps(&d.1, rng, &mut batch.drawn);
         }
     }
+    #[cfg(test)]
+    tests::ROUTED.with(|r| r.set((r.get().0 + draws.len() as u64, r.get().1, r.get().2)));
+    batch.assign(lens.iter().map(|l| l.0), kern.horizon);
     let n = batch.drawn.len();
     g.rollout_steps += n as u64;
-    // A whole horizon each, whatever the sample's length: the steps past it are ignored,
-    // and a fixed count keeps the loop free of mispredicted exits.
+    let h = kern.horizon;
     batch.drawn.resize(n + h, 0.0);
-    if !lane_draws.is_empty() {
-        batch.resize(lane_draws.len(), h);
-        batch.assign(lens.iter().map(|l| l.0), h);
-        let lanes = batch.lanes;
-        let mut off = 0;
-        for (k, &(_, v)) in lane_draws.iter().enumerate() {
-            let lane = batch.lane_of[k];
-            for (col, value) in batch
-                .start
-                .iter_mut()
-                .zip([v.x, v.y, v.z, v.cx, v.sy, v.bank])
-            {
-                col[lane] = value;
-            }
-            for (t, &x) in batch.drawn[off..off + h].iter().enumerate() {
-                batch.noise[t * lanes + lane] = x;
-            }
-            off += lens[k].0;
+    let mut off = 0;
+    for (k, &(_, v)) in draws.iter().enumerate() {
+        let lane = batch.lane_of[k];
+        for (col, value) in batch
+            .start
+            .iter_mut()
+            .zip([v.x, v.y, v.z, v.cx, v.sy, v.bank])
+        {
+            col[lane] = value;
         }
-        batch.roll(kern);
+        // A whole horizon each, whatever the sample's length: the steps past it are ignored,
+        // and a fixed count keeps the loop free of mispredicted exits.
+        for (t, &x) in batch.drawn[off..off + h].iter().enumerate() {
+            batch.noise[t * lanes + lane] = x;
+        }
+        off += lens[k].0;
     }
+    batch.roll(kern);
     // Append in sample order: the vertices and the best, then their weights' prefix sums.
-    let lanes = batch.lanes;
     let o = &batch.out;
     let base = g.tree.len();
-    let total: usize = lens.iter().map(|l| l.1).sum::<usize>() + alone.len();
+    let total: usize = lens.iter().map(|l| l.1).sum();
     g.tree.reserve(total);
-    let mut ap = Appends {
-        p,
-        tree_ptr: g.tree.as_ptr(),
-        spare: &mut g.tree.spare_capacity_mut()[..total],
-        sums: g.sums,
-        base,
-        j: 0,
-        best: g.best,
-        best_clear: g.best_clear,
-        best_off: g.best_off,
-        penalty: g.penalty,
-    };
-    let (mut k, mut s, mut from) = (0, 0, 0);
-    for &(v0, start) in draws {
-        if kern.clear_of_edges(&start) {
-            let (lane, kept) = (batch.lane_of[k], lens[k].1);
-            k += 1;
-            for t in 0..kept {
-                let r = t * lanes + lane;
-                let v = Vertex {
-                    x: o[0][r],
-                    y: o[1][r],
-                    z: o[2][r],
-                    cx: o[3][r],
-                    sy: o[4][r],
-                    bank: o[5][r],
-                    cost: o[6][r],
-                    parent: 0,
-                };
-                ap.put(v, t == 0, v0);
+    let tree_ptr = g.tree.as_ptr();
+    let spare = &mut g.tree.spare_capacity_mut()[..total];
+    let mut best = g.best;
+    let (mut best_clear, mut best_off, penalty) = (g.best_clear, g.best_off, g.penalty);
+    let mut j = 0;
+    for (k, (&(v0, _), &(_, kept))) in draws.iter().zip(lens.iter()).enumerate() {
+        let lane = batch.lane_of[k];
+        for t in 0..kept {
+            let r = t * lanes + lane;
+            let cost = o[6][r];
+            if cost < best.0 {
+                best = (cost, base + j);
             }
-        } else {
-            let to = ends[s];
-            s += 1;
-            for (t, &(v, _)) in alone[from..to].iter().enumerate() {
-                ap.put(v, t == 0, v0);
+            // Fetch the lines AHEAD vertices on, one at a time, as the tree grows.
+            let next = base + j + AHEAD;
+            if next.is_multiple_of(2) {
+                tree::prefetch::<true, _>(tree_ptr.wrapping_add(next));
+                if next.is_multiple_of(8) {
+                    g.sums.prefetch_write(next);
+                }
             }
-            from = to;
+            let v = Vertex {
+                x: o[0][r],
+                y: o[1][r],
+                z: o[2][r],
+                cx: o[3][r],
+                sy: o[4][r],
+                bank: o[5][r],
+                cost,
+                parent: if t == 0 { v0 } else { base + j - 1 } as u32,
+            };
+            consider_end(p, penalty, &v, base + j, &mut best_clear, &mut best_off);
+            spare[j].write(v);
+            j += 1;
         }
     }
-    let (best, best_clear, best_off) = (ap.best, ap.best_clear, ap.best_off);
-    assert_eq!(ap.j, total, "every state of the iteration appended");
     // SAFETY: the loop above initialised exactly the first `total` spare slots.
     unsafe { g.tree.set_len(base + total) };
     g.best = best;
     (g.best_clear, g.best_off) = (best_clear, best_off);
-    let (mut k, mut s, mut from) = (0, 0, 0);
-    for &(_, start) in draws {
-        if kern.clear_of_edges(&start) {
-            let (lane, kept) = (batch.lane_of[k], lens[k].1);
-            k += 1;
-            g.sums
-                .extend((0..kept).map(|t| o[7][t * lanes + lane] as f64));
-        } else {
-            let to = ends[s];
-            s += 1;
-            g.sums.extend(alone[from..to].iter().map(|a| a.1 as f64));
-            from = to;
-        }
+    for (&(_, kept), &lane) in lens.iter().zip(&batch.lane_of) {
+        g.sums
+            .extend((0..kept).map(|t| o[7][t * lanes + lane] as f64));
     }
 }
 
@@ -773,8 +650,9 @@ mod tests {
     use std::cell::Cell;
 
     thread_local! {
-        /// Samples this thread rolled out in lanes and one at a time.
-        pub(super) static ROUTED: Cell<(u64, u64)> = const { Cell::new((0, 0)) };
+        /// Samples this thread rolled out in lanes, of those the ones from near the map's
+        /// edges (their lengths found by flying their positions first), and one at a time.
+        pub(super) static ROUTED: Cell<(u64, u64, u64)> = const { Cell::new((0, 0, 0)) };
     }
 
     fn default_problem() -> (Scenario, ScenarioProblem) {
@@ -801,15 +679,16 @@ mod tests {
     }
 
     /// Plans both ways from the same seed and requires plans equal bit for bit; returns how
-    /// many samples the lane planner rolled out in lanes and one at a time.
+    /// many samples the lane planner rolled out in lanes, how many of those started near
+    /// the map's edges, and how many it rolled out one at a time.
     fn assert_same(
         sp: &ScenarioProblem,
         start: GliderState,
         cfg: &MctsConfig,
         seed: u64,
-    ) -> (u64, u64) {
+    ) -> (u64, u64, u64) {
         let p = sp.from(start);
-        ROUTED.with(|r| r.set((0, 0)));
+        ROUTED.with(|r| r.set((0, 0, 0)));
         let lanes = plan(&p, cfg, &mut rand_pcg::Pcg64Mcg::seed_from_u64(seed));
         let routed = ROUTED.with(|r| r.get());
         let scalar = plan_scalar(&p, cfg, &mut rand_pcg::Pcg64Mcg::seed_from_u64(seed));
@@ -884,8 +763,11 @@ mod tests {
         // Paper starts, with the default and a sharp temperature: nearly all in lanes.
         for i in 0..3 {
             let start = spawn_start(&s, 0, i, sp.tile_m);
-            let (in_lanes, alone) = assert_same(&sp, start, &cfg, i as u64);
-            assert!(in_lanes > 20 * alone, "{in_lanes} {alone}");
+            let (in_lanes, near_edges, alone) = assert_same(&sp, start, &cfg, i as u64);
+            assert!(
+                in_lanes > 20 * near_edges && alone == 0,
+                "{in_lanes} {near_edges} {alone}"
+            );
             let sharp = MctsConfig {
                 tau_m: 40.0,
                 ..cfg.clone()
@@ -905,7 +787,8 @@ mod tests {
         }
         // Low down, so roll-outs end on the ground; above the ceiling by more than a step's
         // sink, so the first step leaves f_constr; near a corner of the map, so starts near the
-        // edges go one at a time between runs of lanes; with wind.
+        // edges (some of whose roll-outs leave the map sideways) mix with the others; with
+        // wind.
         let e = sp.grid.extent;
         let mut windy = sp.clone();
         windy.params.wind = Vec2::new(6.0, -4.0);
@@ -916,10 +799,11 @@ mod tests {
             (&windy, spawn_start(&s, 0, 1, sp.tile_m).pos, false),
         ] {
             let start = GliderState::new(pos, 0.7);
-            let (in_lanes, alone) = assert_same(problem, start, &cfg, 11);
-            assert!(alone > 0 || !mixed, "{pos}: {in_lanes} {alone}");
+            let (in_lanes, near_edges, alone) = assert_same(problem, start, &cfg, 11);
+            assert!(near_edges > 0 || !mixed, "{pos}: {in_lanes} {near_edges}");
+            assert_eq!(alone, 0, "{pos}");
             if pos.z < sp.z_max {
-                assert!(in_lanes > 0, "{pos}: {in_lanes} {alone}");
+                assert!(in_lanes > near_edges, "{pos}: {in_lanes} {near_edges}");
             }
         }
         // A start near the west edge whose heading vector is not of unit length (the kernel
@@ -944,7 +828,7 @@ mod tests {
         steep.params.c_phi = 2.0;
         steep.params.bank_limit = 80f32.to_radians();
         for problem in [&load, &steep] {
-            let (in_lanes, alone) = assert_same(problem, start, &cfg, 4);
+            let (in_lanes, _, alone) = assert_same(problem, start, &cfg, 4);
             assert!(in_lanes == 0 && alone > 0);
         }
     }

@@ -14,7 +14,9 @@
 //!   height after t steps does not depend on the banks, so [`Kernel::z_steps`] knows each length
 //!   before any bank is drawn — provided the roll-out cannot leave the map sideways, which
 //!   [`Kernel::clear_of_edges`] guarantees for starts farther than a horizon's flight from every
-//!   edge. The normals are drawn in the one-at-a-time order and laid out by step and lane.
+//!   edge. For the others (a fifth of general.ron's), [`Kernel::edge_steps`] flies the
+//!   positions alone as the normals are drawn, to the step that leaves. The normals are drawn
+//!   in the one-at-a-time order and laid out by step and lane.
 //! * **Arithmetic.** Each lane calls the same [`fly_small`] and [`crate::collision::glide::glide_stop`] as the
 //!   scalar roll-out (the dispatch in `fly` always takes `fly_small` when the bank limit keeps
 //!   the turn per step within 0.5 rad, which [`Kernel::new`] checks). Rust never fuses or
@@ -36,6 +38,8 @@ use super::tree::Vertex;
 use crate::aircraft::dynamics::{clamp_bank, fly_small};
 use crate::collision::glide::{above_top, glide_stop, step_walk_clear};
 use crate::prelude::*;
+use rand::Rng;
+use rand_distr::{Distribution, StandardNormal};
 
 /// Lanes of a batch are allocated in multiples of this (the widest chunk [`Batch::roll`] takes).
 pub(crate) const LANES: usize = 16;
@@ -218,6 +222,32 @@ impl<'a> Kernel<'a> {
         let (lo, hi) = self.inner;
         let unit = (v.cx * v.cx + v.sy * v.sy - 1.0).abs() < 0.01;
         v.x > lo && v.x < hi && v.y > lo && v.y < hi && unit
+    }
+
+    /// For a roll-out from a vertex near the map's edges, which may leave the map sideways:
+    /// draws its normals onto `drawn` a step at a time and flies its positions with the
+    /// one-at-a-time roll-out's arithmetic (bank walk, [`fly_small`]) to its first state
+    /// outside f_constr, and returns its steps and the states it keeps, as
+    /// [`Kernel::z_steps`] does. The lanes then roll it out in full from the same normals.
+    #[inline(always)]
+    pub fn edge_steps(
+        &self,
+        v: &Vertex,
+        rng: &mut impl Rng,
+        drawn: &mut Vec<f32>,
+    ) -> (usize, usize) {
+        let (mut x, mut y, mut z, mut cx, mut sy, mut ph) = (v.x, v.y, v.z, v.cx, v.sy, v.bank);
+        for t in 0..self.horizon {
+            let n: f32 = StandardNormal.sample(rng);
+            drawn.push(n);
+            ph = clamp_bank(ph + self.sigma * n, self.limit);
+            (x, y, z, cx, sy) = fly_small(x, y, z, cx, sy, ph, &self.prm, self.dt);
+            let inside = x > 0.0 && x < self.extent && y > 0.0 && y < self.extent;
+            if !(inside && z > 0.0 && z < self.z_max) {
+                return (t + 1, t);
+            }
+        }
+        (self.horizon, self.horizon)
     }
 
     /// For roll-outs from the drawn vertices: the steps each takes (at most the horizon,
