@@ -6,8 +6,8 @@
 //! every look-up on the hot path is O(1)). Each tile and each obstacle is also an entity
 //! linked to its map through the [`OnMap`] relationship (with `linked_spawn`, so despawning a
 //! map despawns its members), except in the dataset job's batch worlds, which spawn the map
-//! entity alone ([`spawn_map_grid`]): no system reads those entities, the grid holds it all. Several maps can live in one world; aircraft refer to theirs by
-//! [`MapId`].
+//! entity alone ([`spawn_map_grid`]): no system reads those entities, the grid holds it all.
+//! Several maps can live in one world; aircraft refer to theirs by [`MapId`].
 //!
 //! Generation follows PAPER §1: 3D OpenSimplex noise at z = 0, averaged over several scales,
 //! decides land and water; a band of land just above the water threshold is beach; Voronoi
