@@ -67,6 +67,13 @@ pub(crate) fn explore_cost(cost: f32, ok: bool, penalty: f32) -> f32 {
     }
 }
 
+/// Whether a roll-out state lies inside f_constr: on the map and 0 < z < z_max. The one test
+/// of the scalar roll-out and of the lanes' lengths ([`super::rollout::Kernel::edge_steps`]).
+#[inline(always)]
+pub(crate) fn in_f_constr(x: f32, y: f32, z: f32, extent: f32, z_max: f32) -> bool {
+    x > 0.0 && x < extent && y > 0.0 && y < extent && z > 0.0 && z < z_max
+}
+
 /// Everything the planner needs to know about the problem.
 #[derive(Clone, Copy, Debug)]
 pub struct PlanProblem<'a> {
@@ -507,7 +514,7 @@ fn roll_one(
         let (x0, y0, z0) = (x, y, z);
         (x, y, z, cx, sy) = fly(x, y, z, cx, sy, ph, p.params, dt);
         g.rollout_steps += 1;
-        if !(x > 0.0 && x < extent && y > 0.0 && y < extent && z > 0.0 && z < z_max) {
+        if !in_f_constr(x, y, z, extent, z_max) {
             break;
         }
         let (c, _, ok) = state_cost_within(p, radius, false, x, y, z, cx, sy);

@@ -33,7 +33,7 @@
 //! step (a gather of the clearance field); only the lanes they leave walk their tiles, one at
 //! a time.
 
-use super::planner::{PlanProblem, explore_cost, fast_exp, off_field_penalty};
+use super::planner::{PlanProblem, explore_cost, fast_exp, in_f_constr, off_field_penalty};
 use super::tree::Vertex;
 use crate::aircraft::dynamics::{clamp_bank, fly_small};
 use crate::collision::glide::{above_top, glide_stop, step_walk_clear};
@@ -242,8 +242,7 @@ impl<'a> Kernel<'a> {
             drawn.push(n);
             ph = clamp_bank(ph + self.sigma * n, self.limit);
             (x, y, z, cx, sy) = fly_small(x, y, z, cx, sy, ph, &self.prm, self.dt);
-            let inside = x > 0.0 && x < self.extent && y > 0.0 && y < self.extent;
-            if !(inside && z > 0.0 && z < self.z_max) {
+            if !in_f_constr(x, y, z, self.extent, self.z_max) {
                 return (t + 1, t);
             }
         }
