@@ -744,6 +744,56 @@ fn stripless_goals_keep_the_worlds_whose_field_holds_no_strip_with_blank_strip_e
     refused_naming(&dir, &v2_text, "dataset.stripless_goals");
 }
 
+/// `goal_strip: Any` lands each attempt on one of its goal's strips drawn for it: the same
+/// worlds and starts as the default job, with other strips named in some of them (the
+/// strip entries of the first row differ where the v2 entries agree), the same bytes on 1
+/// and 2 threads; and only observation 3 has strips to choose.
+#[test]
+fn goal_strip_any_draws_among_the_goals_strips() {
+    use deadstick::dataset::read_episode;
+    let dir = tmp("goal-strip");
+    let v3_text = noisy_scripted_v3();
+    let any = swap(
+        &v3_text,
+        "        teacher_noise_deg: 5.0,\n",
+        "        teacher_noise_deg: 5.0,\n        goal_strip: Any,\n",
+    );
+    let plain = dir.join("plain");
+    let out = run_dataset(&scenario(&dir, &v3_text), &plain, 32, 2);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let (a, b) = (dir.join("a"), dir.join("b"));
+    run_on_1_and_2_threads(&scenario(&dir, &any), &a, &b, 32);
+    same_episodes(&a, &b, 32);
+    let first = |root: &Path, id: u64| {
+        read_episode(&root.join("deadstick/ds-worlds-v0/data"), id)
+            .expect("episode")
+            .obs(0)
+            .to_vec()
+    };
+    let mut other = 0;
+    for id in 0..32 {
+        let (p, q) = (first(&plain, id), first(&a, id));
+        assert_eq!(p[..80], q[..80], "episode {id}: the same world and start");
+        if p[80..] != q[80..] {
+            other += 1;
+        }
+    }
+    assert!(
+        other > 0,
+        "no attempt of 32 landed on another strip than the most slack's"
+    );
+    let v2_text = swap(
+        DS_WORLDS,
+        "        perturb_deg: 15.0,\n",
+        "        perturb_deg: 15.0,\n        goal_strip: Any,\n",
+    );
+    refused_naming(&dir, &v2_text, "dataset.goal_strip");
+}
+
 /// An attempt's episodes do not depend on the batch it ran in: the same job in batches of
 /// 3 attempts and of `BATCH` (which shrinks near the end) writes the same files byte for byte.
 #[test]

@@ -268,3 +268,57 @@ fn the_readme_example_scenario_is_valid_and_matches_the_defaults() {
         other => panic!("expected Scripted, got {other:?}"),
     }
 }
+
+/// `AnyPoint` goals lie on clear grass in the field drawn, spread over it (not only at its
+/// square's centre, where `AnyField` puts them), and the same seed draws the same goals.
+#[test]
+fn any_point_goals_are_clear_grass_spread_over_their_field() {
+    let text = r#"Scenario(
+        name: "w",
+        maps: [MapSpec(name: "m", seed: 7)],
+        dataset: Some(Worlds(
+            observation: 3,
+            first_seed: 500,
+            maps: 3,
+            goals: [AnyPoint(min_side_tiles: 8)],
+            start: AroundGoal(range_m: (300.0, 2000.0), height_m: (250.0, 800.0)),
+        )),
+        groups: [GroupSpec(name: "s", count: 1, controller: Scripted(ScriptedConfig()))],
+    )"#;
+    let s = parse(text).expect("parses");
+    let w = s.dataset.as_ref().expect("a world distribution");
+    let base = &s.maps[0].terrain;
+    let maps: Vec<_> = (0..3).map(|k| w.make_map(base, k)).collect();
+    let draw = |i: u64| {
+        let mw = &maps[w.map_of(i) as usize];
+        (w.draw(s.seed, i, mw, &s.groups[0], 0).expect("a world"), mw)
+    };
+    let (mut off_centre, n) = (0, 90);
+    for i in 0..n {
+        let (world, mw) = draw(i);
+        let (g, field) = world.goal;
+        let grid = &mw.grid;
+        assert_eq!(
+            grid.kind_at(g.x, g.y),
+            deadstick::terrain::TerrainKind::Grass,
+            "goal {i}"
+        );
+        assert_eq!(grid.field_at(g.x, g.y), field, "goal {i} is in its field");
+        let cell = (g.y / grid.tile_m) as usize * grid.size as usize + (g.x / grid.tile_m) as usize;
+        assert_eq!(grid.data.cell_obstacle[cell], u32::MAX, "goal {i} is clear");
+        let centre = mw
+            .fields
+            .iter()
+            .find(|f| f.1 == field)
+            .expect("a field of the list")
+            .0;
+        if g.distance(centre) > 2.0 * grid.tile_m {
+            off_centre += 1;
+        }
+        assert_eq!(draw(i).0.goal, world.goal, "the same draw again");
+    }
+    assert!(
+        off_centre * 10 >= n * 8,
+        "{off_centre} of {n} goals away from the centre"
+    );
+}

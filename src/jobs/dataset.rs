@@ -57,11 +57,11 @@ use crate::plugins::mcts::{
 };
 use crate::plugins::scripted::ScriptedConfig;
 use crate::prelude::*;
-use crate::scenario::worlds::{LearnerStates, MapWorld, Worlds};
+use crate::scenario::worlds::{GoalStrip, LearnerStates, MapWorld, Worlds};
 use crate::scenario::{ControllerSpec, Scenario, spawn_start};
 use crate::seed::mix;
 use crate::sim::SimStatus;
-use crate::sites::{LandingSite, Site, goal_site};
+use crate::sites::{LandingSite, Site, goal_site, goal_strips};
 use crate::terrain::spawn_map_grid;
 use rand::{RngExt, SeedableRng};
 use rand_distr::{Distribution, StandardNormal};
@@ -74,6 +74,7 @@ const SALT_PLAN: u64 = 0x4d43_5453_0000_0001;
 const SALT_PERTURB: u64 = 0x5045_5254_0000_0001;
 const SALT_LEARNER: u64 = 0x4c45_4152_0000_0001;
 const SALT_NOISE: u64 = 0x4e4f_4953_0000_0001;
+const SALT_STRIP: u64 = 0x5354_5249_0000_0001;
 
 /// Attempts per batch of `engine dataset`: a batch ends with a tail in which the cores that
 /// finished their plans wait for the last one, and 256 attempts make that tail a small part
@@ -320,6 +321,7 @@ pub fn generate_dataset(
     let keep_failures = worlds.is_some_and(|w| w.keep_failures);
     let learner = worlds.and_then(|w| w.learner.as_ref());
     let stripless = worlds.is_some_and(|w| w.stripless_goals);
+    let goal_strip = worlds.map_or(GoalStrip::MostSlack, |w| w.goal_strip);
     let smooth = worlds.map_or(0, |w| w.smooth_steps as usize);
     // One batch, attempts `first..last`: its worlds, plans and replays, as events in index
     // order (an attempt, or the reason it has no world).
@@ -395,13 +397,20 @@ pub fn generate_dataset(
                 // Observation v3 describes the goal's strip: a goal without one has no world,
                 // unless the distribution keeps such goals (blank strip entries).
                 Ok(mut d) if version.sees_strip() => {
-                    d.strip = goal_site(
-                        &d.map.grid,
-                        d.goal.pos,
-                        d.goal.field,
-                        &d.params,
-                        &s.landing.sites,
-                    );
+                    let (grid, so) = (&d.map.grid, &s.landing.sites);
+                    d.strip = match goal_strip {
+                        GoalStrip::MostSlack => {
+                            goal_site(grid, d.goal.pos, d.goal.field, &d.params, so)
+                        }
+                        GoalStrip::Any => {
+                            let all = goal_strips(grid, d.goal.pos, d.goal.field, &d.params, so);
+                            let mut r = rand_pcg::Pcg64Mcg::seed_from_u64(mix(
+                                s.seed ^ SALT_STRIP,
+                                d.index,
+                            ));
+                            (!all.is_empty()).then(|| all[r.random_range(0..all.len())])
+                        }
+                    };
                     match d.strip {
                         Some(_) => ok.push(d),
                         None if stripless => ok.push(d),
@@ -902,8 +911,14 @@ fn spawn_attempt(
 /// of the planner ([`LearnerStates`]). Each state is keyed by (attempt, k), its draw by the
 /// attempt's seed, so the result does not depend on the batch or the thread count.
 fn learner_states(s: &Scenario, ok: &[Drawn], l: &LearnerStates, threads: usize) -> Vec<Drawn> {
+    // The learner flies to the attempt's strip: its own choice for a fixed goal is the
+    // strip with the most slack, so only another choice needs telling.
+    let told = s
+        .dataset
+        .as_ref()
+        .is_some_and(|w| w.goal_strip != GoalStrip::MostSlack);
     let (app, flown) = fly_attempts(s, ok, threads, |w, map_ids, k, d| {
-        spawn_attempt(
+        let e = spawn_attempt(
             w,
             map_ids,
             d,
@@ -915,7 +930,11 @@ fn learner_states(s: &Scenario, ok: &[Drawn], l: &LearnerStates, threads: usize)
                 },
                 TrajectoryLog::default(),
             ),
-        )
+        );
+        if told && let Some(st) = d.strip {
+            w.entity_mut(e).insert(LandingSite(st));
+        }
+        e
     });
     let w = app.world();
     let mut out = Vec::new();

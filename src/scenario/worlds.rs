@@ -4,9 +4,12 @@
 //! Attempt `i` of a dataset job flies in world `i`: map `i mod count` of the seeds
 //! `first_seed, first_seed + 1, …` (each generated with the scenario's first map's terrain
 //! parameters and the `priors[k mod len]` prior when priors are given), a goal drawn from
-//! `goals` (the map's Pole of Inaccessibility, or the centre of a random grass field whose
-//! largest clear square is at least `min_side_tiles`), a start drawn around the goal (or from
-//! the group's start box) and a wind of uniform direction and speed. Every draw is keyed by
+//! `goals` (the map's Pole of Inaccessibility, the centre of a random grass field whose
+//! largest clear square is at least `min_side_tiles`, or a clear grass tile anywhere in such a
+//! field), a start drawn around the goal (or from
+//! the group's start box) and a wind of uniform direction and speed; in observation v3 the
+//! goal's strip with the most slack, or with `goal_strip: Any` one of its strips drawn per
+//! attempt (the dataset job draws it). Every draw is keyed by
 //! (scenario seed, attempt index), so a world does not depend on the batch, the thread
 //! count or the other attempts.
 
@@ -75,6 +78,29 @@ pub struct Worlds {
     /// own approach to the goal instead of a strip's.
     #[serde(default, skip_serializing_if = "is_false")]
     pub stripless_goals: bool,
+    /// Observation v3 only: which of the goal's strips an attempt lands on (default
+    /// `MostSlack`, the one controllers name for a fixed goal).
+    #[serde(default, skip_serializing_if = "GoalStrip::is_most_slack")]
+    pub goal_strip: GoalStrip,
+}
+
+/// Which of a goal's strips ([`crate::sites::goal_strips`]) an attempt of a v3 dataset
+/// lands on (the teacher flies it, the observation names it, a learner flies to it).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default, Serialize, Deserialize)]
+pub enum GoalStrip {
+    /// The one with the most length to spare in the attempt's wind
+    /// ([`crate::sites::goal_site`]), as a controller names it for a fixed goal.
+    #[default]
+    MostSlack,
+    /// One drawn uniformly among them (keyed by the attempt): approaches from every course
+    /// the goal allows.
+    Any,
+}
+
+impl GoalStrip {
+    fn is_most_slack(&self) -> bool {
+        *self == GoalStrip::MostSlack
+    }
 }
 
 /// States a learned policy visits, as further starts of the planner (DAgger's aggregation
@@ -113,6 +139,15 @@ pub enum GoalChoice {
     /// The centre of the largest clear square of a grass field, drawn uniformly among the
     /// fields whose square is at least this many tiles a side.
     AnyField {
+        /// Smallest square side, tiles.
+        min_side_tiles: u32,
+    },
+    /// A clear grass tile anywhere in a grass field, not only its centre: a field drawn as
+    /// for `AnyField`, then a tile drawn uniformly among its clear grass tiles within three
+    /// square sides of its centre (the centre when 64 draws find none). A goal off the
+    /// centre lies anywhere along its strip, as a goal a scenario names may (forest_oob's
+    /// other_field).
+    AnyPoint {
         /// Smallest square side, tiles.
         min_side_tiles: u32,
     },
@@ -189,6 +224,34 @@ pub struct MapWorld {
     pub fields: Vec<(Vec2, u32, u32)>,
 }
 
+/// A clear grass tile's centre in field `f` (its square's centre, field id, side in tiles),
+/// drawn uniformly within three square sides of the centre; the centre when 64 draws find
+/// none.
+fn point_in_field(grid: &MapGrid, f: &(Vec2, u32, u32), r: &mut rand_pcg::Pcg64Mcg) -> Vec2 {
+    let (centre, field, side) = *f;
+    let tile = grid.tile_m;
+    let reach = 3.0 * side as f32 * tile;
+    for _ in 0..64 {
+        let q = centre
+            + Vec2::new(
+                r.random_range(-reach..=reach),
+                r.random_range(-reach..=reach),
+            );
+        let Some(cell) = grid.cell(q.x, q.y) else {
+            continue;
+        };
+        let n = grid.size as usize;
+        let c = Vec2::new((cell % n) as f32 + 0.5, (cell / n) as f32 + 0.5) * tile;
+        if grid.data.fields[cell] == field
+            && TerrainKind::from_u8(grid.data.kinds[cell]) == TerrainKind::Grass
+            && grid.data.cell_obstacle[cell] == u32::MAX
+        {
+            return c;
+        }
+    }
+    centre
+}
+
 /// One attempt's world.
 #[derive(Clone, Debug)]
 pub struct World {
@@ -244,7 +307,8 @@ impl Worlds {
             return bad("goals", "no goal choice".into());
         }
         for (k, g) in self.goals.iter().enumerate() {
-            if let GoalChoice::AnyField { min_side_tiles } = g
+            if let GoalChoice::AnyField { min_side_tiles } | GoalChoice::AnyPoint { min_side_tiles } =
+                g
                 && *min_side_tiles == 0
             {
                 return bad(
@@ -330,6 +394,9 @@ impl Worlds {
                 "smooth_steps",
                 format!("{} steps: at most 61", self.smooth_steps),
             );
+        }
+        if self.goal_strip != GoalStrip::MostSlack && self.observation != 3 {
+            return bad("goal_strip", "needs observation 3 (the strip)".into());
         }
         if self.stripless_goals && self.observation != 3 {
             return bad(
@@ -428,14 +495,17 @@ impl Worlds {
         let choice = &self.goals[r.random_range(0..self.goals.len())];
         let goal = match choice {
             GoalChoice::Poi => m.poi.ok_or("the map has no grass")?,
-            GoalChoice::AnyField { min_side_tiles } => {
+            GoalChoice::AnyField { min_side_tiles } | GoalChoice::AnyPoint { min_side_tiles } => {
                 let ok: Vec<&(Vec2, u32, u32)> =
                     m.fields.iter().filter(|f| f.2 >= *min_side_tiles).collect();
                 if ok.is_empty() {
                     return Err("no grass field is large enough for the goal");
                 }
                 let f = ok[r.random_range(0..ok.len())];
-                (f.0, f.1)
+                match choice {
+                    GoalChoice::AnyPoint { .. } => (point_in_field(&m.grid, f, &mut r), f.1),
+                    _ => (f.0, f.1),
+                }
             }
         };
         let tile = m.grid.tile_m;
