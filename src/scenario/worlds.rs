@@ -395,12 +395,16 @@ impl Worlds {
                 format!("{} steps: at most 61", self.smooth_steps),
             );
         }
-        if self.goal_strip != GoalStrip::MostSlack && self.observation != 3 {
-            return bad("goal_strip", "needs observation 3 (the strip)".into());
-        }
-        if self.stripless_goals && self.observation != 3 {
+        // The options about the goal's strip need the observation that describes one.
+        let strip_options = [
+            ("stripless_goals", self.stripless_goals),
+            ("goal_strip", self.goal_strip != GoalStrip::MostSlack),
+        ];
+        if let Some((field, _)) = strip_options.iter().find(|(_, on)| *on)
+            && self.observation != 3
+        {
             return bad(
-                "stripless_goals",
+                field,
                 format!(
                     "observation {} describes no strip; only observation 3 does",
                     self.observation
@@ -502,10 +506,13 @@ impl Worlds {
                     return Err("no grass field is large enough for the goal");
                 }
                 let f = ok[r.random_range(0..ok.len())];
-                match choice {
-                    GoalChoice::AnyPoint { .. } => (point_in_field(&m.grid, f, &mut r), f.1),
-                    _ => (f.0, f.1),
-                }
+                let anywhere = matches!(choice, GoalChoice::AnyPoint { .. });
+                let pos = if anywhere {
+                    point_in_field(&m.grid, f, &mut r)
+                } else {
+                    f.0
+                };
+                (pos, f.1)
             }
         };
         let tile = m.grid.tile_m;
